@@ -1,0 +1,175 @@
+"""Encode, decode and validate the JSON documents carried on the stack's topics.
+
+The schemas in ``msgs_json/`` are the single source of truth for the wire format.
+Every document names its schema and version (``"schema": "mtd_ros/Observation/1"``);
+``decode`` refuses unknown schemas or versions, non-finite numbers, and matrices
+whose shape does not match their feature names, with a message that names the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+import jsonschema
+import numpy as np
+
+OBSERVATION = "mtd_ros/Observation/1"
+ACTION = "mtd_ros/Action/1"
+EPISODE_EVENT = "mtd_ros/EpisodeEvent/1"
+SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT)
+
+
+class MessageError(ValueError):
+    """A document that is not valid for its schema; the text says which field and why."""
+
+
+@lru_cache(maxsize=None)
+def _validator(schema_id: str) -> jsonschema.protocols.Validator:
+    name = schema_id.split("/")[1]
+    text = resources.files("mtd_ros.msgs_json").joinpath(f"{name}.json").read_text()
+    schema = json.loads(text)
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def schema_path(schema_id: str) -> str:
+    """Path of the JSON Schema file for ``schema_id`` (for docs and tools)."""
+    name = schema_id.split("/")[1]
+    return str(resources.files("mtd_ros.msgs_json").joinpath(f"{name}.json"))
+
+
+def _where(error: jsonschema.ValidationError) -> str:
+    path = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path)
+    return path.lstrip(".") or "(document)"
+
+
+def _reject_constant(name: str) -> float:
+    raise MessageError(f"non-finite number {name} is not allowed (JSON has no NaN or Infinity)")
+
+
+def _check_finite(value: Any, path: str = "") -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise MessageError(f"{path or '(document)'}: non-finite number {value} is not allowed")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{path}.{k}" if path else k)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{path}[{i}]")
+
+
+def validate(doc: Any, expected: str | None = None) -> dict:
+    """Check ``doc`` against the schema it names (and that it is ``expected``, if given)."""
+    if not isinstance(doc, dict):
+        raise MessageError(f"a message must be a JSON object, got {type(doc).__name__}")
+    schema_id = doc.get("schema")
+    if schema_id not in SCHEMAS:
+        known = ", ".join(SCHEMAS)
+        raise MessageError(f"schema: unknown schema or version {schema_id!r}; known: {known}")
+    if expected is not None and schema_id != expected:
+        raise MessageError(f"schema: expected {expected!r}, got {schema_id!r}")
+    _check_finite(doc)
+    errors = sorted(_validator(schema_id).iter_errors(doc), key=lambda e: list(e.absolute_path))
+    if errors:
+        e = errors[0]
+        raise MessageError(f"{_where(e)}: {e.message}")
+    if schema_id == OBSERVATION:
+        width = len(doc["features"])
+        for i, row in enumerate(doc["matrix"]):
+            if len(row) != width:
+                raise MessageError(f"matrix[{i}]: has {len(row)} values but there are {width} features")
+    return doc
+
+
+def encode(doc: dict) -> str:
+    """Validate and serialise a document to the JSON text put in ``std_msgs/String.data``."""
+    validate(doc)
+    return json.dumps(doc, allow_nan=False, separators=(",", ":"))
+
+
+def decode(text: str | bytes, expected: str | None = None) -> dict:
+    """Parse and validate a document; raise ``MessageError`` saying what is wrong."""
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except MessageError:
+        raise
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise MessageError(f"not valid JSON: {exc}") from None
+    return validate(doc, expected)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One decision step as a policy sees it: physical values, ego in row 0."""
+
+    episode: int
+    step: int
+    task: str
+    seed: int
+    features: tuple[str, ...]
+    matrix: np.ndarray
+    reward: float = 0.0
+    done: bool = False
+    outcome: str | None = None
+    stamp: float = 0.0
+
+    def column(self, name: str) -> np.ndarray:
+        return self.matrix[:, self.features.index(name)]
+
+    def to_doc(self) -> dict:
+        return {
+            "schema": OBSERVATION,
+            "episode": int(self.episode),
+            "step": int(self.step),
+            "task": self.task,
+            "seed": int(self.seed),
+            "stamp": float(self.stamp),
+            "features": list(self.features),
+            "matrix": np.asarray(self.matrix, dtype=float).tolist(),
+            "reward": float(self.reward),
+            "done": bool(self.done),
+            "outcome": self.outcome,
+        }
+
+    @classmethod
+    def from_doc(cls, doc: dict) -> "Observation":
+        validate(doc, OBSERVATION)
+        return cls(
+            episode=doc["episode"],
+            step=doc["step"],
+            task=doc["task"],
+            seed=doc["seed"],
+            features=tuple(doc["features"]),
+            matrix=np.asarray(doc["matrix"], dtype=np.float64),
+            reward=float(doc["reward"]),
+            done=doc["done"],
+            outcome=doc["outcome"],
+            stamp=float(doc["stamp"]),
+        )
+
+
+def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: float) -> dict:
+    from mtd_ros.tasks import ACTIONS
+
+    return {
+        "schema": ACTION,
+        "episode": int(episode),
+        "step": int(step),
+        "action": int(action),
+        "action_name": ACTIONS[int(action)],
+        "policy": policy,
+        "latency_ms": max(0.0, float(latency_ms)),
+    }
+
+
+def episode_event_doc(event: str, episode: int, task: str, seed: int, **end: Any) -> dict:
+    """``end`` takes outcome, return, length (and fallbacks) for an ``end`` event."""
+    doc = {"schema": EPISODE_EVENT, "event": event, "episode": int(episode), "task": task, "seed": int(seed)}
+    doc.update(end)
+    return doc
