@@ -1,0 +1,109 @@
+"""The ``mtd`` command line: evaluate policies, inspect bags, train and plot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from mtd_ros.env import ScenarioConfig
+from mtd_ros.tasks import TASKS
+
+
+def scenario_from_args(overrides: list[str] | None) -> ScenarioConfig:
+    """``--scenario key=value ...`` on top of the defaults."""
+    from mtd_ros.evaluation import _parse_value
+
+    changes = {}
+    for item in overrides or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--scenario takes key=value, got {item!r}")
+        changes[key] = _parse_value(value)
+    try:
+        return ScenarioConfig().replace(**changes)
+    except (TypeError, ValueError) as exc:
+        raise SystemExit(f"--scenario: {exc}") from None
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from mtd_ros.evaluation import PolicySpec, evaluate, format_table, results_to_json, summarise
+    from mtd_ros.policies import PolicyError
+
+    config = scenario_from_args(args.scenario)
+    summaries, episodes = {}, {}
+    for text in args.policy:
+        spec = PolicySpec.parse(text)
+        try:
+            results = evaluate(spec, args.tasks, args.episodes, args.seed, config, args.workers, progress=not args.quiet)
+        except PolicyError as exc:
+            print(f"mtd evaluate: {exc}", file=sys.stderr)
+            return 2
+        summaries[spec.label] = summarise(results)
+        episodes[spec.label] = results_to_json(results)
+    ceiling = next((label for label in summaries if label.startswith("oracle")), None)
+    print(format_table(summaries, ceiling=ceiling))
+    if args.json:
+        doc = {
+            "command": " ".join(sys.argv),
+            "tasks": args.tasks,
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "scenario": config.to_dict(),
+            "summary": summaries,
+            "episodes_detail": episodes,
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    if args.plot:
+        from mtd_ros.plots import outcome_bars
+
+        print(f"wrote {outcome_bars(summaries, args.plot, title=f'{args.episodes} episodes per task, seeds from {args.seed}')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mtd", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    ev = sub.add_parser("evaluate", help="run policies in-process and print per-task outcome rates")
+    ev.add_argument("--policy", nargs="+", default=["rule"],
+                    help="policy specs 'name[:key=value,...]', e.g. constant:action=2 random rule oracle")
+    ev.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    ev.add_argument("--episodes", type=int, default=20, help="episodes per task")
+    ev.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
+    ev.add_argument("--workers", type=int, default=1, help="processes to run episodes in")
+    ev.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (see mtd_ros.env.ScenarioConfig)")
+    ev.add_argument("--json", help="write the summary and every episode to this JSON file")
+    ev.add_argument("--plot", help="write a PNG bar chart of the outcomes")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=cmd_evaluate)
+
+    for hook in _subcommand_hooks():
+        hook(sub)
+    return parser
+
+
+def _subcommand_hooks() -> list:
+    """Subcommands that live in their own modules register here."""
+    hooks = []
+    for module in ("mtd_ros.bag_cli", "mtd_ros.experts.cli"):
+        try:
+            mod = __import__(module, fromlist=["add_parser"])
+        except ModuleNotFoundError as exc:
+            if exc.name and module.startswith(exc.name):
+                continue
+            raise
+        hooks.append(mod.add_parser)
+    return hooks
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Step the intersection one decision at a time, in the message vocabulary.
+
+``Simulation`` is what both the in-process evaluator and the simulator node run, so
+that a ROS run and an in-process run with the same plan give the same episodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mtd_ros.env import FEATURES, IntersectionTaskEnv, ScenarioConfig, make_env
+from mtd_ros.messages import Observation
+from mtd_ros.tasks import check_action, check_task
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    episode: int
+    task: str
+    seed: int
+
+
+def episode_plan(tasks: list[str] | tuple[str, ...], episodes: int, seed: int) -> list[EpisodeSpec]:
+    """``episodes`` per task, tasks interleaved; episode ``i`` of every task uses seed ``seed + i``."""
+    for task in tasks:
+        check_task(task)
+    if episodes < 0 or seed < 0:
+        raise ValueError(f"episodes and seed must be non-negative, got {episodes}, {seed}")
+    plan = []
+    for i in range(episodes):
+        for task in tasks:
+            plan.append(EpisodeSpec(episode=len(plan), task=task, seed=seed + i))
+    return plan
+
+
+class Simulation:
+    """One env per task, reused across episodes; ``start`` then ``step`` until ``done``."""
+
+    def __init__(self, config: ScenarioConfig | None = None) -> None:
+        self.config = config or ScenarioConfig()
+        self._envs: dict[str, IntersectionTaskEnv] = {}
+        self.env: IntersectionTaskEnv | None = None
+        self.spec: EpisodeSpec | None = None
+        self.step_index = 0
+        self.ret = 0.0
+        self.outcome: str | None = None
+        self.background_crashes = 0
+
+    def _env_for(self, task: str) -> IntersectionTaskEnv:
+        if task not in self._envs:
+            self._envs[task] = make_env(task, self.config)
+        return self._envs[task]
+
+    def start(self, episode: int, task: str, seed: int) -> Observation:
+        self.spec = EpisodeSpec(episode, check_task(task), int(seed))
+        self.env = self._env_for(task)
+        matrix, _ = self.env.reset(seed=int(seed))
+        self.step_index, self.ret, self.outcome, self.background_crashes = 0, 0.0, None, 0
+        return self._observation(matrix, 0.0)
+
+    def step(self, action: int) -> Observation:
+        if self.env is None or self.outcome is not None:
+            raise RuntimeError("start an episode before stepping it, and do not step a finished one")
+        matrix, reward, terminated, truncated, info = self.env.step(check_action(int(action)))
+        self.step_index += 1
+        self.ret += float(reward)
+        self.background_crashes = info["background_crashes"]
+        if terminated or truncated:
+            self.outcome = info["outcome"] or "timeout"
+        return self._observation(matrix, float(reward))
+
+    def end(self, outcome: str) -> None:
+        """End the running episode from outside (a decision that never came)."""
+        self.outcome = outcome
+
+    def _observation(self, matrix: np.ndarray, reward: float) -> Observation:
+        assert self.spec is not None and self.env is not None
+        return Observation(
+            episode=self.spec.episode,
+            step=self.step_index,
+            task=self.spec.task,
+            seed=self.spec.seed,
+            features=FEATURES,
+            matrix=np.asarray(matrix, dtype=np.float64),
+            reward=reward,
+            done=self.outcome is not None,
+            outcome=self.outcome,
+            stamp=float(self.env.time),
+        )
