@@ -449,7 +449,8 @@ def info(path: str | os.PathLike) -> BagInfo:
 
 def format_info(bag: BagInfo) -> str:
     def stamp(ns: int) -> str:
-        return time.strftime("%b %d %Y %H:%M:%S", time.localtime(ns / 1e9)) + f".{ns % 10**9:09d} ({ns / 1e9:.9f})"
+        sec, frac = divmod(ns, 10**9)
+        return time.strftime("%b %d %Y %H:%M:%S", time.localtime(sec)) + f".{frac:09d} ({sec}.{frac:09d})"
 
     lines = [
         f"Files:             {', '.join(f.name for f in bag.files)}",

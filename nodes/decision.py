@@ -1,0 +1,110 @@
+"""mtd-decide: host one policy of the registry; one action per observation.
+
+    mtd-decide --ros-args -p policy:=random:seed=3
+    mtd-decide --ros-args -p policy:=constant -p policy_params:='"{\\"action\\": 1}"'
+
+Observations that are not valid (bad JSON, schema violation, NaN, wrong shape,
+unknown task) or that the policy rejects are logged with the reason and dropped.
+Observations with ``done`` need no decision and get none.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+from std_msgs.msg import String  # noqa: E402
+
+from mtd_ros.evaluation import PolicySpec  # noqa: E402
+from mtd_ros.messages import OBSERVATION, MessageError, Observation, action_doc, decode, encode  # noqa: E402
+from mtd_ros.policies import PolicyError, make_policy  # noqa: E402
+from mtd_ros.tasks import check_action  # noqa: E402
+from mtd_ros_nodes.ros_common import (  # noqa: E402
+    ACTION_TOPIC,
+    OBSERVATION_TOPIC,
+    StackNode,
+    StartupError,
+    describe,
+    reliable_qos,
+    run,
+)
+
+
+def build_policy(spec_text: str, params_json: str):
+    """``name[:key=value,...]`` plus a JSON object of further keyword arguments."""
+    try:
+        spec = PolicySpec.parse(spec_text)
+        extra = json.loads(params_json or "{}")
+    except (ValueError, json.JSONDecodeError) as exc:
+        raise StartupError(f"bad policy parameters: {exc}") from None
+    if not isinstance(extra, dict):
+        raise StartupError(f"policy_params must be a JSON object, got {params_json!r}")
+    try:
+        return make_policy(spec.name, **{**spec.params, **extra})
+    except PolicyError as exc:
+        raise StartupError(str(exc)) from None
+
+
+class DecisionNode(StackNode):
+    def __init__(self) -> None:
+        super().__init__("decision")
+        spec = self.declare_parameter(
+            "policy", "constant",
+            describe("policy from the registry, as name[:key=value,...] (constant, random, rule, expert, gpt)"),
+        ).value
+        params = self.declare_parameter(
+            "policy_params", "{}", describe("JSON object of keyword arguments for the policy")
+        ).value
+        depth = self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value
+        self.policy = build_policy(spec, params)
+        self.episode: int | None = None
+        self.last_step = -1
+        self.answered = 0
+        self.dropped = 0
+        self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
+        self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(depth))
+        self.get_logger().info(f"policy {self.policy.name}: observations on {self.resolve_topic_name(OBSERVATION_TOPIC)}, "
+                               f"actions on {self.action_pub.topic_name}")
+
+    def drop(self, reason: str) -> None:
+        self.dropped += 1
+        self.get_logger().warning(f"dropped observation: {reason}")
+
+    def on_observation(self, msg: String) -> None:
+        start = time.perf_counter()
+        try:
+            obs = Observation.from_doc(decode(msg.data, OBSERVATION))
+        except MessageError as exc:
+            self.drop(str(exc))
+            return
+        if obs.done:
+            return
+        if obs.episode != self.episode or obs.step <= self.last_step:
+            self.policy.reset(obs.task, obs.seed)
+        self.episode, self.last_step = obs.episode, obs.step
+        try:
+            action = check_action(int(self.policy.act(obs)))
+        except (ValueError, TypeError, KeyError, IndexError) as exc:
+            self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}")
+            return
+        latency_ms = (time.perf_counter() - start) * 1000.0
+        doc = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms)
+        self.action_pub.publish(String(data=encode(doc)))
+        self.answered += 1
+
+    def on_shutdown(self, executor) -> None:
+        self.wait_acked([self.action_pub], timeout=2.0)
+        self.get_logger().info(f"answered {self.answered} observations, dropped {self.dropped}")
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(DecisionNode, args, name="decision")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

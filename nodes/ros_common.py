@@ -1,0 +1,99 @@
+"""What every node of the stack shares: loopback DDS, QoS, topic names, the spin loop.
+
+Importing this module keeps DDS discovery on the local host unless the user chose
+otherwise, so it must be imported before rclpy is initialised.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import signal  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from typing import Callable  # noqa: E402
+
+import rclpy  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+
+OBSERVATION_TOPIC = "mtd/observation"
+ACTION_TOPIC = "mtd/action"
+EPISODE_TOPIC = "mtd/episode"
+"""Relative names: a node's namespace (``-r __ns:=/robot1``) and remaps apply to them."""
+
+
+class StartupError(RuntimeError):
+    """A node that cannot start as configured; its message is logged and the process exits 2."""
+
+
+def reliable_qos(depth: int = 100) -> QoSProfile:
+    """Reliable, volatile, keep-last ``depth``: nothing dropped at the stack's rates."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def describe(text: str, **kwargs) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, **kwargs)
+
+
+class StackNode(Node):
+    """A node the spin loop can ask whether it is finished, and tell to wind down."""
+
+    finished: bool = False
+    exit_code: int = 0
+
+    def on_shutdown(self, executor: SingleThreadedExecutor) -> None:
+        """Called once after the loop ends (finished or signalled), before the node is destroyed."""
+
+    def wait_acked(self, publishers: list, timeout: float = 5.0) -> None:
+        """Wait until reliable subscribers have every message published (so none is lost at exit)."""
+        for pub in publishers:
+            if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=timeout)):
+                self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged in {timeout:.0f} s")
+
+
+def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name: str = "mtd") -> int:
+    """Init rclpy, spin the node until it is finished or SIGINT/SIGTERM arrives, shut down.
+
+    rclpy's own signal handlers would shut the context down at once; ours only ask
+    the loop to stop, so the node can still drain its queues (the recorder does)
+    before it is destroyed. Returns the process exit status.
+    """
+    args = sys.argv if args is None else args
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    try:
+        try:
+            node = make_node()
+        except StartupError as exc:
+            rclpy.logging.get_logger(name).error(str(exc))
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        if stop.is_set() and not node.finished:
+            node.get_logger().info("interrupted, shutting down")
+        node.on_shutdown(executor)
+        return node.exit_code
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
