@@ -1,0 +1,138 @@
+"""mtd-play: replay a bag onto its topics with the recorded timing (like ``ros2 bag play``).
+
+    mtd-play runs/bag_x --rate 2 --loop --topics /mtd/observation --remap /mtd/observation:=/other
+    mtd-play runs/bag_x --topics /mtd/observation --wait-subscribers 1
+
+Messages are published as recorded (serialised, no re-encoding), spaced by their
+log times divided by ``--rate``. ``--wait-subscribers N`` holds the start until
+every played topic has N subscribers. ROS arguments (``--ros-args ...``) go to
+the node as usual.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import argparse  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import rclpy  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names  # noqa: E402
+from mtd_ros_nodes.ros_common import reliable_qos  # noqa: E402
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="mtd-play", description=__doc__.split("\n")[0])
+    parser.add_argument("bag", help="a bag folder or one .mcap file")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (2: twice as fast)")
+    parser.add_argument("--loop", action="store_true", help="play the bag again and again until interrupted")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
+    parser.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="publish topic FROM on TO")
+    parser.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                        help="start once every played topic has N subscribers (default 0: at once)")
+    parser.add_argument("--wait-timeout", type=float, default=60.0, help="seconds to wait for them (then exit 1)")
+    parser.add_argument("--qos-depth", type=int, default=1000, help="depth of the reliable publisher queues")
+    args = parser.parse_args(argv)
+    if args.rate <= 0:
+        parser.error("--rate must be positive")
+    remaps = {}
+    for item in args.remap:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src or not dst:
+            parser.error(f"--remap takes FROM:=TO, got {item!r}")
+        remaps[src] = dst
+    args.remaps = remaps
+    return args
+
+
+class Player:
+    def __init__(self, node, args: argparse.Namespace, stop: threading.Event) -> None:
+        self.node, self.args, self.stop = node, args, stop
+        available = topic_names(args.bag)
+        wanted = args.topics or available
+        missing = sorted(set(wanted) - set(available))
+        if missing:
+            raise BagError(f"not in the bag: {', '.join(missing)}; it has {', '.join(available)}")
+        qos = reliable_qos(args.qos_depth)
+        self.publishers = {t: node.create_publisher(String, args.remaps.get(t, t), qos) for t in wanted}
+        self.published = 0
+
+    def wait_for_subscribers(self) -> bool:
+        n = self.args.wait_subscribers
+        deadline = time.monotonic() + self.args.wait_timeout
+        while n > 0 and not self.stop.is_set():
+            if all(p.get_subscription_count() >= n for p in self.publishers.values()):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            self.stop.wait(0.02)
+        return True
+
+    def play_once(self) -> int:
+        """Play the bag through once; the number of messages published."""
+        start_wall, start_bag, count = None, None, 0
+        for msg in read_messages(self.args.bag, list(self.publishers)):
+            if msg.type_name and msg.type_name != STRING_TYPE:
+                continue
+            if start_wall is None:
+                start_wall, start_bag = time.monotonic(), msg.log_time
+            due = start_wall + (msg.log_time - start_bag) / 1e9 / self.args.rate
+            if self.stop.wait(max(0.0, due - time.monotonic())):
+                break
+            self.publishers[msg.topic].publish(msg.data)
+            count += 1
+        self.published += count
+        return count
+
+    def finish(self) -> None:
+        for pub in self.publishers.values():
+            if pub.get_subscription_count():
+                pub.wait_for_all_acked(Duration(seconds=5.0))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = parse_args(argv[1:split])  # FROM:=TO of --remap must not reach rcl as a legacy remap rule
+    rclpy.init(args=argv[:1] + argv[split:], signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = rclpy.create_node("player")
+    log = node.get_logger()
+    try:
+        try:
+            player = Player(node, args, stop)
+        except BagError as exc:
+            log.error(str(exc))
+            return 2
+        targets = ", ".join(f"{t} -> {p.topic_name}" if t != p.topic_name else t for t, p in player.publishers.items())
+        log.info(f"playing {', '.join(f.name for f in bag_files(args.bag))} at rate {args.rate:g}: {targets}")
+        if not player.wait_for_subscribers():
+            log.error(f"no {args.wait_subscribers} subscribers on every topic after {args.wait_timeout:g} s")
+            return 1
+        while not stop.is_set():
+            if not player.play_once() or not args.loop:
+                break
+        player.finish()
+        log.info(f"published {player.published} messages" + (" (interrupted)" if stop.is_set() else ""))
+        return 0
+    except BagError as exc:
+        log.error(str(exc))
+        return 2
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
