@@ -94,11 +94,16 @@ class Probe:
     def spin_until(self, condition: Callable[[], bool], what: str, timeout: float = TIMEOUT,
                    procs: tuple[NodeRun, ...] = ()) -> None:
         deadline = time.monotonic() + timeout
+        exited = None
         while not condition():
-            for p in procs:
-                if p.proc.poll() is not None:
-                    raise AssertionError(f"{p.name} exited ({p.proc.returncode}) while waiting for {what}:\n{p.log()}")
+            if exited is None:
+                exited = next((p for p in procs if p.proc.poll() is not None), None)
+                if exited is not None:  # what it published may still be queued here: 2 s to take it
+                    deadline = min(deadline, time.monotonic() + 2.0)
             if time.monotonic() > deadline:
+                if exited is not None:
+                    raise AssertionError(f"{exited.name} exited ({exited.proc.returncode}) while waiting for "
+                                         f"{what}:\n{exited.log()}")
                 logs = "\n".join(f"--- {p.name}\n{p.log()}" for p in procs)
                 raise AssertionError(f"timed out after {timeout:g} s waiting for {what}\n{logs}")
             self.executor.spin_once(timeout_sec=0.05)

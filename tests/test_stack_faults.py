@@ -1,0 +1,149 @@
+"""Invalid traffic is logged and dropped; a dead or absent decision is survived."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from mtd_ros.env import FEATURES
+from mtd_ros.messages import Observation, action_doc, encode
+from stack_helpers import NodeRun, Probe
+
+
+def observation(step: int, task: str = "left", done: bool = False) -> dict:
+    matrix = np.zeros((3, len(FEATURES)))
+    matrix[0, 0] = 1.0
+    return Observation(0, step, task, 0, FEATURES, matrix, done=done, outcome="arrived" if done else None).to_doc()
+
+
+def test_decision_node_drops_each_kind_of_invalid_observation(tmp_path):
+    probe = Probe()
+    probe.subscribe("/mtd/action")
+    obs_pub = probe.publisher("/mtd/observation")
+    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=1"})
+    try:
+        probe.spin_until(lambda: obs_pub.get_subscription_count() >= 1
+                         and probe.subs["/mtd/action"].get_publisher_count() >= 1,
+                         "the decision node", procs=(decision,))
+        missing = observation(0)
+        del missing["task"]
+        ragged = observation(0)
+        ragged["matrix"][1] = [0.0, 1.0]
+        invalid = {
+            "not valid JSON": "{this is not json",
+            "'task' is a required property": json.dumps(missing),
+            "non-finite number": encode(observation(0)).replace('"reward":0.0', '"reward":NaN'),
+            "matrix[1]: has 2 values but there are 6 features": json.dumps(ragged),
+            "'up' is not one of": json.dumps({**observation(0), "task": "up"}),
+            "unknown schema": json.dumps({**observation(0), "schema": "mtd_ros/Observation/9"}),
+        }
+        for text in invalid.values():
+            probe.publish(obs_pub, text)
+        probe.publish(obs_pub, encode(observation(0)))
+        probe.publish(obs_pub, encode(observation(1, done=True)))
+        probe.publish(obs_pub, "[1, 2]")
+        probe.publish(obs_pub, encode(observation(1)))
+        probe.spin_until(lambda: len(probe.received["/mtd/action"]) >= 2, "actions for the valid observations",
+                         procs=(decision,))
+        actions = probe.docs("/mtd/action")
+        assert [(a["step"], a["action"], a["policy"]) for a in actions] == [(0, 1, "constant-cruise"),
+                                                                          (1, 1, "constant-cruise")]
+        assert decision.stop() == 0
+        log = decision.log()
+        for reason in invalid:
+            assert reason in log, f"no warning with {reason!r} in:\n{log}"
+        assert "must be a JSON object" in log
+        assert "answered 2 observations, dropped 7" in log
+    finally:
+        decision.kill()
+        probe.close()
+
+
+def test_simulator_ignores_invalid_and_stray_actions(tmp_path):
+    probe = Probe()
+    probe.subscribe("/mtd/observation", "/mtd/episode")
+    act_pub = probe.publisher("/mtd/action")
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["right"], "episodes": 1, "seed": 0, "duration": 4.0,
+                                               "action_timeout": 60.0, "wait_recorders": 0})
+    try:
+        probe.spin_until(lambda: probe.received["/mtd/observation"], "the first observation", procs=(sim,))
+        good = action_doc(0, 0, 2, "probe", 1.0)
+        bad = {
+            "not valid JSON": "nope{",
+            "action: 7 is greater than the maximum of 2": json.dumps({**good, "action": 7}),
+            "non-finite number": encode(good).replace('"latency_ms":1.0', '"latency_ms":NaN'),
+            "'episode' is a required property": json.dumps({k: v for k, v in good.items() if k != "episode"}),
+            "ignored action for episode 0 step 5": encode(action_doc(0, 5, 2, "probe", 1.0)),
+            "ignored action for episode 4 step 0": encode(action_doc(4, 0, 2, "probe", 1.0)),
+        }
+        for text in bad.values():
+            probe.publish(act_pub, text)
+        answered = 0
+
+        def answer_all() -> bool:
+            nonlocal answered
+            docs = probe.docs("/mtd/observation")
+            for obs in docs[answered:]:
+                if not obs["done"]:
+                    probe.publish(act_pub, encode(action_doc(0, obs["step"], 2, "probe", 1.0)))
+            answered = len(docs)
+            return sim.proc.poll() is not None
+
+        probe.spin_until(answer_all, "the simulator to finish its episode")
+        assert sim.wait() == 0, sim.log()
+        steps = [o["step"] for o in probe.docs("/mtd/observation")]
+        assert steps == list(range(len(steps))) and len(steps) >= 2
+        end = [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
+        assert len(end) == 1 and end[0]["length"] == steps[-1]
+        log = sim.log()
+        for reason in bad:
+            assert reason in log, f"no warning with {reason!r} in:\n{log}"
+    finally:
+        sim.kill()
+        probe.close()
+
+
+def test_killed_decision_ends_lockstep_episodes_as_decision_timeout(tmp_path):
+    probe = Probe()
+    probe.subscribe("/mtd/observation", "/mtd/action", "/mtd/episode")
+    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=1"})
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["left"], "episodes": 2, "seed": 0, "action_timeout": 1.5,
+                                               "wait_recorders": 1})
+    try:
+        probe.spin_until(lambda: probe.received["/mtd/action"], "the first action", procs=(sim, decision))
+        decision.kill()
+
+        def ends() -> list[dict]:
+            return [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
+
+        probe.spin_until(lambda: len(ends()) >= 2, "two episode ends", procs=(sim,))
+        assert sim.wait() == 0, sim.log()
+        ends = ends()
+        assert [(e["episode"], e["outcome"]) for e in ends] == [(0, "decision_timeout"), (1, "decision_timeout")]
+        assert ends[0]["length"] <= 1 and ends[1]["length"] == 0
+        assert "decision_timeout" in sim.log()
+    finally:
+        decision.kill()
+        sim.kill()
+        probe.close()
+
+
+def test_realtime_counts_fallbacks_for_missing_and_late_actions(tmp_path):
+    probe = Probe()
+    probe.subscribe("/mtd/observation", "/mtd/action", "/mtd/episode")
+    act_pub = probe.publisher("/mtd/action")
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["straight"], "episodes": 1, "mode": "realtime",
+                                               "policy_frequency": 5, "duration": 2.0, "wait_decision": False,
+                                               "wait_recorders": 1})
+    try:
+        probe.spin_until(lambda: len(probe.received["/mtd/observation"]) >= 2, "two observations", procs=(sim,))
+        probe.publish(act_pub, encode(action_doc(0, 0, 2, "late", 1.0)))  # step 0 is past: too late
+        assert sim.wait() == 0, sim.log()
+        probe.spin_until(lambda: any(e["event"] == "end" for e in probe.docs("/mtd/episode")), "the end event")
+        (end,) = [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
+        assert end["length"] >= 2 and end["fallbacks"] == end["length"]
+        assert "ignored action for episode 0 step 0" in sim.log()
+    finally:
+        sim.kill()
+        probe.close()
