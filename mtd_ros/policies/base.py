@@ -83,3 +83,4 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
 def _load_builtin() -> None:
     """Import the modules that register the built-in policies (once)."""
     import mtd_ros.policies.simple  # noqa: F401
+    import mtd_ros.experts.policy  # noqa: F401

@@ -1,0 +1,85 @@
+"""``mtd train-expert`` and ``mtd plot curves`` (hooked into ``mtd`` by ``mtd_ros.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from mtd_ros.tasks import TASKS
+
+ALGOS = ("ppo-attention", "ppo", "dqn")  # mirrors mtd_ros.experts.model.ALGOS without importing torch
+
+
+def _parse_overrides(items: list[str] | None) -> dict:
+    from mtd_ros.evaluation import _parse_value
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--hp takes key=value, got {item!r}")
+        out[key] = _parse_value(value)
+    return out
+
+
+def cmd_train_expert(args: argparse.Namespace) -> int:
+    from mtd_ros.cli import scenario_from_args
+    from mtd_ros.experts.train import train
+
+    config = scenario_from_args(args.scenario)
+    run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
+                overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
+                progress=not args.quiet)
+    print(json.dumps({k: run[k] for k in ("task", "algo", "seed", "steps", "episodes", "train_success_last100",
+                                          "wall_s", "steps_per_s")}))
+    print(f"wrote {args.output}/expert.json (+ .safetensors), model.zip, curve.csv, run.json")
+    return 0
+
+
+def cmd_plot_curves(args: argparse.Namespace) -> int:
+    from mtd_ros.experts.curves import plot_curves
+
+    try:
+        path = plot_curves(args.runs, args.output, window=args.window, key=args.metric)
+    except ValueError as exc:
+        print(f"mtd plot curves: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+def _plot_subparsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
+    """The ``plot`` command's own subcommands, shared with any other module that adds plots."""
+    plot = sub.choices.get("plot")
+    if plot is None:
+        plot = sub.add_parser("plot", help="draw figures (PNG)")
+    for action in plot._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return plot.add_subparsers(dest="plot_command", required=True)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    tr = sub.add_parser("train-expert", help="train one single-task RL expert (Stable-Baselines3)",
+                        description="Train PPO-Attention (the paper's expert), PPO-MLP or DQN on one task; "
+                                    "writes model.zip, expert.json/.safetensors, curve.csv and run.json to -o.")
+    tr.add_argument("--task", required=True, choices=TASKS)
+    tr.add_argument("--algo", default="ppo-attention", choices=ALGOS)
+    tr.add_argument("--steps", type=int, default=20000, help="env steps (the paper: 20K)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("-o", "--output", required=True, help="run directory to write")
+    tr.add_argument("--envs", type=int, default=2, help="parallel env processes")
+    tr.add_argument("--init", help="resume from a run directory or model.zip (fine-tuning)")
+    tr.add_argument("--hp", nargs="*", metavar="KEY=VALUE", help="SB3 hyperparameter overrides, e.g. gamma=0.99")
+    tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train_expert)
+
+    curves = _plot_subparsers(sub).add_parser(
+        "curves", help="training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)")
+    curves.add_argument("runs", nargs="+", help="run directories, or folders to search for them")
+    curves.add_argument("-o", "--output", required=True, help="PNG to write")
+    curves.add_argument("--window", type=int, default=50, help="episodes in the moving average")
+    curves.add_argument("--metric", choices=("return", "success"), default="return")
+    curves.set_defaults(func=cmd_plot_curves)

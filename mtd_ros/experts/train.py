@@ -1,0 +1,204 @@
+"""Train one single-task expert with Stable-Baselines3 (the script behind ``mtd train-expert``).
+
+A plain script in the CleanRL spirit: build vectorised envs (one process each, so
+both cores step the pure-Python simulator), build the SB3 learner, learn for a
+budget of env steps with a progress bar in env steps/s, log every finished
+episode to ``curve.csv``, and write into the output directory:
+
+- ``curve.csv``   env_step, episode, return, length, outcome, success, wall_s;
+- ``model.zip``   the SB3 model with its optimiser (to resume: ``--init DIR``);
+- ``expert.json`` + ``expert.safetensors``  the exported policy (what ``expert`` loads);
+- ``run.json``    provenance: command, seed, steps, hyperparameters, scenario, wall time, date.
+
+The reward is the env's (paper Eq. reward, weights in ``ScenarioConfig``); nothing
+here reshapes it.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections import deque
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import DQN, PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from tqdm import tqdm
+
+from mtd_ros.env import ScenarioConfig, make_env
+from mtd_ros.experts.features import NormalisedObservation
+from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
+from mtd_ros.tasks import check_task
+
+# Defaults for ~10-40 step episodes with terminal +-10: gamma 0.95 still sees the
+# arrival 20 steps ahead (0.95^20 = 0.36) yet prefers getting there sooner.
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo-attention": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
+                      "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.01},
+    "ppo": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
+            "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.01},
+    # highway-env's documented SB3 DQN settings, gamma as for PPO
+    "dqn": {"learning_rate": 5e-4, "buffer_size": 15000, "learning_starts": 200, "batch_size": 32, "gamma": 0.95,
+            "train_freq": 1, "gradient_steps": 1, "target_update_interval": 50, "exploration_fraction": 0.7,
+            "exploration_final_eps": 0.05},
+}
+
+
+def make_training_env(task: str, config: ScenarioConfig) -> gym.Env:
+    """The task's env as the learner sees it: normalised observation, episode statistics."""
+    return Monitor(NormalisedObservation(make_env(task, config)))
+
+
+def make_vec_env(task: str, config: ScenarioConfig, n_envs: int) -> VecEnv:
+    fns = [functools.partial(make_training_env, task, config) for _ in range(n_envs)]
+    return SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+
+
+def build_algorithm(algo: str, env: VecEnv, seed: int, overrides: dict[str, Any] | None = None,
+                    init: str | Path | None = None) -> BaseAlgorithm:
+    """A fresh SB3 learner, or one resumed from ``init`` (a run directory or ``model.zip``)."""
+    check_algo(algo)
+    cls = DQN if algo == "dqn" else PPO
+    hp = {**HYPERPARAMETERS[algo], **(overrides or {})}
+    if init is not None:
+        path = Path(init)
+        path = path / "model.zip" if path.is_dir() else path
+        return cls.load(path, env=env, seed=seed, device="cpu", custom_objects=hp)
+    return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+               policy_kwargs=sb3_policy_kwargs(ARCHITECTURES[algo]), **hp)
+
+
+class CurveLogger(BaseCallback):
+    """One CSV row per finished episode (any env of the vector), and a tqdm bar in env steps/s."""
+
+    def __init__(self, path: Path, total: int, show: bool = True) -> None:
+        super().__init__()
+        self.path = path
+        self.total = total
+        self.show = show
+        self.episodes = 0
+        self.recent: deque[tuple[float, bool]] = deque(maxlen=100)
+        self.start = time.time()
+
+    def _on_training_start(self) -> None:
+        self.file = self.path.open("w", newline="")
+        self.writer = csv.writer(self.file)
+        self.writer.writerow(["env_step", "episode", "return", "length", "outcome", "success", "wall_s"])
+        self.first_step = self.num_timesteps
+        self.bar = tqdm(total=self.total, unit="step", desc="env steps", disable=not self.show,
+                        mininterval=2.0, dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if not done or "episode" not in info:
+                continue
+            outcome = info.get("outcome") or "timeout"
+            ret = float(info["episode"]["r"])
+            self.episodes += 1
+            self.recent.append((ret, outcome == "arrived"))
+            self.writer.writerow([self.num_timesteps - self.first_step, self.episodes, f"{ret:.4f}",
+                                  int(info["episode"]["l"]), outcome, int(outcome == "arrived"),
+                                  f"{time.time() - self.start:.1f}"])
+        if self.recent and self.n_calls % 20 == 0:
+            self.file.flush()
+            self.bar.set_postfix(ep=self.episodes, ret=f"{np.mean([r for r, _ in self.recent]):.2f}",
+                                 success=f"{np.mean([s for _, s in self.recent]):.0%}", refresh=False)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+        self.file.close()
+
+    def recent_success(self) -> float | None:
+        return float(np.mean([s for _, s in self.recent])) if self.recent else None
+
+
+def _git_commit() -> str | None:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "mtd_ros"], cwd=root, capture_output=True,
+                               text=True, timeout=10)
+        if commit.returncode:
+            return None
+        return commit.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("stable-baselines3", "torch", "highway-env", "gymnasium"):
+        try:
+            out[pkg] = version(pkg)
+        except Exception:  # noqa: BLE001 - provenance is best effort
+            pass
+    return out
+
+
+def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
+          config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
+          init: str | Path | None = None, command: str | None = None, progress: bool = True) -> dict[str, Any]:
+    """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict."""
+    check_task(task)
+    check_algo(algo)
+    if steps <= 0 or n_envs <= 0:
+        raise ValueError(f"steps and n_envs must be positive, got {steps}, {n_envs}")
+    torch.set_num_threads(1)
+    config = config or ScenarioConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = datetime.now(timezone.utc)
+    t0 = time.time()
+    env = make_vec_env(task, config, n_envs)
+    try:
+        model = build_algorithm(algo, env, seed, overrides, init)
+        logger = CurveLogger(out / "curve.csv", steps, show=progress)
+        model.learn(total_timesteps=steps, callback=logger, reset_num_timesteps=True)
+    finally:
+        env.close()
+    wall = time.time() - t0
+    model.save(out / "model.zip")
+    init_run = None
+    if init is not None:
+        run_json = (Path(init) if Path(init).is_dir() else Path(init).parent) / "run.json"
+        init_run = json.loads(run_json.read_text()) if run_json.exists() else {"path": str(init)}
+    run = {
+        "command": command or " ".join(sys.argv),
+        "task": task,
+        "algo": algo,
+        "seed": seed,
+        "steps": steps,
+        "env_steps_done": int(model.num_timesteps),
+        "n_envs": n_envs,
+        "hyperparameters": {**HYPERPARAMETERS[algo], **(overrides or {})},
+        "architecture": ARCHITECTURES[algo],
+        "scenario": config.to_dict(),
+        "init": init_run,
+        "episodes": logger.episodes,
+        "train_success_last100": logger.recent_success(),
+        "wall_s": round(wall, 1),
+        "steps_per_s": round(steps / wall, 1),
+        "started_utc": started.isoformat(timespec="seconds"),
+        "git_commit": _git_commit(),
+        "versions": _versions(),
+    }
+    (out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
+    export(model.policy, out / "expert.json", algo=algo, task=task, meta={"training": run})
+    return run
