@@ -7,8 +7,8 @@ Stands in for ``ros2 launch`` (not on PyPI). Every node is its own process with
 its output prefixed by its name. When the simulator has run its episodes the
 others are stopped in order with SIGINT (decision, then the recorder, so the bag
 is complete). The exit status is non-zero if any node failed. The table is read
-from the episode events in the bag; with ``--no-record`` only the episode topic
-is recorded, to a temporary folder that is removed afterwards.
+from the episode events in the bag; with ``--no-record`` the bag goes to a
+temporary folder that is removed afterwards.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     temp = None
     if args.no_record:
         temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))
-        bag = temp / "episodes"
+        bag = temp / "bag"
     else:
         bag = Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"
         if bag.exists() and any(bag.iterdir()):
@@ -162,8 +162,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario:
         sim_params["scenario"] = args.scenario
     recorder_params: dict[str, object] = {"output": str(bag)}
-    if args.no_record:
-        recorder_params["topics"] = ["mtd/episode"]
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

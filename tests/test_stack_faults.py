@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 
@@ -147,3 +149,14 @@ def test_realtime_counts_fallbacks_for_missing_and_late_actions(tmp_path):
     finally:
         sim.kill()
         probe.close()
+
+
+def test_launcher_fails_when_the_decision_node_refuses_its_policy(tmp_path):
+    """The oracle reads simulator state: the decision node refuses it, and the launch fails fast."""
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "oracle", "--tasks", "left",
+           "--episodes", "1", "--no-record"]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0
+    assert "not deployable" in run.stdout
+    assert "[launch] decision exited with 2 before the simulator finished" in run.stdout
+    assert not (tmp_path / "runs").exists()
