@@ -107,24 +107,36 @@ def test_simulator_ignores_invalid_and_stray_actions(tmp_path):
 
 
 def test_killed_decision_ends_lockstep_episodes_as_decision_timeout(tmp_path):
+    """The decision reads its observations through the probe, which holds them back
+    until the decision node is killed after step 1: no race with a fast lockstep run."""
     probe = Probe()
     probe.subscribe("/mtd/observation", "/mtd/action", "/mtd/episode")
-    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=1"})
-    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["left"], "episodes": 2, "seed": 0, "action_timeout": 1.5,
-                                               "wait_recorders": 1})
+    gate = probe.publisher("/gate/observation")
+    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=1"},
+                            ["-r", "/mtd/observation:=/gate/observation"])
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["left"], "episodes": 2, "seed": 0, "action_timeout": 4.0})
+    relayed = 0
+
+    def relay(limit: int | None = None) -> None:
+        nonlocal relayed
+        texts = probe.received["/mtd/observation"]
+        for text in texts[relayed:limit]:
+            probe.publish(gate, text)
+            relayed += 1
+
+    def ends() -> list[dict]:
+        return [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
+
     try:
-        probe.spin_until(lambda: probe.received["/mtd/action"], "the first action", procs=(sim, decision))
+        probe.spin_until(lambda: gate.get_subscription_count() >= 1, "the decision node", procs=(decision,))
+        probe.spin_until(lambda: relay(2) or any(a["step"] == 1 for a in probe.docs("/mtd/action")),
+                         "the action for step 1", procs=(sim, decision))
         decision.kill()
-
-        def ends() -> list[dict]:
-            return [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
-
-        probe.spin_until(lambda: len(ends()) >= 2, "two episode ends", procs=(sim,))
+        probe.spin_until(lambda: relay() or len(ends()) >= 2, "two episode ends", procs=(sim,))
         assert sim.wait() == 0, sim.log()
-        ends = ends()
-        assert [(e["episode"], e["outcome"]) for e in ends] == [(0, "decision_timeout"), (1, "decision_timeout")]
-        assert ends[0]["length"] <= 1 and ends[1]["length"] == 0
-        assert "decision_timeout" in sim.log()
+        assert [(e["episode"], e["outcome"], e["length"]) for e in ends()] == [(0, "decision_timeout", 2),
+                                                                              (1, "decision_timeout", 0)]
+        assert "no action for episode 0 step 2 in 4 s: decision_timeout" in sim.log()
     finally:
         decision.kill()
         sim.kill()
