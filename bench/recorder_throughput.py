@@ -88,7 +88,8 @@ def main() -> int:
     size = sum(len(t) for t in texts) / len(texts)
     print(f"published {total} messages of {size:.0f} B at {total / elapsed:.0f} msg/s for {elapsed:.1f} s; "
           f"recorded {len(messages)}, lost {total - len(messages)}; "
-          f"publish->receive latency median {np.median(latency_ms):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms; "
+          f"publish->receive latency median {np.median(latency_ms):.2f} ms, "
+          f"p99 {np.percentile(latency_ms, 99):.2f} ms; "
           f"bag {bag.info(folder).size / 1e6:.1f} MB" + (f" in {work}" if args.keep else ""))
     if not args.keep:
         shutil.rmtree(work)

@@ -29,7 +29,10 @@ def cmd_recover(args: argparse.Namespace) -> int:
     except (bag.BagError, OSError) as exc:
         print(f"mtd bag recover: {exc}", file=sys.stderr)
         return 1
-    state = "complete source, nothing lost" if report.complete else f"source ends early ({report.stopped_at or 'no footer'})"
+    if report.complete:
+        state = "complete source, nothing lost"
+    else:
+        state = f"source ends early ({report.stopped_at or 'no footer'})"
     print(f"recovered {report.messages} messages from {report.chunks} complete chunks of {source} "
           f"into {output}; {state}" + (f"; skipped {report.bad_chunks} damaged chunks" if report.bad_chunks else ""))
     return 0

@@ -68,7 +68,8 @@ class DecisionNode(StackNode):
         self.dropped = 0
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
         self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(depth))
-        self.get_logger().info(f"policy {self.policy.name}: observations on {self.resolve_topic_name(OBSERVATION_TOPIC)}, "
+        observations = self.resolve_topic_name(OBSERVATION_TOPIC)
+        self.get_logger().info(f"policy {self.policy.name}: observations on {observations}, "
                                f"actions on {self.action_pub.topic_name}")
 
     def drop(self, reason: str) -> None:

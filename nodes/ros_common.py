@@ -13,7 +13,6 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
-import time  # noqa: E402
 from typing import Callable  # noqa: E402
 
 import rclpy  # noqa: E402
@@ -92,8 +91,3 @@ def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name:
             node.destroy_node()
         rclpy.try_shutdown()
 
-
-def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))

@@ -69,6 +69,9 @@ class SimulatorNode(StackNode):
                 "episode length before a timeout [s]")).value,
             "policy_frequency": self.declare_parameter("policy_frequency", defaults.policy_frequency, describe(
                 "decisions per second; realtime mode steps at this rate")).value,
+            "reward_weights": self.declare_parameter(
+                "reward_weights", [defaults.w_c, defaults.w_e, defaults.w_a],
+                describe("w_c, w_e, w_a: weights of the collision, efficiency and arrival rewards")).value,
             "scenario": self.declare_parameter("scenario", [""], describe(
                 "further ScenarioConfig overrides as key=value (reward weights, spawn distance, ...)",
                 type=ParameterType.PARAMETER_STRING_ARRAY)).value,
@@ -84,6 +87,9 @@ class SimulatorNode(StackNode):
             raise StartupError(f"mode must be one of {', '.join(MODES)}, got {p['mode']!r}")
         overrides = {"spawn_probability": float(p["traffic_density"]), "duration": float(p["duration"]),
                      "policy_frequency": int(p["policy_frequency"])}
+        if len(p["reward_weights"]) != 3:
+            raise StartupError(f"reward_weights takes 3 numbers (w_c, w_e, w_a), got {list(p['reward_weights'])}")
+        overrides.update(zip(("w_c", "w_e", "w_a"), map(float, p["reward_weights"])))
         for item in filter(None, p["scenario"]):
             key, sep, value = item.partition("=")
             if not sep:
@@ -181,7 +187,8 @@ class SimulatorNode(StackNode):
         spec = self.sim.spec
         end = {"outcome": outcome, "return": float(self.sim.ret), "length": int(self.sim.step_index),
                "fallbacks": self.fallbacks}
-        self.episode_pub.publish(String(data=encode(episode_event_doc("end", spec.episode, spec.task, spec.seed, **end))))
+        doc = episode_event_doc("end", spec.episode, spec.task, spec.seed, **end)
+        self.episode_pub.publish(String(data=encode(doc)))
         extra = f", {self.fallbacks} fallbacks" if self.mode == "realtime" else ""
         self.get_logger().info(f"episode {spec.episode} ({spec.task}, seed {spec.seed}): {outcome}, "
                                f"return {self.sim.ret:.2f}, {self.sim.step_index} steps{extra}")
