@@ -46,7 +46,7 @@ def build_policy(spec_text: str, params_json: str):
         raise StartupError(f"policy_params must be a JSON object, got {params_json!r}")
     try:
         return make_policy(spec.name, **{**spec.params, **extra})
-    except PolicyError as exc:
+    except (PolicyError, ValueError, OSError) as exc:  # a bad name or parameter, a missing checkpoint
         raise StartupError(str(exc)) from None
 
 

@@ -187,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
             print(outcome_table(bag, args.policy))
             if not args.no_record:
                 print(f"bag: {bag}   (mtd bag info {bag})")
+        elif bag.exists():
+            print(f"mtd-launch: the bag {bag} was not finished; `mtd bag recover` salvages its complete chunks",
+                  file=sys.stderr)
     finally:
         if temp is not None:
             shutil.rmtree(temp, ignore_errors=True)
