@@ -66,6 +66,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
+    parser.add_argument("--params-file", help="ROS parameters YAML handed to every node (keys: simulator, decision, "
+                        "recorder); the options above override it")
     args = parser.parse_args(argv)
     profile = PROFILES[args.profile]
     args.policy = args.policy or profile.policy
@@ -93,11 +95,14 @@ class NodeProcess:
 
     lock = threading.Lock()
 
-    def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "") -> None:
+    def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
+                 params_file: str | None = None) -> None:
         self.name = name
         cmd = [sys.executable, "-u", "-m", f"mtd_ros_nodes.{module}", "--ros-args"]
         if namespace:
             cmd += ["-r", f"__ns:={namespace}"]
+        if params_file:
+            cmd += ["--params-file", params_file]
         for key, value in params.items():
             cmd += ["-p", f"{key}:={ros_value(value)}"]
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
@@ -166,10 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    ns = args.namespace
-    recorder = NodeProcess("recorder", "recorder", recorder_params, ns)
-    decision = NodeProcess("decision", "decision", {"policy": args.policy, "policy_params": args.policy_params}, ns)
-    simulator = NodeProcess("simulator", "simulator", sim_params, ns)
+    ns, pf = args.namespace, args.params_file
+    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf)
+    decision = NodeProcess("decision", "decision", {"policy": args.policy, "policy_params": args.policy_params},
+                           ns, pf)
+    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf)
     failed_early = None
     while simulator.poll() is None and not stop.is_set():
         for node in (decision, recorder):

@@ -14,7 +14,7 @@ from stack_helpers import TIMEOUT, NodeRun, Probe
 
 POLICY = "random:seed=1"
 TASKS = ["left", "straight", "right"]
-EPISODES, SEED = 1, 3
+EPISODES, SEED = 2, 3
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_bag_info_command(drive):
                          capture_output=True, text=True, timeout=TIMEOUT)
     assert run.returncode == 0, run.stderr
     assert "Topic: /mtd/observation | Type: std_msgs/msg/String" in run.stdout
-    assert "Episodes:          3" in run.stdout
+    assert f"Episodes:          {len(TASKS) * EPISODES}" in run.stdout
 
 
 def test_replay_into_a_fresh_decision_node_reproduces_the_actions(drive, tmp_path):
