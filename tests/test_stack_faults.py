@@ -36,7 +36,7 @@ def test_decision_node_drops_each_kind_of_invalid_observation(tmp_path):
             "not valid JSON": "{this is not json",
             "'task' is a required property": json.dumps(missing),
             "non-finite number": encode(observation(0)).replace('"reward":0.0', '"reward":NaN'),
-            "matrix[1]: has 2 values but there are 6 features": json.dumps(ragged),
+            f"matrix[1]: has 2 values but there are {len(FEATURES)} features": json.dumps(ragged),
             "'up' is not one of": json.dumps({**observation(0), "task": "up"}),
             "unknown schema": json.dumps({**observation(0), "schema": "mtd_ros/Observation/9"}),
         }
