@@ -36,14 +36,14 @@ STRING_TYPE = "std_msgs/msg/String"
 SCHEMA_TEXT: dict[str, bytes] = {STRING_TYPE: b"string data\n"}
 LIBRARY = "mtd_ros.bag"
 RELIABLE_QOS = (
-    "- history: 1\n  depth: 1000\n  reliability: 1\n  durability: 2\n"
+    "- history: keep_last\n  depth: 1000\n  reliability: reliable\n  durability: volatile\n"
     "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
     "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n"
-    "  liveliness: 1\n"
+    "  liveliness: automatic\n"
     "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
     "  avoid_ros_namespace_conventions: false\n"
 )
-"""rosbag2's YAML for the publishers' QoS: keep last 1000, reliable, volatile."""
+"""rosbag2's YAML (metadata version 9) for the publishers' QoS: keep last 1000, reliable, volatile."""
 
 _MESSAGE_OVERHEAD = 31
 """bytes of an MCAP Message record besides its data (opcode, length, header fields)"""
