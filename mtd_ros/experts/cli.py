@@ -30,7 +30,7 @@ def cmd_train_expert(args: argparse.Namespace) -> int:
     config = scenario_from_args(args.scenario)
     run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
                 overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
-                progress=not args.quiet)
+                progress=not args.quiet, checkpoint_every=args.checkpoint_every)
     print(json.dumps({k: run[k] for k in ("task", "algo", "seed", "steps", "episodes", "train_success_last100",
                                           "wall_s", "steps_per_s")}))
     print(f"wrote {args.output}/expert.json (+ .safetensors), model.zip, curve.csv, run.json")
@@ -73,6 +73,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--init", help="resume from a run directory or model.zip (fine-tuning)")
     tr.add_argument("--hp", nargs="*", metavar="KEY=VALUE", help="SB3 hyperparameter overrides, e.g. gamma=0.99")
     tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    tr.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
+                    help="also save model + export every STEPS env steps under -o/checkpoints/")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train_expert)
 

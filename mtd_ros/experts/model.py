@@ -194,3 +194,17 @@ def load(path: str | Path, *, vehicles_count: int | None = None, n_actions: int 
     except RuntimeError as exc:
         raise ExpertLoadError(f"{weights}: weights do not fit the {config['algo']} architecture in {p.name}: {exc}") from None
     return Expert(config, network, p)
+
+
+def copy_expert(src: str | Path, dst: str | Path, **meta: Any) -> Path:
+    """Copy an exported expert to ``dst`` (.json, weights beside it as ``dst.safetensors``), adding ``meta``."""
+    src_json = resolve(src)
+    config = json.loads(src_json.read_text())
+    dst = Path(dst).with_suffix(".json")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    weights = src_json.with_name(config.get("weights", src_json.with_suffix(".safetensors").name))
+    dst.with_suffix(".safetensors").write_bytes(weights.read_bytes())
+    config["weights"] = dst.with_suffix(".safetensors").name
+    config.update(meta)
+    dst.write_text(json.dumps(config, indent=1) + "\n")
+    return dst

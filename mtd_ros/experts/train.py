@@ -26,7 +26,7 @@ import time
 from collections import deque
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -84,9 +84,13 @@ def build_algorithm(algo: str, env: VecEnv, seed: int, overrides: dict[str, Any]
 class CurveLogger(BaseCallback):
     """One CSV row per finished episode (any env of the vector), and a tqdm bar in env steps/s."""
 
-    def __init__(self, path: Path, total: int, show: bool = True) -> None:
+    def __init__(self, path: Path, total: int, show: bool = True, checkpoint_every: int = 0,
+                 on_checkpoint: Callable[[int], None] | None = None) -> None:
         super().__init__()
         self.path = path
+        self.checkpoint_every = checkpoint_every
+        self.on_checkpoint = on_checkpoint
+        self.next_checkpoint = checkpoint_every
         self.total = total
         self.show = show
         self.episodes = 0
@@ -117,6 +121,11 @@ class CurveLogger(BaseCallback):
             self.file.flush()
             self.bar.set_postfix(ep=self.episodes, ret=f"{np.mean([r for r, _ in self.recent]):.2f}",
                                  success=f"{np.mean([s for _, s in self.recent]):.0%}", refresh=False)
+        done_steps = self.num_timesteps - self.first_step
+        if self.checkpoint_every and self.on_checkpoint and done_steps >= self.next_checkpoint:
+            self.file.flush()
+            self.on_checkpoint(self.next_checkpoint)
+            self.next_checkpoint += self.checkpoint_every
         return True
 
     def _on_training_end(self) -> None:
@@ -154,8 +163,14 @@ def _versions() -> dict[str, str]:
 
 def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
           config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
-          init: str | Path | None = None, command: str | None = None, progress: bool = True) -> dict[str, Any]:
-    """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict."""
+          init: str | Path | None = None, command: str | None = None, progress: bool = True,
+          checkpoint_every: int = 0) -> dict[str, Any]:
+    """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict.
+
+    With ``checkpoint_every`` the model and its export are also written every that many
+    env steps to ``out/checkpoints/step_N.{zip,json,safetensors}``, and run.json is kept
+    current, so a run that is stopped early still leaves usable, documented experts.
+    """
     check_task(task)
     check_algo(algo)
     if steps <= 0 or n_envs <= 0:
@@ -166,39 +181,57 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
     out.mkdir(parents=True, exist_ok=True)
     started = datetime.now(timezone.utc)
     t0 = time.time()
-    env = make_vec_env(task, config, n_envs)
-    try:
-        model = build_algorithm(algo, env, seed, overrides, init)
-        logger = CurveLogger(out / "curve.csv", steps, show=progress)
-        model.learn(total_timesteps=steps, callback=logger, reset_num_timesteps=True)
-    finally:
-        env.close()
-    wall = time.time() - t0
-    model.save(out / "model.zip")
     init_run = None
     if init is not None:
         run_json = (Path(init) if Path(init).is_dir() else Path(init).parent) / "run.json"
         init_run = json.loads(run_json.read_text()) if run_json.exists() else {"path": str(init)}
-    run = {
-        "command": command or " ".join(sys.argv),
-        "task": task,
-        "algo": algo,
-        "seed": seed,
-        "steps": steps,
-        "env_steps_done": int(model.num_timesteps),
-        "n_envs": n_envs,
-        "hyperparameters": {**HYPERPARAMETERS[algo], **(overrides or {})},
-        "architecture": ARCHITECTURES[algo],
-        "scenario": config.to_dict(),
-        "init": init_run,
-        "episodes": logger.episodes,
-        "train_success_last100": logger.recent_success(),
-        "wall_s": round(wall, 1),
-        "steps_per_s": round(steps / wall, 1),
-        "started_utc": started.isoformat(timespec="seconds"),
-        "git_commit": _git_commit(),
-        "versions": _versions(),
-    }
+        init_run = {"path": str(init), **{k: init_run.get(k) for k in ("command", "task", "algo", "seed", "steps",
+                                                                       "env_steps_done", "scenario", "wall_s",
+                                                                       "started_utc", "git_commit", "init")}}
+
+    def provenance(status: str) -> dict[str, Any]:
+        wall = time.time() - t0
+        done = int(model.num_timesteps)
+        return {
+            "command": command or " ".join(sys.argv),
+            "status": status,
+            "task": task,
+            "algo": algo,
+            "seed": seed,
+            "steps": steps,
+            "env_steps_done": done,
+            "n_envs": n_envs,
+            "hyperparameters": {**HYPERPARAMETERS[algo], **(overrides or {})},
+            "architecture": ARCHITECTURES[algo],
+            "scenario": config.to_dict(),
+            "init": init_run,
+            "episodes": logger.episodes,
+            "train_success_last100": logger.recent_success(),
+            "wall_s": round(wall, 1),
+            "steps_per_s": round(done / wall, 1) if wall > 0 else None,
+            "started_utc": started.isoformat(timespec="seconds"),
+            "git_commit": _git_commit(),
+            "versions": _versions(),
+        }
+
+    def checkpoint(at: int) -> None:
+        run = provenance(f"running (checkpoint at {at} env steps)")
+        (out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
+        ckpt = out / "checkpoints"
+        ckpt.mkdir(exist_ok=True)
+        model.save(ckpt / f"step_{at}.zip")
+        export(model.policy, ckpt / f"step_{at}.json", algo=algo, task=task, meta={"training": run})
+
+    env = make_vec_env(task, config, n_envs)
+    try:
+        model = build_algorithm(algo, env, seed, overrides, init)
+        logger = CurveLogger(out / "curve.csv", steps, show=progress, checkpoint_every=checkpoint_every,
+                             on_checkpoint=checkpoint)
+        model.learn(total_timesteps=steps, callback=logger, reset_num_timesteps=True)
+    finally:
+        env.close()
+    model.save(out / "model.zip")
+    run = provenance("done")
     (out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
     export(model.policy, out / "expert.json", algo=algo, task=task, meta={"training": run})
     return run
