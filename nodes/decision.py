@@ -61,16 +61,32 @@ class DecisionNode(StackNode):
             "policy_params", "{}", describe("JSON object of keyword arguments for the policy")
         ).value
         depth = self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value
+        self.wait_listeners = self.declare_parameter("wait_action_subscribers", 0, describe(
+            "take observations only once this many subscribers (simulator, recorders) get the actions, "
+            "so that none of them misses the first ones")).value
         self.policy = build_policy(spec, params)
         self.episode: int | None = None
         self.last_step = -1
         self.answered = 0
         self.dropped = 0
+        self.depth = depth
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
-        self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(depth))
         observations = self.resolve_topic_name(OBSERVATION_TOPIC)
         self.get_logger().info(f"policy {self.policy.name}: observations on {observations}, "
                                f"actions on {self.action_pub.topic_name}")
+        self.gate = self.create_timer(0.02, self.open_gate) if self.wait_listeners > 0 else None
+        if self.gate is None:
+            self.subscribe()
+
+    def open_gate(self) -> None:
+        if self.gate is not None and self.action_pub.get_subscription_count() >= self.wait_listeners:
+            self.destroy_timer(self.gate)
+            self.gate = None
+            self.get_logger().info(f"{self.wait_listeners} action subscribers connected, taking observations")
+            self.subscribe()
+
+    def subscribe(self) -> None:
+        self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
 
     def drop(self, reason: str) -> None:
         self.dropped += 1

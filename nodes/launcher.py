@@ -173,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     ns, pf = args.namespace, args.params_file
     recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf)
-    decision = NodeProcess("decision", "decision", {"policy": args.policy, "policy_params": args.policy_params},
-                           ns, pf)
+    decision_params = {"policy": args.policy, "policy_params": args.policy_params,
+                       "wait_action_subscribers": 2}  # the simulator and the recorder
+    decision = NodeProcess("decision", "decision", decision_params, ns, pf)
     simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf)
     failed_early = None
     while simulator.poll() is None and not stop.is_set():
