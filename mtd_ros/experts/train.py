@@ -46,9 +46,9 @@ from mtd_ros.tasks import check_task
 # Defaults for ~10-40 step episodes with terminal +-10: gamma 0.95 still sees the
 # arrival 20 steps ahead (0.95^20 = 0.36) yet prefers getting there sooner.
 HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    "ppo-attention": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
+    "ppo-attention": {"learning_rate": 5e-4, "n_steps": 128, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
                       "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.01},
-    "ppo": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
+    "ppo": {"learning_rate": 5e-4, "n_steps": 128, "batch_size": 64, "n_epochs": 10, "gamma": 0.95,
             "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.01},
     # highway-env's documented SB3 DQN settings, gamma as for PPO
     "dqn": {"learning_rate": 5e-4, "buffer_size": 15000, "learning_starts": 200, "batch_size": 32, "gamma": 0.95,
@@ -149,6 +149,15 @@ def _git_commit() -> str | None:
         return None
 
 
+def _env_hash() -> str:
+    """Hash of the env module the run imported: ties a run to its exact scenario code."""
+    import hashlib
+
+    import mtd_ros.env
+
+    return hashlib.sha256(Path(mtd_ros.env.__file__).read_bytes()).hexdigest()[:16]
+
+
 def _versions() -> dict[str, str]:
     from importlib.metadata import version
 
@@ -211,6 +220,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "steps_per_s": round(done / wall, 1) if wall > 0 else None,
             "started_utc": started.isoformat(timespec="seconds"),
             "git_commit": _git_commit(),
+            "env_py_sha256": _env_hash(),
             "versions": _versions(),
         }
 
