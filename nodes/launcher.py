@@ -9,6 +9,12 @@ others are stopped in order with SIGINT (decision, then the recorder, so the bag
 is complete). The exit status is non-zero if any node failed. The table is read
 from the episode events in the bag; with ``--no-record`` the bag goes to a
 temporary folder that is removed afterwards.
+
+Parameters, lowest precedence first: the profile's defaults (drive: policy rule,
+3 episodes per task; collect: expert, 50), then ``--params-file``, then the
+options given on the command line, as ``ros2 launch`` users expect. Only options
+given explicitly are passed as ``-p`` overrides, so what the simulator ran is
+known from the bag, not from these arguments.
 """
 
 from __future__ import annotations
@@ -53,12 +59,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("profile", choices=sorted(PROFILES),
                         help="; ".join(f"{k}: {p.help}" for k, p in sorted(PROFILES.items())))
     parser.add_argument("--policy", help="policy spec name[:key=value,...] (drive: rule, collect: expert)")
-    parser.add_argument("--policy-params", default="{}", help="JSON object of further policy arguments")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    parser.add_argument("--policy-params", help="JSON object of further policy arguments")
+    parser.add_argument("--tasks", nargs="+", choices=TASKS, help="tasks to drive (default: all)")
     parser.add_argument("--episodes", type=int, help="episodes per task (drive: 3, collect: 50)")
-    parser.add_argument("--seed", type=int, default=0, help="episode i of every task uses seed + i")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--action-timeout", type=float, default=10.0, help="lockstep: seconds before decision_timeout")
+    parser.add_argument("--seed", type=int, help="episode i of every task uses seed + i (default 0)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="default lockstep")
+    parser.add_argument("--action-timeout", type=float, help="lockstep: seconds before decision_timeout (default 10)")
     parser.add_argument("--traffic-density", type=float, help="chance per step that a car enters")
     parser.add_argument("--duration", type=float, help="episode length before a timeout [s]")
     parser.add_argument("--policy-frequency", type=int, help="decisions per second")
@@ -67,12 +73,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
     parser.add_argument("--params-file", help="ROS parameters YAML handed to every node (keys: simulator, decision, "
-                        "recorder); the options above override it")
+                        "recorder); it overrides the profile's defaults, options given here override it")
     args = parser.parse_args(argv)
     profile = PROFILES[args.profile]
-    args.policy = args.policy or profile.policy
-    args.episodes = profile.episodes if args.episodes is None else args.episodes
-    if profile.lockstep_only and args.mode != "lockstep":
+    if profile.lockstep_only and args.mode not in (None, "lockstep"):
         parser.error(f"{args.profile} runs in lockstep only")
     if args.no_record and args.profile == "collect":
         parser.error("collect always records")
@@ -90,21 +94,49 @@ def ros_value(value: object) -> str:
     return repr(value)
 
 
+def node_command(module: str, params: dict[str, object], namespace: str = "", params_file: str | None = None,
+                 defaults: dict[str, object] | None = None, workdir: Path | None = None) -> list[str]:
+    """The node's command line: ``defaults``, then the params file, then ``params``, the last value winning.
+
+    rcl applies parameter entries in the order their node names first appear: every
+    ``-p`` goes to ``/**``, so a ``-p`` after a params file loses to the file's own
+    entry for the node. With a file, ``params`` therefore go into a second file in
+    ``workdir``, under the node's full name, after the user's.
+    """
+    def flags(values: dict[str, object]) -> list[str]:
+        return [arg for key, value in values.items() for arg in ("-p", f"{key}:={ros_value(value)}")]
+
+    cmd = [sys.executable, "-u", "-m", f"mtd_ros_nodes.{module}", "--ros-args"]
+    if namespace:
+        cmd += ["-r", f"__ns:={namespace}"]
+    cmd += flags(defaults or {})
+    if not params_file:
+        return cmd + flags(params)
+    cmd += ["--params-file", params_file]
+    if params:
+        full_name = "/".join(("", *filter(None, namespace.split("/")), module))
+        lines = [f"{full_name}:", "  ros__parameters:", *(f"    {k}: {ros_value(v)}" for k, v in params.items())]
+        path = (workdir or Path(tempfile.mkdtemp(prefix="mtd_launch_"))) / f"{module}_overrides.yaml"
+        path.write_text("\n".join(lines) + "\n")
+        cmd += ["--params-file", str(path)]
+    return cmd
+
+
+def given(args: argparse.Namespace, *names: str) -> dict[str, object]:
+    """The options among ``names`` that were given on the command line (their default is None)."""
+    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+
+
 class NodeProcess:
     """One node as a child process in its own session, its output forwarded with a prefix."""
 
     lock = threading.Lock()
 
     def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
-                 params_file: str | None = None) -> None:
+                 params_file: str | None = None, defaults: dict[str, object] | None = None,
+                 workdir: Path | None = None) -> None:
         self.name = name
-        cmd = [sys.executable, "-u", "-m", f"mtd_ros_nodes.{module}", "--ros-args"]
-        if namespace:
-            cmd += ["-r", f"__ns:={namespace}"]
-        if params_file:
-            cmd += ["--params-file", params_file]
-        for key, value in params.items():
-            cmd += ["-p", f"{key}:={ros_value(value)}"]
+        cmd = node_command(module, params, namespace, params_file, defaults, workdir)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True, text=True, bufsize=1)
@@ -134,10 +166,26 @@ class NodeProcess:
         return self.proc.returncode
 
 
-def outcome_table(bag: Path, label: str) -> str:
+def policy_label(bag: Path) -> str:
+    """The policy the decision node ran, as its first recorded action names it."""
+    from mtd_ros.bag import read_messages, topic_names
+    from mtd_ros.messages import ACTION, MessageError, decode
+
+    topics = [t for t in topic_names(bag) if t.rsplit("/", 1)[-1] == "action"]
+    for msg in read_messages(bag, topics) if topics else ():
+        try:
+            return decode(msg.text(), ACTION)["policy"]
+        except (MessageError, ValueError):
+            continue
+    return "policy"
+
+
+def outcome_table(bag: Path, label: str | None = None) -> str:
+    """Per-task outcomes of the episodes that ended in the bag; ``label`` defaults to the recorded policy."""
     from mtd_ros.bag import episode_events
     from mtd_ros.evaluation import EpisodeResult, format_table, summarise
 
+    label = label or policy_label(bag)
     results = [EpisodeResult(e["episode"], e["task"], e["seed"], e["outcome"], e["return"], e["length"])
                for e in episode_events(bag) if e["event"] == "end"]
     if not results:
@@ -148,22 +196,20 @@ def outcome_table(bag: Path, label: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     stamp = time.strftime("%Y%m%d_%H%M%S")
-    temp = None
     if args.no_record:
-        temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))
-        bag = temp / "bag"
+        bag = None
     else:
         bag = Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"
         if bag.exists() and any(bag.iterdir()):
             print(f"mtd-launch: bag folder {bag} exists and is not empty", file=sys.stderr)
             return 2
-    sim_params: dict[str, object] = {
-        "tasks": args.tasks, "episodes": args.episodes, "seed": args.seed, "mode": args.mode,
-        "action_timeout": args.action_timeout, "wait_recorders": 1,
-    }
-    for key in ("traffic_density", "duration", "policy_frequency"):
-        if getattr(args, key) is not None:
-            sim_params[key] = getattr(args, key)
+    temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter overrides, the bag of --no-record
+    bag = bag or temp / "bag"
+    profile = PROFILES[args.profile]
+    sim_params = {**given(args, "tasks", "episodes", "seed", "mode", "action_timeout", "traffic_density",
+                          "duration", "policy_frequency"), "wait_recorders": 1}
+    if profile.lockstep_only:
+        sim_params["mode"] = "lockstep"
     if args.scenario:
         sim_params["scenario"] = args.scenario
     recorder_params: dict[str, object] = {"output": str(bag)}
@@ -172,11 +218,11 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     ns, pf = args.namespace, args.params_file
-    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf)
-    decision_params = {"policy": args.policy, "policy_params": args.policy_params,
+    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf, workdir=temp)
+    decision_params = {**given(args, "policy", "policy_params"),
                        "wait_action_subscribers": 2}  # the simulator and the recorder
-    decision = NodeProcess("decision", "decision", decision_params, ns, pf)
-    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf)
+    decision = NodeProcess("decision", "decision", decision_params, ns, pf, {"policy": profile.policy}, temp)
+    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf, {"episodes": profile.episodes}, temp)
     failed_early = None
     while simulator.poll() is None and not stop.is_set():
         for node in (decision, recorder):
@@ -191,15 +237,14 @@ def main(argv: list[str] | None = None) -> int:
     failed = {name: code for name, code in codes.items() if code != 0}
     try:
         if (bag / "metadata.yaml").exists():
-            print(outcome_table(bag, args.policy))
+            print(outcome_table(bag, args.policy))  # None: the policy named in the bag
             if not args.no_record:
                 print(f"bag: {bag}   (mtd bag info {bag})")
         elif bag.exists():
             print(f"mtd-launch: the bag {bag} was not finished; `mtd bag recover` salvages its complete chunks",
                   file=sys.stderr)
     finally:
-        if temp is not None:
-            shutil.rmtree(temp, ignore_errors=True)
+        shutil.rmtree(temp, ignore_errors=True)
     if failed or failed_early or stop.is_set():
         detail = ", ".join(f"{n} exited with {c}" for n, c in failed.items()) or "interrupted"
         print(f"mtd-launch: {detail}", file=sys.stderr)

@@ -1,10 +1,11 @@
 """mtd-play: replay a bag onto its topics with the recorded timing (like ``ros2 bag play``).
 
     mtd-play runs/bag_x --rate 2 --loop --topics /mtd/observation --remap /mtd/observation:=/other
-    mtd-play runs/bag_x --topics /mtd/observation --wait-subscribers 1
+    mtd-play runs/bag_x --topics /mtd/observation --wait-subscribers 1 --loops 3
 
-Messages are published as recorded (serialised, no re-encoding), spaced by their
-log times divided by ``--rate``. ``--wait-subscribers N`` holds the start until
+Messages are published as recorded (serialised, no re-encoding) on the schedule of
+``mtd_ros.replay.schedule``: spaced by their log times divided by ``--rate``, each
+loop starting where the last one ended. ``--wait-subscribers N`` holds the start until
 every played topic has N subscribers. ROS arguments (``--ros-args ...``) go to
 the node as usual.
 """
@@ -27,6 +28,7 @@ from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names  # noqa: E402
+from mtd_ros.replay import parse_remaps, schedule  # noqa: E402
 from mtd_ros_nodes.ros_common import reliable_qos  # noqa: E402
 
 
@@ -34,7 +36,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="mtd-play", description=__doc__.split("\n")[0])
     parser.add_argument("bag", help="a bag folder or one .mcap file")
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (2: twice as fast)")
-    parser.add_argument("--loop", action="store_true", help="play the bag again and again until interrupted")
+    loop = parser.add_mutually_exclusive_group()
+    loop.add_argument("--loop", action="store_true", help="play the bag again and again until interrupted")
+    loop.add_argument("--loops", type=int, default=1, metavar="N", help="play the bag N times (default 1)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     parser.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="publish topic FROM on TO")
     parser.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
@@ -44,13 +48,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.rate <= 0:
         parser.error("--rate must be positive")
-    remaps = {}
-    for item in args.remap:
-        src, sep, dst = item.partition(":=")
-        if not sep or not src or not dst:
-            parser.error(f"--remap takes FROM:=TO, got {item!r}")
-        remaps[src] = dst
-    args.remaps = remaps
+    if args.loops < 1:
+        parser.error("--loops must be at least 1")
+    try:
+        args.remaps = parse_remaps(args.remap)
+    except ValueError as exc:
+        parser.error(f"--remap: {exc}")
     return args
 
 
@@ -63,7 +66,10 @@ class Player:
         if missing:
             raise BagError(f"not in the bag: {', '.join(missing)}; it has {', '.join(available)}")
         qos = reliable_qos(args.qos_depth)
-        self.publishers = {t: node.create_publisher(String, args.remaps.get(t, t), qos) for t in wanted}
+        self.topics = wanted
+        self.publishers = {}  # by the topic published on
+        for out in dict.fromkeys(args.remaps.get(t, t) for t in wanted):
+            self.publishers[out] = node.create_publisher(String, out, qos)
         self.published = 0
 
     def wait_for_subscribers(self) -> bool:
@@ -77,21 +83,19 @@ class Player:
             self.stop.wait(0.02)
         return True
 
-    def play_once(self) -> int:
-        """Play the bag through once; the number of messages published."""
-        start_wall, start_bag, count = None, None, 0
-        for msg in read_messages(self.args.bag, list(self.publishers)):
-            if msg.type_name and msg.type_name != STRING_TYPE:
-                continue
-            if start_wall is None:
-                start_wall, start_bag = time.monotonic(), msg.log_time
-            due = start_wall + (msg.log_time - start_bag) / 1e9 / self.args.rate
-            if self.stop.wait(max(0.0, due - time.monotonic())):
+    def play(self) -> None:
+        """Publish on the schedule until it ends or ``stop`` is set."""
+        args, topics = self.args, self.topics
+
+        def read():
+            return (m for m in read_messages(args.bag, topics) if m.type_name in ("", STRING_TYPE))
+
+        start = time.monotonic()
+        for item in schedule(read, args.rate, None if args.loop else args.loops, topics, args.remaps):
+            if self.stop.wait(max(0.0, start + item.offset - time.monotonic())):
                 break
-            self.publishers[msg.topic].publish(msg.data)
-            count += 1
-        self.published += count
-        return count
+            self.publishers[item.topic].publish(item.message.data)
+            self.published += 1
 
     def finish(self) -> None:
         for pub in self.publishers.values():
@@ -115,14 +119,14 @@ def main(argv: list[str] | None = None) -> int:
         except BagError as exc:
             log.error(str(exc))
             return 2
-        targets = ", ".join(f"{t} -> {p.topic_name}" if t != p.topic_name else t for t, p in player.publishers.items())
-        log.info(f"playing {', '.join(f.name for f in bag_files(args.bag))} at rate {args.rate:g}: {targets}")
+        names = {t: player.publishers[args.remaps.get(t, t)].topic_name for t in player.topics}
+        targets = ", ".join(f"{t} -> {out}" if t != out else t for t, out in names.items())
+        loops = "for ever" if args.loop else f"{args.loops} time{'s' if args.loops > 1 else ''}"
+        log.info(f"playing {', '.join(f.name for f in bag_files(args.bag))} at rate {args.rate:g}, {loops}: {targets}")
         if not player.wait_for_subscribers():
             log.error(f"no {args.wait_subscribers} subscribers on every topic after {args.wait_timeout:g} s")
             return 1
-        while not stop.is_set():
-            if not player.play_once() or not args.loop:
-                break
+        player.play()
         player.finish()
         log.info(f"published {player.published} messages" + (" (interrupted)" if stop.is_set() else ""))
         return 0

@@ -89,3 +89,21 @@ def test_replay_into_a_fresh_decision_node_reproduces_the_actions(drive, tmp_pat
         if player:
             player.kill()
         probe.close()
+
+
+def test_params_file_values_win_over_the_launcher_defaults_but_not_over_its_options(tmp_path):
+    """``ros2 launch`` precedence: profile defaults < --params-file < options given on the command line."""
+    params = tmp_path / "params.yaml"
+    params.write_text("simulator:\n  ros__parameters:\n    tasks: [right]\n    episodes: 1\n    seed: 2\n"
+                      "    duration: 4.0\n"
+                      'decision:\n  ros__parameters:\n    policy: "constant:action=1"\n')
+    folder = tmp_path / "bag"
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--params-file", str(params), "--seed", "5",
+           "--bag-dir", str(folder)]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=4 * TIMEOUT)
+    assert run.returncode == 0, run.stdout + run.stderr
+    ends = [e for e in bag.episode_events(folder) if e["event"] == "end"]
+    assert [(e["episode"], e["task"], e["seed"]) for e in ends] == [(0, "right", 5)]
+    assert {a["policy"] for a in recorded(folder, "/mtd/action")} == {"constant-cruise"}
+    table = run.stdout[run.stdout.index("success %"):]
+    assert "constant-cruise" in table and "right" in table and "left" not in table and "straight" not in table
