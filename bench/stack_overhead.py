@@ -1,0 +1,174 @@
+"""What does the ROS 2 stack cost? Lockstep `mtd-launch drive` against in-process evaluation of the same plan.
+
+    .venv/bin/python bench/stack_overhead.py --policy random:seed=1 --episodes 3
+
+Runs the plan (``--episodes`` per task, seeds from ``--seed``) three ways, one
+after the other: in this process exactly as ``mtd evaluate --workers 1`` does
+(``run_episode`` over ``episode_plan``), then ``mtd-launch drive --no-record``
+and ``mtd-launch drive`` with a bag. The launcher runs its recorder either way
+(``--no-record`` only puts the bag in a temporary folder), so the two launch
+columns differ by where the bag goes. A launch run is timed by the simulator's
+own log stamps, from "peers connected, starting" to "done" (process start-up is
+shown apart as wall time). Prints episodes/s and decision steps/s with their
+ratio to in-process, checks that the three runs gave the same episodes, and the
+decision node's median and p99 ``latency_ms`` from the bag next to the
+in-process ``policy.act`` time. Runs on loopback in a DDS domain of its own.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 101)
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from mtd_ros import bag  # noqa: E402
+from mtd_ros.env import ScenarioConfig  # noqa: E402
+from mtd_ros.evaluation import PolicySpec, run_episode  # noqa: E402
+from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
+from mtd_ros.tasks import TASKS  # noqa: E402
+
+LOG_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
+SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
+EPISODE_LINE = re.compile(r"^episode (\d+) \((\w+), seed (\d+)\): (\w+), return [-\d.]+, (\d+) steps")
+
+
+@dataclass
+class Run:
+    seconds: float
+    """from the first observation to the last episode end"""
+    episodes: list[tuple[int, str, int, str, int]]
+    """(episode, task, seed, outcome, length)"""
+    wall: float = float("nan")
+    """the whole command, start-up included"""
+    latency_ms: list[float] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return sum(e[-1] for e in self.episodes)
+
+
+class TimedPolicy:
+    """A policy whose ``act`` calls are timed."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.name, self.latency_ms = policy, policy.name, []
+
+    def reset(self, task: str, seed: int) -> None:
+        self.policy.reset(task, seed)
+
+    def act(self, obs) -> int:
+        start = time.perf_counter()
+        action = self.policy.act(obs)
+        self.latency_ms.append((time.perf_counter() - start) * 1000.0)
+        return action
+
+
+def in_process(policy: str, tasks: list[str], episodes: int, seed: int) -> Run:
+    sim = Simulation(ScenarioConfig())
+    timed = TimedPolicy(PolicySpec.parse(policy).build(sim))
+    start = time.perf_counter()
+    results = [run_episode(timed, sim, spec) for spec in episode_plan(tasks, episodes, seed)]
+    seconds = time.perf_counter() - start
+    return Run(seconds, [(r.episode, r.task, r.seed, r.outcome, r.length) for r in results],
+               latency_ms=timed.latency_ms)
+
+
+def launch(policy: str, tasks: list[str], episodes: int, seed: int, folder: Path | None) -> Run:
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", policy, "--tasks", *tasks,
+           "--episodes", str(episodes), "--seed", str(seed)]
+    cmd += ["--bag-dir", str(folder)] if folder else ["--no-record"]
+    env = {**os.environ, "RCUTILS_CONSOLE_OUTPUT_FORMAT": LOG_FORMAT}
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}:\n{proc.stdout}\n{proc.stderr}")
+    stamps, ends = {}, []
+    for line in proc.stdout.splitlines():
+        match = SIM_LINE.match(line)
+        if not match:
+            continue
+        stamp, message = float(match.group(1)), match.group(2)
+        if message.startswith("peers connected"):
+            stamps["start"] = stamp
+        elif message.startswith("done:"):
+            stamps["done"] = stamp
+        elif episode := EPISODE_LINE.match(message):
+            e, task, s, outcome, length = episode.groups()
+            ends.append((int(e), task, int(s), outcome, int(length)))
+    if set(stamps) != {"start", "done"}:
+        raise RuntimeError(f"no start and done lines from the simulator in:\n{proc.stdout}")
+    run = Run(stamps["done"] - stamps["start"], ends, wall)
+    if folder:
+        run.latency_ms = [json.loads(m.text())["latency_ms"] for m in bag.read_messages(folder, ["/mtd/action"])]
+    return run
+
+
+def percentiles(values: list[float]) -> str:
+    if not values:
+        return "-"
+    return f"median {np.median(values):.3f} ms, p99 {np.percentile(values, 99):.3f} ms"
+
+
+def format_table(runs: dict[str, Run]) -> str:
+    base = runs["in-process"]
+    width = max(len(name) for name in runs) + 2
+    lines = ["".join([f"{'':<24}", *(f"{name:>{width}}" for name in runs)])]
+
+    def row(label: str, cell) -> None:
+        lines.append("".join([f"{label:<24}", *(f"{cell(run):>{width}}" for run in runs.values())]))
+
+    row("episodes", lambda r: str(len(r.episodes)))
+    row("decision steps", lambda r: str(r.steps))
+    row("run s", lambda r: f"{r.seconds:.2f}")
+    row("wall s (with start-up)", lambda r: "-" if np.isnan(r.wall) else f"{r.wall:.1f}")
+    row("episodes/s", lambda r: f"{len(r.episodes) / r.seconds:.2f}")
+    row("decision steps/s", lambda r: f"{r.steps / r.seconds:.1f}")
+    row("steps/s / in-process", lambda r: f"{(r.steps / r.seconds) / (base.steps / base.seconds):.2f}")
+    row("same episodes", lambda r: "yes" if r.episodes == base.episodes else "NO")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", default="random:seed=1", help="a deployable policy spec (default random:seed=1)")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per task (default 3)")
+    parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    parser.add_argument("--keep", action="store_true", help="keep the bag (it is removed by default)")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="mtd_bench_"))
+    plan = (args.policy, args.tasks, args.episodes, args.seed)
+    runs = {
+        "in-process": in_process(*plan),
+        "launch --no-record": launch(*plan, None),
+        "launch + bag": launch(*plan, work / "bag"),
+    }
+    print(f"{args.policy}, {args.episodes} episodes x {', '.join(args.tasks)}, seeds from {args.seed}, lockstep")
+    print(format_table(runs))
+    node, own = runs["launch + bag"].latency_ms, runs["in-process"].latency_ms
+    print(f"decision node latency_ms (bag): {percentiles(node)}; in-process policy.act: {percentiles(own)}; "
+          f"median ratio {np.median(node) / np.median(own):.1f}")
+    if args.keep:
+        print(f"bag: {work / 'bag'}")
+    else:
+        shutil.rmtree(work)
+    return 0 if all(r.episodes == runs["in-process"].episodes for r in runs.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
