@@ -36,10 +36,14 @@ ACCELERATIONS: dict[str, float] = {"SLOWER": -1.0, "IDLE": 0.0, "FASTER": 1.0}
 APPROACH_LENGTH = 100.0  # highway-env's access lanes: o{k} -> ir{k}, stop line at their end
 
 # IDM parameter sets for the human drivers' styles (drawn per vehicle).
+# DISTANCE_WANTED is highway-env's IDM jam distance, measured centre to centre, so it
+# includes the car's length (5 m): a bumper-to-bumper jam gap of 2 / 3 / 5 m.
+# (A jam distance below the length makes a follower stop *inside* the car ahead:
+# measured, an aggressive driver then rear-ends an ego waiting before the line.)
 STYLES: dict[str, dict[str, float]] = {
-    "aggressive": {"TIME_WANTED": 0.8, "DISTANCE_WANTED": 3.0, "COMFORT_ACC_MAX": 4.0, "COMFORT_ACC_MIN": -4.0, "speed_gain": 1.1},
-    "normal": {"TIME_WANTED": 1.5, "DISTANCE_WANTED": 5.0, "COMFORT_ACC_MAX": 3.0, "COMFORT_ACC_MIN": -3.0, "speed_gain": 1.0},
-    "defensive": {"TIME_WANTED": 2.0, "DISTANCE_WANTED": 7.0, "COMFORT_ACC_MAX": 2.0, "COMFORT_ACC_MIN": -2.5, "speed_gain": 0.85},
+    "aggressive": {"TIME_WANTED": 0.8, "DISTANCE_WANTED": Vehicle.LENGTH + 2.0, "COMFORT_ACC_MAX": 4.0, "COMFORT_ACC_MIN": -4.0, "speed_gain": 1.1},
+    "normal": {"TIME_WANTED": 1.5, "DISTANCE_WANTED": Vehicle.LENGTH + 3.0, "COMFORT_ACC_MAX": 3.0, "COMFORT_ACC_MIN": -3.0, "speed_gain": 1.0},
+    "defensive": {"TIME_WANTED": 2.0, "DISTANCE_WANTED": Vehicle.LENGTH + 5.0, "COMFORT_ACC_MAX": 2.0, "COMFORT_ACC_MIN": -2.5, "speed_gain": 0.85},
 }
 
 
@@ -57,23 +61,29 @@ class ScenarioConfig:
     """
 
     spawn_distance: float = 60.0
-    """ego's distance before the stop line at reset [m]"""
+    """ego's distance (centre) before the stop line at reset [m]. Braking at 1 m/s^2 from
+    8 m/s takes ~33 m, so the ego can always stop before the line (highway-env's own
+    ~32 m at 10 m/s cannot); farther back only lengthens episodes (docs/scenario.md)."""
     initial_speed: float = 8.0
-    """ego's speed at reset [m/s]"""
+    """ego's speed at reset [m/s]: the human drivers' spawn speed, so it enters the flow"""
     max_speed: float = 12.0
     """ego's speed is clamped to [0, max_speed] [m/s]"""
     duration: float = 40.0
-    """episode length before a timeout [s]"""
+    """episode length before a timeout [s]: room to wait ~30 s for a gap, as in the paper"""
     policy_frequency: int = 1
     """decisions per second [Hz]"""
     simulation_frequency: int = 15
     """simulation frames per second [Hz]"""
     spawn_probability: float = 0.6
-    """traffic density: chance per decision step that a new human-driven car enters"""
+    """traffic density: chance per decision step that a new human-driven car enters
+    (highway-env's default; it sets how long a waiting ego waits for a gap)"""
     initial_vehicles: int = 10
-    """human-driven cars placed at reset"""
+    """human-driven cars placed at reset (highway-env's default; they make the
+    conflicts an ego meets on its first pass)"""
     clear_ego_lane: bool = True
-    """remove human-driven cars ahead of the ego in its approach lane at reset"""
+    """remove human-driven cars ahead of the ego in its approach lane at reset, so
+    that the task is the crossing decision, not following a car that stops hard at
+    the line (cars that merge into the ego's path in the junction remain)"""
     style_weights: tuple[float, float, float] = (0.3, 0.4, 0.3)
     """probability of aggressive / normal / defensive human drivers"""
     vehicles_count: int = 10
@@ -245,11 +255,21 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
         return obs, reward, terminated, truncated, info
 
     def _count_background_crashes(self) -> None:
-        for v in self.road.vehicles:
-            if v.crashed and v not in self.controlled_vehicles and id(v) not in self._crashed_ids:
+        """Count human-driven cars that crashed among themselves, then tow them away.
+
+        A collision between two human drivers is not the ego's failure; it is counted
+        (per car involved) in ``info["background_crashes"]``. The wrecks are removed at
+        the end of the decision step, so that they never block the ego's route for the
+        rest of the episode (stock highway-env leaves them standing in the junction).
+        """
+        if self.vehicle.crashed:
+            return
+        wrecks = [v for v in self.road.vehicles if v.crashed and v not in self.controlled_vehicles]
+        for v in wrecks:
+            if id(v) not in self._crashed_ids:
                 self._crashed_ids.add(id(v))
-                if not self.vehicle.crashed:
-                    self.background_crashes += 1
+                self.background_crashes += 1
+            self.road.vehicles.remove(v)
 
     def _reward(self, action: int) -> float:
         s = self.scenario
@@ -290,6 +310,64 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
 
     def _info(self, obs: np.ndarray, action: int | None) -> dict:
         return {"speed": self.vehicle.speed, "crashed": self.vehicle.crashed, "action": action}
+
+
+@dataclass(frozen=True)
+class Route:
+    """The ego's path for one task, sampled along its lane centres (static map knowledge).
+
+    ``s`` is the distance along the route from the start of the approach lane ``o0``;
+    ``stop_line`` is where the approach lane ends, ``goal`` where the ego counts as
+    arrived (25 m down its exit lane).
+    """
+
+    task: str
+    lanes: tuple[tuple[str, str, int], ...]
+    starts: tuple[float, ...]
+    s: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    stop_line: float
+    goal: float
+
+    def along(self, lane_index: tuple, longitudinal: float, position: np.ndarray | None = None) -> float:
+        """Route distance of a point given on one of the route's lanes (else the nearest sample)."""
+        key = tuple(lane_index[:2])
+        for lane, start in zip(self.lanes, self.starts):
+            if lane[:2] == key:
+                return float(start + longitudinal)
+        if position is None:
+            raise ValueError(f"lane {lane_index} is not on the {self.task} route")
+        return float(self.s[int(np.argmin(np.sum((self.xy - np.asarray(position)[:2]) ** 2, axis=1)))])
+
+    def locate(self, position: np.ndarray) -> float:
+        """Route distance of the route sample nearest to ``position``."""
+        return float(self.s[int(np.argmin(np.sum((self.xy - np.asarray(position)[:2]) ** 2, axis=1)))])
+
+
+_ROUTES: dict[tuple[str, float], Route] = {}
+
+
+def ego_route(task: str, spacing: float = 0.25) -> Route:
+    """The ego's route for ``task`` from highway-env's lane definitions (built once, cached)."""
+    key = (check_task(task), spacing)
+    if key not in _ROUTES:
+        env = make_env(task, ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
+        env.reset(seed=0)
+        k = DESTINATIONS[task][1]
+        lanes = (("o0", "ir0", 0), ("ir0", f"il{k}", 0), (f"il{k}", f"o{k}", 0))
+        starts, xy, heading, s_all, total = [], [], [], [], 0.0
+        for index in lanes:
+            lane = env.road.network.get_lane(index)
+            starts.append(total)
+            local = np.arange(0.0, lane.length, spacing)
+            xy.extend(lane.position(x, 0.0) for x in local)
+            heading.extend(lane.heading_at(x) for x in local)
+            s_all.extend(total + local)
+            total += lane.length
+        _ROUTES[key] = Route(task, lanes, tuple(starts), np.asarray(s_all), np.asarray(xy), np.asarray(heading),
+                             stop_line=starts[1], goal=starts[2] + 25.0)
+    return _ROUTES[key]
 
 
 gym.register(id=ENV_ID, entry_point="mtd_ros.env:IntersectionTaskEnv")

@@ -82,5 +82,7 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
 
 def _load_builtin() -> None:
     """Import the modules that register the built-in policies (once)."""
+    import mtd_ros.policies.oracle  # noqa: F401
+    import mtd_ros.policies.rule  # noqa: F401
     import mtd_ros.policies.simple  # noqa: F401
     import mtd_ros.experts.policy  # noqa: F401

@@ -1,0 +1,62 @@
+"""The scenario's promises, checked on fixed seeds of the default scenario.
+
+A crash must be the ego's doing: an ego that brakes from its first step stops
+before the stop line (the spawn leaves room to stop at 1 m/s^2), and a
+human-driven car never runs into it while it waits there for the whole episode.
+"""
+
+import numpy as np
+import pytest
+
+from mtd_ros.env import Vehicle, ScenarioConfig, ego_route, make_env
+from mtd_ros.tasks import TASKS
+
+WAIT_SEEDS = range(5)
+
+
+def test_braking_from_step_0_stops_before_the_line_and_is_never_hit():
+    env = make_env("left")
+    stop_line = ego_route("left").stop_line
+    for seed in WAIT_SEEDS:
+        env.reset(seed=seed)
+        done, info = False, {}
+        while not done:
+            _, _, terminated, truncated, info = env.step(0)
+            done = terminated or truncated
+        ego = env.vehicle
+        front = ego.lane.local_coordinates(ego.position)[0] + Vehicle.LENGTH / 2
+        assert ego.lane_index[:2] == ("o0", "ir0") and front < stop_line, f"seed {seed}: ego past the line"
+        assert ego.speed == 0.0
+        assert info["outcome"] == "timeout", f"seed {seed}: a waiting ego was hit"
+
+
+def test_the_ego_lane_ahead_is_clear_at_spawn():
+    env = make_env("straight")
+    for seed in range(20):
+        env.reset(seed=seed)
+        ego = env.vehicle
+        s_ego = ego.lane.local_coordinates(ego.position)[0]
+        for v in env.road.vehicles:
+            if v is not ego and v.lane_index[:2] == ("o0", "ir0"):
+                assert v.lane.local_coordinates(v.position)[0] < s_ego - 15
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_route_geometry_matches_the_road(task):
+    route = ego_route(task)
+    assert route.stop_line == pytest.approx(100.0)
+    assert np.all(np.diff(route.s) > 0)
+    steps = np.linalg.norm(np.diff(route.xy, axis=0), axis=1)
+    assert steps.max() < 0.5, "the sampled route is continuous"
+
+
+def test_human_jam_gap_is_bumper_to_bumper_positive():
+    from mtd_ros.env import STYLES
+
+    assert all(style["DISTANCE_WANTED"] > Vehicle.LENGTH for style in STYLES.values())
+
+
+def test_defaults_are_the_documented_ones():
+    s = ScenarioConfig()
+    assert s.clear_ego_lane
+    assert 0 < s.initial_speed ** 2 / 2 + Vehicle.LENGTH < s.spawn_distance, "room to stop at 1 m/s^2"
