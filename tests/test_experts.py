@@ -204,3 +204,21 @@ def test_train_expert_cli_parses():
     args = build_parser().parse_args(["train-expert", "--task", "left", "--algo", "dqn", "--steps", "10",
                                       "--seed", "4", "-o", "x", "--hp", "gamma=0.9"])
     assert (args.task, args.algo, args.steps, args.seed, args.output, args.hp) == ("left", "dqn", 10, 4, "x", ["gamma=0.9"])
+
+
+def test_shipped_experts_load_route_and_carry_provenance():
+    """``make_policy("expert")`` works on a fresh checkout: three PPO-Attention experts ship in the package."""
+    from mtd_ros.experts.policy import SHIPPED
+    from mtd_ros.simulation import Simulation
+
+    policy = make_policy("expert")
+    assert policy.name == "expert" and set(policy.experts) == set(TASKS)
+    for task in TASKS:
+        config = json.loads((SHIPPED / f"{task}.json").read_text())
+        assert config["algo"] == "ppo-attention" and config["task"] == task
+        assert {"command", "seed", "steps", "wall_s", "started_utc", "scenario"} <= set(config["training"])
+    assert (SHIPPED / "PROVENANCE.md").exists()
+    sim = Simulation()
+    obs = sim.start(0, "straight", 1000)
+    policy.reset("straight", 1000)
+    assert policy.act(obs) in (0, 1, 2)

@@ -13,6 +13,21 @@ import sys
 from pathlib import Path
 
 
+def describe(label: str) -> str:
+    """``expert:left=runs/x,...`` -> ``ppo-attention, 4000 steps (runs/x)``; other labels as they are."""
+    name, _, rest = label.partition(":")
+    if name != "expert":
+        return f"`{label}`"
+    from mtd_ros.experts.model import resolve
+
+    params = dict(item.partition("=")[::2] for item in rest.split(",") if "=" in item)
+    paths = [params[t] for t in ("left", "straight", "right") if t in params]
+    if not paths:
+        return "PPO-Attention (shipped)" if "directory" not in params else f"`{label}`"
+    config = json.loads(resolve(paths[0]).read_text())
+    return f"{config['algo']}, {config['training']['env_steps_done']} steps (`{paths[0]}`)"
+
+
 def markdown_table(paths: list[str | Path]) -> str:
     lines = ["| policy | task | episodes (seeds) | success % [95 % CI] | crash % | timeout % | return | length |",
              "|---|---|---|---|---|---|---|---|"]
@@ -24,7 +39,7 @@ def markdown_table(paths: list[str | Path]) -> str:
                 s = row["arrived"]
                 timeout = row["timeout"]["rate"] + row["decision_timeout"]["rate"]
                 lines.append(
-                    f"| `{label}` | {task} | {row['n']} ({seeds}) | {100 * s['rate']:.0f} "
+                    f"| {describe(label)} | {task} | {row['n']} ({seeds}) | {100 * s['rate']:.0f} "
                     f"[{100 * s['ci95'][0]:.0f}, {100 * s['ci95'][1]:.0f}] | {100 * row['crashed']['rate']:.0f} | "
                     f"{100 * timeout:.0f} | {row['mean_return']:.2f} | {row['mean_length']:.1f} |"
                 )
