@@ -84,6 +84,10 @@ class ScenarioConfig:
     """remove human-driven cars ahead of the ego in its approach lane at reset, so
     that the task is the crossing decision, not following a car that stops hard at
     the line (cars that merge into the ego's path in the junction remain)"""
+    junction_stop_limit: float = 6.0
+    """a human-driven car standing still inside the junction this long [s] is towed away:
+    highway-env's yielding rule sometimes gridlocks two cars in the junction for the
+    rest of the episode (measured: 4 / 30 episodes), blocking a waiting ego's route"""
     style_weights: tuple[float, float, float] = (0.3, 0.4, 0.3)
     """probability of aggressive / normal / defensive human drivers"""
     vehicles_count: int = 10
@@ -115,6 +119,8 @@ class ScenarioConfig:
             raise ValueError("duration and policy_frequency must be positive")
         if self.simulation_frequency % self.policy_frequency:
             raise ValueError("simulation_frequency must be a multiple of policy_frequency")
+        if self.junction_stop_limit <= 0:
+            raise ValueError(f"junction_stop_limit must be positive (inf disables it), got {self.junction_stop_limit}")
         if not 0 <= self.spawn_probability <= 1:
             raise ValueError(f"spawn_probability must be in [0, 1], got {self.spawn_probability}")
         if self.vehicles_count < 1:
@@ -207,6 +213,7 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
 
     def _reset(self) -> None:
         self.background_crashes = 0
+        self.background_gridlocks = 0
         self._crashed_ids: set[int] = set()
         self.reward_components = {"collision": 0.0, "efficiency": 0.0, "arrival": 0.0}
         super()._reset()
@@ -249,9 +256,11 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         obs, reward, terminated, truncated, info = super().step(action)
         self._count_background_crashes()
+        self._clear_gridlocks()
         info["outcome"] = self.outcome()
         info["reward_components"] = dict(self.reward_components)
         info["background_crashes"] = self.background_crashes
+        info["background_gridlocks"] = self.background_gridlocks
         return obs, reward, terminated, truncated, info
 
     def _count_background_crashes(self) -> None:
@@ -270,6 +279,25 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
                 self._crashed_ids.add(id(v))
                 self.background_crashes += 1
             self.road.vehicles.remove(v)
+
+    def _clear_gridlocks(self) -> None:
+        """Tow away human-driven cars that have stood still inside the junction too long.
+
+        The stand-still time is kept on the vehicle itself (not keyed by ``id``), so a
+        deep copy of the env evolves exactly like the original.
+        """
+        period = 1.0 / self.config["policy_frequency"]
+        for v in list(self.road.vehicles):
+            if v in self.controlled_vehicles:
+                continue
+            last = getattr(v, "last_position", None)
+            crept = np.inf if last is None else float(np.linalg.norm(v.position - last))
+            v.last_position = v.position.copy()
+            standing = v.lane_index[0].startswith("ir") and crept < 0.5  # IDM creeps at ~0.1 m/s when held
+            v.junction_stop_time = getattr(v, "junction_stop_time", 0.0) + period if standing else 0.0
+            if v.junction_stop_time >= self.scenario.junction_stop_limit:
+                self.road.vehicles.remove(v)
+                self.background_gridlocks += 1
 
     def _reward(self, action: int) -> float:
         s = self.scenario

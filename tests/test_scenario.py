@@ -60,3 +60,36 @@ def test_defaults_are_the_documented_ones():
     s = ScenarioConfig()
     assert s.clear_ego_lane
     assert 0 < s.initial_speed ** 2 / 2 + Vehicle.LENGTH < s.spawn_distance, "room to stop at 1 m/s^2"
+
+
+def test_a_car_standing_in_the_junction_is_towed_away():
+    from mtd_ros.env import HumanVehicle
+
+    env = make_env("right", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
+    env.reset(seed=0)
+    car = HumanVehicle.make_on_lane(env.road, ("ir1", "il3", 0), longitudinal=5.0, speed=0.0)
+    car.plan_route_to("o3")
+    car.target_speed = 0.0
+    env.road.vehicles.append(car)
+    info = {}
+    for _ in range(int(env.scenario.junction_stop_limit) + 2):
+        *_, info = env.step(0)
+        car.target_speed = 0.0  # keep it stuck, as a gridlocked car is
+    assert car not in env.road.vehicles
+    assert info["background_gridlocks"] == 1
+
+
+def test_a_deep_copy_evolves_exactly_like_the_original():
+    """The oracle plans on copies: a copy must replay the original, random state included."""
+    import copy
+
+    env = make_env("left")
+    env.reset(seed=4)
+    for _ in range(3):
+        env.step(1)
+    twin = copy.deepcopy(env)
+    for action in (2, 2, 0, 1, 2, 2):
+        a, ra, *_ = env.step(action)
+        b, rb, *_ = twin.step(action)
+        np.testing.assert_array_equal(a, b)
+        assert ra == rb

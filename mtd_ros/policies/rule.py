@@ -34,6 +34,77 @@ EGO_LENGTH = 5.0
 _P, _X, _Y, _VX, _VY, _H = (FEATURES.index(f) for f in ("presence", "x", "y", "vx", "vy", "heading"))
 
 
+class RoadMap:
+    """Every lane of the intersection, sampled, with its successors (static map knowledge).
+
+    Used to predict another vehicle along the lanes it can be on: constant speed,
+    but along the road instead of a straight line, over every route it may take
+    (the observation carries no intentions, so all of them are hypotheses).
+    """
+
+    def __init__(self, spacing: float = 0.5) -> None:
+        from mtd_ros.env import ScenarioConfig, make_env
+
+        env = make_env("left", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
+        env.reset(seed=0)
+        graph = env.road.network.graph
+        self.lanes: list[tuple[str, str]] = []
+        self.points: list[np.ndarray] = []
+        self.headings: list[np.ndarray] = []
+        self.successors: dict[int, list[int]] = {}
+        for a, ends in graph.items():
+            for b, lanes in ends.items():
+                lane = lanes[0]
+                local = np.append(np.arange(0.0, lane.length, spacing), lane.length)
+                self.lanes.append((a, b))
+                self.points.append(np.array([lane.position(x, 0.0) for x in local]))
+                self.headings.append(np.array([lane.heading_at(x) for x in local]))
+        index = {lane: i for i, lane in enumerate(self.lanes)}
+        for i, (a, b) in enumerate(self.lanes):
+            self.successors[i] = [index[(b, c)] for c in graph.get(b, {})]
+        self.spacing = spacing
+        self._all = np.concatenate(self.points)
+        self._all_heading = np.concatenate(self.headings)
+        self._owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(self.points)])
+        self._offset = np.concatenate([np.arange(len(p)) for p in self.points])
+
+    def paths(self, position: np.ndarray, heading: float, length: float) -> list[np.ndarray]:
+        """Polylines from ``position`` along every lane sequence it may follow, ``length`` m long."""
+        d2 = np.sum((self._all - position) ** 2, axis=1)
+        aligned = np.cos(self._all_heading - heading) > np.cos(np.radians(40))
+        d2 = np.where(aligned, d2, np.inf)
+        best = float(np.min(d2))
+        if not np.isfinite(best) or best > 9.0:
+            return []
+        paths = []
+        starts = {}
+        for k in np.nonzero(d2 <= best + 0.5)[0]:
+            lane = int(self._owner[k])
+            starts[lane] = min(starts.get(lane, 10**9), int(self._offset[k]))
+        for lane, offset in starts.items():
+            pieces = [self.points[lane][offset:]]
+            self._extend(lane, pieces, len(pieces[0]) * self.spacing, length, paths)
+        return paths
+
+    def _extend(self, lane: int, pieces: list[np.ndarray], have: float, length: float, out: list) -> None:
+        succ = self.successors[lane]
+        if have >= length or not succ:
+            out.append(np.concatenate(pieces))
+            return
+        for nxt in succ:
+            self._extend(nxt, pieces + [self.points[nxt]], have + len(self.points[nxt]) * self.spacing, length, out)
+
+
+_MAP: RoadMap | None = None
+
+
+def road_map() -> RoadMap:
+    global _MAP
+    if _MAP is None:
+        _MAP = RoadMap()
+    return _MAP
+
+
 def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float, dt: float,
                 vmax: float = 12.0, period: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Times and route positions of the ego holding ``first`` for one period, then ``then``."""
@@ -60,8 +131,8 @@ class RulePolicy:
     name = "rule"
 
     def __init__(self, pet: float = 1.5, reach: float = 6.0, corridor: float = 2.8, horizon: float = 7.0,
-                 stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0) -> None:
-        self.jam_gap = float(jam_gap)
+                 stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0, along_lanes: int = 1) -> None:
+        self.jam_gap, self.along_lanes = float(jam_gap), bool(along_lanes)
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.route = None
@@ -139,13 +210,34 @@ class RulePolicy:
                 if lead is None or route.s[i0] < lead[0]:
                     lead = (float(route.s[i0]), float(max(0.0, vel @ [np.cos(route.heading[i0]), np.sin(route.heading[i0])])))
                 continue
-            pred = p0[None, :] + taus[:, None] * vel[None, :]
-            dist2 = np.sum((pred[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
-            nearest = np.argmin(dist2, axis=1)
-            on_path = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
-            for tau, j in zip(taus[on_path], nearest[on_path]):
-                rows.append((tau, route.s[::4][j]))
+            for pred in self._predict(p0, vel, float(row[_H]), taus):
+                dist2 = np.sum((pred[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
+                nearest = np.argmin(dist2, axis=1)
+                hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
+                for tau, j in zip(taus[hit], nearest[hit]):
+                    rows.append((tau, route.s[::4][j]))
         return np.asarray(rows, dtype=float).reshape(-1, 2), lead
+
+    def _predict(self, p0: np.ndarray, vel: np.ndarray, heading: float, taus: np.ndarray) -> list[np.ndarray]:
+        """Positions at ``taus`` at constant speed along every lane sequence the vehicle may follow
+        (a straight line at constant velocity when it is on no lane)."""
+        speed = float(np.hypot(*vel))
+        if speed < 0.1:
+            return [np.repeat(p0[None, :], len(taus), axis=0)]
+        paths = road_map().paths(p0, heading, speed * taus[-1] + 1.0) if self.along_lanes else []
+        if not paths:
+            return [p0[None, :] + taus[:, None] * vel[None, :]]
+        out, seen = [], set()
+        for path in paths:
+            key = tuple(np.round(path[-1], 1))
+            if key in seen:
+                continue
+            seen.add(key)
+            seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+            cum = np.concatenate([[0.0], np.cumsum(seg)])
+            d = np.minimum(speed * taus, cum[-1])
+            out.append(np.stack([np.interp(d, cum, path[:, 0]), np.interp(d, cum, path[:, 1])], axis=1))
+        return out
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         if len(points) == 0:
