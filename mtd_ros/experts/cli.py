@@ -41,7 +41,8 @@ def cmd_plot_curves(args: argparse.Namespace) -> int:
     from mtd_ros.experts.curves import plot_curves
 
     try:
-        path = plot_curves(args.runs, args.output, window=args.window, key=args.metric)
+        path = plot_curves(args.runs, args.output, window=args.window, key=args.metric, max_steps=args.max_steps,
+                           title=args.title)
     except ValueError as exc:
         print(f"mtd plot curves: {exc}", file=sys.stderr)
         return 2
@@ -84,4 +85,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     curves.add_argument("-o", "--output", required=True, help="PNG to write")
     curves.add_argument("--window", type=int, default=50, help="episodes in the moving average")
     curves.add_argument("--metric", choices=("return", "success"), default="return")
+    curves.add_argument("--max-steps", type=int, help="cut every curve at this many env steps (a common budget)")
+    curves.add_argument("--title", default="")
     curves.set_defaults(func=cmd_plot_curves)

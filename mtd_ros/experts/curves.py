@@ -32,13 +32,18 @@ def read_run(run_dir: str | Path) -> dict[str, Any]:
 
 
 def smoothed(run: dict[str, Any], grid: np.ndarray, window: int, key: str = "return") -> np.ndarray:
-    """Mean of the last ``window`` episodes finished by each grid step (NaN before the first one)."""
+    """Mean of the last ``window`` episodes finished by each grid step.
+
+    NaN before the run has 10 episodes (too noisy) and after its last episode (a run
+    stopped early, or still going, is not drawn as if it had stayed flat).
+    """
     values = run[key]
     cumulative = np.concatenate([[0.0], np.cumsum(values)])
     out = np.full(len(grid), np.nan)
+    last = int(run["env_step"].max(initial=0))
     for i, g in enumerate(grid):
         n = int(np.searchsorted(run["env_step"], g, side="right"))
-        if n:
+        if n >= min(window, 10) and g <= last + 40:  # 40: the longest episode (duration 40 s at 1 Hz)
             lo = max(0, n - window)
             out[i] = (cumulative[n] - cumulative[lo]) / (n - lo)
     return out
@@ -56,8 +61,8 @@ def find_runs(paths: list[str | Path]) -> list[Path]:
 
 
 def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, points: int = 100,
-                key: str = "return") -> Path:
-    """Draw every run found under ``paths`` into ``out`` (PNG)."""
+                key: str = "return", max_steps: int | None = None, title: str = "") -> Path:
+    """Draw every run found under ``paths`` into ``out`` (PNG); ``max_steps`` cuts the x axis (a common budget)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -71,6 +76,8 @@ def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, poin
     for ax, task, letter in zip(axes[0], tasks, "abc"):
         task_runs = [r for r in runs if r["task"] == task]
         horizon = max(int(r["env_step"].max(initial=0)) for r in task_runs) or 1
+        if max_steps:
+            horizon = min(horizon, max_steps)
         grid = np.linspace(horizon / points, horizon, points)
         algos = [a for a in ALGO_ORDER if any(r["algo"] == a for r in task_runs)]
         for algo in algos:
@@ -90,6 +97,8 @@ def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, poin
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
     axes[0][0].set_ylabel(f"mean episode {'return' if key == 'return' else 'success'} (last {window} episodes)")
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
