@@ -4,20 +4,25 @@ It sees what a decision node sees (the observation matrix and the task) plus sta
 map knowledge: the ego's route for the task (``mtd_ros.env.ego_route``). Each step:
 
 1. locate the ego on its route and predict every other vehicle at constant velocity
-   over a short horizon; a predicted point within ``corridor`` metres of the route
-   is a point where that vehicle will be *on* the ego's path, at a known time.
-   Vehicles behind the ego in its own lane are left out (they follow it).
+   over a short horizon (centre and both ends of the car, so that a car standing
+   across the route blocks it over its length); a predicted point within
+   ``corridor`` metres of the route is a point where that vehicle will be *on* the
+   ego's path, at a known time. Vehicles behind the ego in its own lane are left
+   out (they follow it); a car driving ahead along the route is the lead car, and a
+   car standing across the route ahead is an obstacle to stop behind.
 2. a speed profile of the ego conflicts with that prediction when the ego is within
-   ``reach`` metres (centre to centre, along the route) of such a point less than
-   ``pet`` seconds before or after the other vehicle is there: a post-encroachment
-   time gap check, which also keeps a time headway to a lead car on the route.
-3. speed up if "speed up from now on" is conflict-free (accept the gap). Otherwise,
-   before the stop line, keep the ability to stop there: cruise if a cruise step
-   still leaves room to brake to a stop before the line and "cruise, then speed up"
-   is conflict-free, else slow down. Once it cannot stop before the line any more
-   (it accepted a gap, or the gap closed late) the ego is committed: it takes
-   the fastest conflict-free profile (speed up, cruise, slow down), or speeds up to
-   clear the junction when none is.
+   ``reach`` metres (along the route) of such a point less than ``pet`` seconds
+   before or after the other vehicle is there: a post-encroachment-time gap check.
+3. before the line, while the ego can still stop there at 1 m/s^2: accept the gap
+   (speed up) when "speed up from now on" is conflict-free and the ego is within
+   ``commit_time`` of the line (further out the prediction is not worth committing
+   to) or would still be able to stop after speeding up. Otherwise approach as fast
+   as keeps it able to stop before the line (at most ``approach_speed`` while a
+   conflict is predicted), so that it is near the line, still rolling, when a gap
+   comes. Once it cannot stop before the line it is committed: it takes the fastest
+   conflict-free profile (speed up; cruise, then speed up; slow down, then speed
+   up), or speeds up to clear the junction when none is.
+4. a lead car caps the action at the fastest one that keeps a stopping gap.
 """
 
 from __future__ import annotations
@@ -32,77 +37,6 @@ SLOW_DOWN, CRUISE, SPEED_UP = 0, 1, 2
 EGO_LENGTH = 5.0
 
 _P, _X, _Y, _VX, _VY, _H = (FEATURES.index(f) for f in ("presence", "x", "y", "vx", "vy", "heading"))
-
-
-class RoadMap:
-    """Every lane of the intersection, sampled, with its successors (static map knowledge).
-
-    Used to predict another vehicle along the lanes it can be on: constant speed,
-    but along the road instead of a straight line, over every route it may take
-    (the observation carries no intentions, so all of them are hypotheses).
-    """
-
-    def __init__(self, spacing: float = 0.5) -> None:
-        from mtd_ros.env import ScenarioConfig, make_env
-
-        env = make_env("left", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
-        env.reset(seed=0)
-        graph = env.road.network.graph
-        self.lanes: list[tuple[str, str]] = []
-        self.points: list[np.ndarray] = []
-        self.headings: list[np.ndarray] = []
-        self.successors: dict[int, list[int]] = {}
-        for a, ends in graph.items():
-            for b, lanes in ends.items():
-                lane = lanes[0]
-                local = np.append(np.arange(0.0, lane.length, spacing), lane.length)
-                self.lanes.append((a, b))
-                self.points.append(np.array([lane.position(x, 0.0) for x in local]))
-                self.headings.append(np.array([lane.heading_at(x) for x in local]))
-        index = {lane: i for i, lane in enumerate(self.lanes)}
-        for i, (a, b) in enumerate(self.lanes):
-            self.successors[i] = [index[(b, c)] for c in graph.get(b, {})]
-        self.spacing = spacing
-        self._all = np.concatenate(self.points)
-        self._all_heading = np.concatenate(self.headings)
-        self._owner = np.concatenate([np.full(len(p), i) for i, p in enumerate(self.points)])
-        self._offset = np.concatenate([np.arange(len(p)) for p in self.points])
-
-    def paths(self, position: np.ndarray, heading: float, length: float) -> list[np.ndarray]:
-        """Polylines from ``position`` along every lane sequence it may follow, ``length`` m long."""
-        d2 = np.sum((self._all - position) ** 2, axis=1)
-        aligned = np.cos(self._all_heading - heading) > np.cos(np.radians(40))
-        d2 = np.where(aligned, d2, np.inf)
-        best = float(np.min(d2))
-        if not np.isfinite(best) or best > 9.0:
-            return []
-        paths = []
-        starts = {}
-        for k in np.nonzero(d2 <= best + 0.5)[0]:
-            lane = int(self._owner[k])
-            starts[lane] = min(starts.get(lane, 10**9), int(self._offset[k]))
-        for lane, offset in starts.items():
-            pieces = [self.points[lane][offset:]]
-            self._extend(lane, pieces, len(pieces[0]) * self.spacing, length, paths)
-        return paths
-
-    def _extend(self, lane: int, pieces: list[np.ndarray], have: float, length: float, out: list) -> None:
-        succ = self.successors[lane]
-        if have >= length or not succ:
-            out.append(np.concatenate(pieces))
-            return
-        for nxt in succ:
-            self._extend(nxt, pieces + [self.points[nxt]], have + len(self.points[nxt]) * self.spacing, length, out)
-
-
-_MAP: RoadMap | None = None
-
-
-def road_map() -> RoadMap:
-    global _MAP
-    if _MAP is None:
-        _MAP = RoadMap()
-    return _MAP
 
 
 def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float, dt: float,
@@ -130,9 +64,11 @@ class RulePolicy:
 
     name = "rule"
 
-    def __init__(self, pet: float = 1.5, reach: float = 6.0, corridor: float = 2.8, horizon: float = 7.0,
-                 stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0, along_lanes: int = 1) -> None:
-        self.jam_gap, self.along_lanes = float(jam_gap), bool(along_lanes)
+    def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
+                 stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
+                 approach_speed: float = 5.0, commit_time: float = 3.0) -> None:
+        self.approach_speed, self.commit_time = float(approach_speed), float(commit_time)
+        self.jam_gap = float(jam_gap)
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.route = None
@@ -177,14 +113,28 @@ class RulePolicy:
             t, s = ego_profile(s0, v0, first, then, self.horizon, self.dt)
             return not self._conflicts(t, s, points)
 
-        if free(1.0, 1.0):
-            return SPEED_UP
-        if room >= braking_distance(v0):  # it can still stop before the line: approach only as fast as keeps it so
-            if room - v0 > braking_distance(v0) and free(0.0, 1.0):
-                return CRUISE
+        def stops_after(acc: float) -> bool:
+            v1 = min(max(v0 + acc, 0.0), 12.0)
+            return room - (v0 + v1) / 2 >= braking_distance(v1)
+
+        go_free = free(1.0, 1.0)
+        if room >= braking_distance(v0):  # it can still stop before the line
+            if go_free:
+                t, s = ego_profile(s0, v0, 1.0, 1.0, self.horizon, self.dt)
+                reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
+                soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
+                if soon or stops_after(1.0):
+                    return SPEED_UP  # accept the gap: close enough to trust the prediction
+            # approach as fast as keeps it able to stop, to be near the line when a gap comes
+            cap = np.inf if go_free else self.approach_speed
+            for action, acc in ((SPEED_UP, 1.0), (CRUISE, 0.0)):
+                if min(v0 + acc, 12.0) <= cap and stops_after(acc):
+                    return action
             return SLOW_DOWN
+        if go_free:
+            return SPEED_UP
         for action, first in ((SPEED_UP, 1.0), (CRUISE, 0.0), (SLOW_DOWN, -1.0)):
-            if free(first, first if action == SLOW_DOWN else 1.0):
+            if free(first, 1.0):
                 return action
         return SPEED_UP
 
@@ -204,40 +154,35 @@ class RulePolicy:
             i0 = int(np.argmin(d2))
             on_path = d2[i0] < self.corridor ** 2
             along = np.cos(row[_H] - route.heading[i0]) > np.cos(np.radians(30))
+            speed = float(np.hypot(*vel))
+            if speed < 1.0 and not along:
+                # a car standing across the route ahead is an obstacle to stop behind
+                ends = p0[None, :] + np.outer((0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2), [np.cos(row[_H]), np.sin(row[_H])])
+                e2 = np.sum((ends[:, None, :] - route.xy[None, :, :]) ** 2, axis=2)
+                k = np.unravel_index(int(np.argmin(e2)), e2.shape)[1]
+                if e2.min() < self.corridor ** 2 and route.s[k] > s0 and (lead is None or route.s[k] < lead[0]):
+                    lead = (float(route.s[k]), 0.0)
             if on_path and along:
                 if route.s[i0] < s0:
                     continue  # behind the ego on its path: it follows the ego
                 if lead is None or route.s[i0] < lead[0]:
                     lead = (float(route.s[i0]), float(max(0.0, vel @ [np.cos(route.heading[i0]), np.sin(route.heading[i0])])))
                 continue
-            for pred in self._predict(p0, vel, float(row[_H]), taus):
-                dist2 = np.sum((pred[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
-                nearest = np.argmin(dist2, axis=1)
-                hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
-                for tau, j in zip(taus[hit], nearest[hit]):
-                    rows.append((tau, route.s[::4][j]))
+            for pred in (p0[None, :] + taus[:, None] * vel[None, :],):
+                # the car's centre and its two ends: a car standing across the route
+                # blocks it over its whole length, not only at its centre
+                step = np.diff(pred, axis=0, append=pred[-1:] + (pred[-1:] - pred[-2:-1] if len(pred) > 1 else 0))
+                norm = np.linalg.norm(step, axis=1, keepdims=True)
+                fallback = np.array([[np.cos(row[_H]), np.sin(row[_H])]])
+                direction = np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback)
+                for end in (0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2):
+                    pts = pred + end * direction
+                    dist2 = np.sum((pts[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
+                    nearest = np.argmin(dist2, axis=1)
+                    hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
+                    for tau, j in zip(taus[hit], nearest[hit]):
+                        rows.append((tau, route.s[::4][j]))
         return np.asarray(rows, dtype=float).reshape(-1, 2), lead
-
-    def _predict(self, p0: np.ndarray, vel: np.ndarray, heading: float, taus: np.ndarray) -> list[np.ndarray]:
-        """Positions at ``taus`` at constant speed along every lane sequence the vehicle may follow
-        (a straight line at constant velocity when it is on no lane)."""
-        speed = float(np.hypot(*vel))
-        if speed < 0.1:
-            return [np.repeat(p0[None, :], len(taus), axis=0)]
-        paths = road_map().paths(p0, heading, speed * taus[-1] + 1.0) if self.along_lanes else []
-        if not paths:
-            return [p0[None, :] + taus[:, None] * vel[None, :]]
-        out, seen = [], set()
-        for path in paths:
-            key = tuple(np.round(path[-1], 1))
-            if key in seen:
-                continue
-            seen.add(key)
-            seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-            cum = np.concatenate([[0.0], np.cumsum(seg)])
-            d = np.minimum(speed * taus, cum[-1])
-            out.append(np.stack([np.interp(d, cum, path[:, 0]), np.interp(d, cum, path[:, 1])], axis=1))
-        return out
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         if len(points) == 0:
