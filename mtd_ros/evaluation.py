@@ -58,6 +58,8 @@ class PolicySpec:
 
 
 def _parse_value(value: str) -> Any:
+    if value.lower() in ("true", "false"):  # else "False" stays a (truthy) string
+        return value.lower() == "true"
     for cast in (int, float):
         try:
             return cast(value)

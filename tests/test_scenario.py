@@ -93,3 +93,10 @@ def test_a_deep_copy_evolves_exactly_like_the_original():
         b, rb, *_ = twin.step(action)
         np.testing.assert_array_equal(a, b)
         assert ra == rb
+
+
+def test_scenario_overrides_parse_booleans():
+    from mtd_ros.cli import scenario_from_args
+
+    assert scenario_from_args(["clear_ego_lane=False"]).clear_ego_lane is False
+    assert scenario_from_args(["clear_ego_lane=true"]).clear_ego_lane is True
