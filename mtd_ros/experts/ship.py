@@ -52,6 +52,8 @@ def provenance_markdown(shipped: Path = SHIPPED) -> str:
                   f"- code: git {t['git_commit']}, env.py sha256 {t.get('env_py_sha256')}",
                   f"- hyperparameters: `{json.dumps(t['hyperparameters'])}`",
                   f"- scenario: `{json.dumps(t['scenario'])}`"]
+        if t.get("provenance_note"):
+            lines.append(f"- note: {t['provenance_note']}")
         e = c.get("evaluation")
         if e:
             lines += [f"- evaluation: {e['episodes']} episodes, seeds {e['seeds'][0]}..{e['seeds'][1]}: "

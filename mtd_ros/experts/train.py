@@ -190,6 +190,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
     out.mkdir(parents=True, exist_ok=True)
     started = datetime.now(timezone.utc)
     t0 = time.time()
+    code = {"git_commit": _git_commit(), "env_py_sha256": _env_hash()}  # at the start: what this run imported
     init_run = None
     if init is not None:
         run_json = (Path(init) if Path(init).is_dir() else Path(init).parent) / "run.json"
@@ -219,8 +220,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "wall_s": round(wall, 1),
             "steps_per_s": round(done / wall, 1) if wall > 0 else None,
             "started_utc": started.isoformat(timespec="seconds"),
-            "git_commit": _git_commit(),
-            "env_py_sha256": _env_hash(),
+            **code,
             "versions": _versions(),
         }
 
