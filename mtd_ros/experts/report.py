@@ -13,15 +13,15 @@ import sys
 from pathlib import Path
 
 
-def describe(label: str) -> str:
+def describe(label: str, task: str | None = None) -> str:
     """``expert:left=runs/x,...`` -> ``ppo-attention, 4000 steps (runs/x)``; other labels as they are."""
     name, _, rest = label.partition(":")
     if name != "expert":
         return f"`{label}`"
     from mtd_ros.experts.model import resolve
 
-    params = dict(item.partition("=")[::2] for item in rest.split(",") if "=" in item)
-    paths = [params[t] for t in ("left", "straight", "right") if t in params]
+    params = dict(item.partition("=")[::2] for item in rest.replace(":", ",").split(",") if "=" in item)
+    paths = [params[t] for t in ((task,) if task in params else ("left", "straight", "right")) if t in params]
     if not paths:
         return "PPO-Attention (shipped)" if "directory" not in params else f"`{label}`"
     config = json.loads(resolve(paths[0]).read_text())
@@ -29,8 +29,9 @@ def describe(label: str) -> str:
 
 
 def markdown_table(paths: list[str | Path]) -> str:
-    lines = ["| policy | task | episodes (seeds) | success % [95 % CI] | crash % | timeout % | return | length |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| policy | task | episodes (seeds) | success % [95 % CI] | crash % | timeout % | return | length "
+             "| actions slow / cruise / speed up % |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for path in paths:
         doc = json.loads(Path(path).read_text())
         seeds = f"{doc['seed']}..{doc['seed'] + doc['episodes'] - 1}"
@@ -38,10 +39,13 @@ def markdown_table(paths: list[str | Path]) -> str:
             for task, row in summary.items():
                 s = row["arrived"]
                 timeout = row["timeout"]["rate"] + row["decision_timeout"]["rate"]
+                actions = [a for e in doc.get("episodes_detail", {}).get(label, []) if e["task"] == task
+                           for a in e["actions"]]
+                shares = " / ".join(f"{100 * actions.count(a) / len(actions):.0f}" for a in range(3)) if actions else "-"
                 lines.append(
-                    f"| {describe(label)} | {task} | {row['n']} ({seeds}) | {100 * s['rate']:.0f} "
+                    f"| {describe(label, task)} | {task} | {row['n']} ({seeds}) | {100 * s['rate']:.0f} "
                     f"[{100 * s['ci95'][0]:.0f}, {100 * s['ci95'][1]:.0f}] | {100 * row['crashed']['rate']:.0f} | "
-                    f"{100 * timeout:.0f} | {row['mean_return']:.2f} | {row['mean_length']:.1f} |"
+                    f"{100 * timeout:.0f} | {row['mean_return']:.2f} | {row['mean_length']:.1f} | {shares} |"
                 )
     return "\n".join(lines)
 
