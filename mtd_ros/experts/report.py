@@ -24,6 +24,8 @@ def describe(label: str, task: str | None = None) -> str:
     paths = [params[t] for t in ((task,) if task in params else ("left", "straight", "right")) if t in params]
     if not paths:
         return "PPO-Attention (shipped)" if "directory" not in params else f"`{label}`"
+    if not resolve(paths[0]).exists():  # a results file read where its runs/ directory is not
+        return f"`{label}`"
     config = json.loads(resolve(paths[0]).read_text())
     return f"{config['algo']}, {config['training']['env_steps_done']} steps (`{paths[0]}`)"
 
