@@ -10,21 +10,11 @@ Observations with ``done`` need no decision and get none.
 
 from __future__ import annotations
 
-import os
+import json
+import sys
+import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-
-from std_msgs.msg import String  # noqa: E402
-
-from mtd_ros.evaluation import PolicySpec  # noqa: E402
-from mtd_ros.messages import OBSERVATION, MessageError, Observation, action_doc, decode, encode  # noqa: E402
-from mtd_ros.policies import PolicyError, make_policy  # noqa: E402
-from mtd_ros.tasks import check_action  # noqa: E402
-from mtd_ros_nodes.ros_common import (  # noqa: E402
+from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     OBSERVATION_TOPIC,
     StackNode,
@@ -33,6 +23,19 @@ from mtd_ros_nodes.ros_common import (  # noqa: E402
     reliable_qos,
     run,
 )
+from std_msgs.msg import String
+
+from mtd_ros.evaluation import PolicySpec
+from mtd_ros.messages import (
+    OBSERVATION,
+    MessageError,
+    Observation,
+    action_doc,
+    decode,
+    encode,
+)
+from mtd_ros.policies import PolicyError, make_policy
+from mtd_ros.tasks import check_action
 
 
 def build_policy(spec_text: str, params_json: str):

@@ -12,24 +12,20 @@ the node as usual.
 
 from __future__ import annotations
 
-import os
+import argparse
+import signal
+import sys
+import threading
+import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+import rclpy
+from mtd_ros_nodes.ros_common import reliable_qos
+from rclpy.duration import Duration
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
 
-import argparse  # noqa: E402
-import signal  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
-
-import rclpy  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names  # noqa: E402
-from mtd_ros.replay import parse_remaps, schedule  # noqa: E402
-from mtd_ros_nodes.ros_common import reliable_qos  # noqa: E402
+from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names
+from mtd_ros.replay import parse_remaps, schedule
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

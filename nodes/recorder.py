@@ -12,20 +12,12 @@ All topics are recorded as ``std_msgs/msg/String``, the type of every stack topi
 
 from __future__ import annotations
 
-import os
+import sys
+import time
+from functools import partial
+from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-import sys  # noqa: E402
-import time  # noqa: E402
-from functools import partial  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from rcl_interfaces.msg import ParameterType  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from mtd_ros.bag import BagError, BagWriter, WriterOptions  # noqa: E402
-from mtd_ros_nodes.ros_common import (  # noqa: E402
+from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
@@ -35,6 +27,10 @@ from mtd_ros_nodes.ros_common import (  # noqa: E402
     reliable_qos,
     run,
 )
+from rcl_interfaces.msg import ParameterType
+from std_msgs.msg import String
+
+from mtd_ros.bag import BagError, BagWriter, WriterOptions
 
 
 def default_bag_folder() -> Path:

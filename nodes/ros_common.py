@@ -6,22 +6,18 @@ otherwise, so it must be imported before rclpy is initialised.
 
 from __future__ import annotations
 
-import os
+import signal
+import sys
+import threading
+from typing import Callable
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-import signal  # noqa: E402
-import sys  # noqa: E402
-import threading  # noqa: E402
-from typing import Callable  # noqa: E402
-
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 OBSERVATION_TOPIC = "mtd/observation"
 ACTION_TOPIC = "mtd/action"

@@ -13,21 +13,10 @@ last episode.
 
 from __future__ import annotations
 
-import os
+import sys
+import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-import sys  # noqa: E402
-import time  # noqa: E402
-
-from rcl_interfaces.msg import ParameterType  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from mtd_ros.env import ScenarioConfig  # noqa: E402
-from mtd_ros.messages import ACTION, MessageError, Observation, decode, encode, episode_event_doc  # noqa: E402
-from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
-from mtd_ros.tasks import TASKS  # noqa: E402
-from mtd_ros_nodes.ros_common import (  # noqa: E402
+from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
@@ -37,6 +26,20 @@ from mtd_ros_nodes.ros_common import (  # noqa: E402
     reliable_qos,
     run,
 )
+from rcl_interfaces.msg import ParameterType
+from std_msgs.msg import String
+
+from mtd_ros.env import ScenarioConfig
+from mtd_ros.messages import (
+    ACTION,
+    MessageError,
+    Observation,
+    decode,
+    encode,
+    episode_event_doc,
+)
+from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.tasks import TASKS
 
 SLOW_DOWN = 0
 MODES = ("lockstep", "realtime")

@@ -27,3 +27,15 @@ def test_library_never_imports_rclpy():
     code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_nodes_keep_dds_on_loopback_unless_the_user_chose():
+    import os
+
+    code = "import os, mtd_ros_nodes.decision; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"
+    env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+    assert out.strip() == "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+    assert out.strip() == "SUBNET"
