@@ -33,7 +33,7 @@ def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Pa
         lo = np.array([100 * s[task]["arrived"]["ci95"][0] if task in s else 0 for s in summaries.values()])
         hi = np.array([100 * s[task]["arrived"]["ci95"][1] if task in s else 0 for s in summaries.values()])
         mid = np.array([100 * s[task]["arrived"]["rate"] if task in s else 0 for s in summaries.values()])
-        ax.errorbar(x, mid, yerr=[mid - lo, hi - mid], fmt="none", ecolor="black", capsize=3)
+        ax.errorbar(x, mid, yerr=np.clip([mid - lo, hi - mid], 0, None), fmt="none", ecolor="black", capsize=3)
         ax.set_xticks(x, labels, rotation=35, ha="right", fontsize=8)
         ax.set_title(task)
         ax.set_ylim(0, 100)
