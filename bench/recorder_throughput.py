@@ -73,10 +73,7 @@ class Counter(StackNode):
 
     def on_shutdown(self, executor) -> None:
         """Drain as the recorder does (until 0.3 s pass without a message), then write what arrived."""
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and time.monotonic() - self.last_message < 0.3:
-            executor.spin_once(timeout_sec=0.05)
-        executor.spin_once(timeout_sec=0.05)
+        self.drain(executor, lambda: self.last_message)
         Path(self.output).write_text(json.dumps({"received": self.received, "sent": self.sent}))
 
 

@@ -83,10 +83,7 @@ class RecorderNode(StackNode):
 
     def on_shutdown(self, executor) -> None:
         """Take what is still queued (until 0.3 s pass without a message), then finish the bag."""
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and time.monotonic() - self.last_message < 0.3:
-            executor.spin_once(timeout_sec=0.05)
-        executor.spin_once(timeout_sec=0.05)
+        self.drain(executor, lambda: self.last_message)
         self.writer.close()
         files = ", ".join(f.path.name for f in self.writer.files)
         self.get_logger().info(f"wrote {self.count} messages to {self.folder} ({files})")

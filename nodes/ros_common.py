@@ -9,6 +9,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -47,6 +48,17 @@ class StackNode(Node):
 
     def on_shutdown(self, executor: SingleThreadedExecutor) -> None:
         """Called once after the loop ends (finished or signalled), before the node is destroyed."""
+
+    def drain(self, executor: SingleThreadedExecutor, last_message: Callable[[], float],
+              quiet: float = 0.3, limit: float = 5.0) -> None:
+        """Keep taking queued messages until ``quiet`` s pass without one (at most ``limit`` s).
+
+        ``last_message`` returns the ``time.monotonic()`` of the latest message received.
+        """
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline and time.monotonic() - last_message() < quiet:
+            executor.spin_once(timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.05)
 
     def wait_acked(self, publishers: list, timeout: float = 5.0) -> None:
         """Wait until reliable subscribers have every message published (so none is lost at exit)."""
