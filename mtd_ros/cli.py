@@ -13,16 +13,10 @@ from mtd_ros.tasks import TASKS
 
 def scenario_from_args(overrides: list[str] | None) -> ScenarioConfig:
     """``--scenario key=value ...`` on top of the defaults."""
-    from mtd_ros.evaluation import _parse_value
+    from mtd_ros.evaluation import parse_assignments
 
-    changes = {}
-    for item in overrides or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--scenario takes key=value, got {item!r}")
-        changes[key] = _parse_value(value)
     try:
-        return ScenarioConfig().replace(**changes)
+        return ScenarioConfig().replace(**parse_assignments(overrides, "--scenario"))
     except (TypeError, ValueError) as exc:
         raise SystemExit(f"--scenario: {exc}") from None
 
@@ -34,10 +28,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = scenario_from_args(args.scenario)
     summaries, episodes = {}, {}
     for text in args.policy:
-        spec = PolicySpec.parse(text)
         try:
+            spec = PolicySpec.parse(text)
             results = evaluate(spec, args.tasks, args.episodes, args.seed, config, args.workers, progress=not args.quiet)
-        except PolicyError as exc:
+        except (PolicyError, ValueError) as exc:
             print(f"mtd evaluate: {exc}", file=sys.stderr)
             return 2
         summaries[spec.label] = summarise(results)

@@ -17,12 +17,11 @@ with the changes the paper needs:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from highway_env import utils
 from highway_env.envs.intersection_env import ConnectedLaneIntersectionEnv
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle

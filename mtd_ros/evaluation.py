@@ -39,13 +39,7 @@ class PolicySpec:
     @classmethod
     def parse(cls, text: str) -> "PolicySpec":
         name, _, rest = text.partition(":")
-        params: dict[str, Any] = {}
-        for item in filter(None, rest.split(",")):
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise ValueError(f"policy parameter {item!r} in {text!r} is not key=value")
-            params[key] = _parse_value(value)
-        return cls(name, params)
+        return cls(name, parse_assignments(filter(None, rest.split(",")), f"policy parameter in {text!r}"))
 
     @property
     def label(self) -> str:
@@ -57,7 +51,18 @@ class PolicySpec:
         return make_policy(self.name, **self.params)
 
 
-def _parse_value(value: str) -> Any:
+def parse_assignments(items: Iterable[str] | None, what: str) -> dict[str, Any]:
+    """``["key=value", ...]`` as a dict of typed values; ``what`` names the source in errors."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"{what}: {item!r} is not key=value")
+        out[key] = parse_value(value)
+    return out
+
+
+def parse_value(value: str) -> Any:
     if value.lower() in ("true", "false"):  # else "False" stays a (truthy) string
         return value.lower() == "true"
     for cast in (int, float):

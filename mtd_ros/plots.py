@@ -39,6 +39,11 @@ def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Pa
         ax.set_ylim(0, 100)
     axes[0][0].set_ylabel("% of episodes")
     axes[0][-1].legend(loc="upper right", fontsize=8)
+    return save_figure(fig, path, title)
+
+
+def save_figure(fig: plt.Figure, path: str | Path, title: str = "") -> Path:
+    """Title, lay out and write ``fig`` as PNG (making its folder), then free it."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -55,3 +55,8 @@ def test_cli_writes_json_and_png(tmp_path, capsys):
 def test_cli_unknown_policy_fails_with_the_list(capsys):
     assert main(["evaluate", "--policy", "nope", "--episodes", "1", "--quiet"]) == 2
     assert "known policies" in capsys.readouterr().err
+
+
+def test_cli_bad_policy_parameter_fails_with_a_message(capsys):
+    assert main(["evaluate", "--policy", "constant:2", "--episodes", "1", "--quiet"]) == 2
+    assert "'2' is not key=value" in capsys.readouterr().err

@@ -12,15 +12,12 @@ ALGOS = ("ppo-attention", "ppo", "dqn")  # mirrors mtd_ros.experts.model.ALGOS w
 
 
 def _parse_overrides(items: list[str] | None) -> dict:
-    from mtd_ros.evaluation import _parse_value
+    from mtd_ros.evaluation import parse_assignments
 
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--hp takes key=value, got {item!r}")
-        out[key] = _parse_value(value)
-    return out
+    try:
+        return parse_assignments(items, "--hp")
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def cmd_train_expert(args: argparse.Namespace) -> int:

@@ -63,10 +63,7 @@ def find_runs(paths: list[str | Path]) -> list[Path]:
 def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, points: int = 100,
                 key: str = "return", max_steps: int | None = None, title: str = "") -> Path:
     """Draw every run found under ``paths`` into ``out`` (PNG); ``max_steps`` cuts the x axis (a common budget)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from mtd_ros.plots import plt, save_figure
 
     runs = [read_run(d) for d in find_runs(paths)]
     if not runs:
@@ -97,11 +94,4 @@ def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, poin
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
     axes[0][0].set_ylabel(f"mean episode {'return' if key == 'return' else 'success'} (last {window} episodes)")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, title)
