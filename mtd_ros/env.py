@@ -22,11 +22,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from highway_env.envs.common.observation import KinematicObservation
 from highway_env.envs.intersection_env import ConnectedLaneIntersectionEnv
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from mtd_ros.fast_road import DeferredLaneUpdate, FastKinematicObservation, FastRegulatedRoad, FastRoadNetwork
 from mtd_ros.tasks import DESTINATIONS, check_task
 
 ENV_ID = "mtd-intersection-v0"
@@ -128,7 +130,7 @@ class ScenarioConfig:
             raise ValueError(f"style_weights needs {len(STYLES)} non-negative weights (aggressive, normal, defensive)")
 
 
-class EgoVehicle(MDPVehicle):
+class EgoVehicle(DeferredLaneUpdate, MDPVehicle):
     """The autonomous vehicle: a held longitudinal acceleration, route-following steering.
 
     Subclassing ``MDPVehicle`` keeps the stock ego's exemption from the road's
@@ -150,7 +152,7 @@ class EgoVehicle(MDPVehicle):
         self.speed = float(np.clip(self.speed, 0.0, self.max_speed))
 
 
-class HumanVehicle(IDMVehicle):
+class HumanVehicle(DeferredLaneUpdate, IDMVehicle):
     """An IDM driver whose style is drawn per vehicle; never reverses."""
 
     style: str = "normal"
@@ -180,6 +182,7 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
         config = dict(config or {})
         self.task = check_task(config.pop("task", "left"))
+        self.fast_road = bool(config.pop("fast_road", True))
         self.scenario = config.pop("scenario", None) or ScenarioConfig()
         config.update(self._highway_config(self.task, self.scenario))
         super().__init__(config=config, render_mode=render_mode)
@@ -219,7 +222,22 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
 
     def _make_road(self) -> None:
         super()._make_road()
+        if self.fast_road:
+            stock = self.road
+            network = FastRoadNetwork()
+            network.graph = stock.network.graph
+            network.freeze()
+            self.road = FastRegulatedRoad(network=network, vehicles=stock.vehicles, obstacles=stock.objects,
+                                          np_random=stock.np_random, record_history=stock.record_history,
+                                          neighbour_vehicles_connected_lanes=stock.neighbour_vehicles_connected_lanes)
         self.road.style_weights = self.scenario.style_weights
+
+    def define_spaces(self) -> None:
+        super().define_spaces()
+        if self.fast_road and type(self.observation_type) is KinematicObservation:
+            options = {k: v for k, v in self.config["observation"].items() if k != "type"}
+            self.observation_type = FastKinematicObservation(self, **options)
+            self.observation_space = self.observation_type.space()
 
     def _make_vehicles(self, n_vehicles: int = 10) -> None:
         """highway-env's traffic set-up (spawns, 3 s of warm-up, a challenger) with our ego."""
@@ -400,8 +418,13 @@ def ego_route(task: str, spacing: float = 0.25) -> Route:
 gym.register(id=ENV_ID, entry_point="mtd_ros.env:IntersectionTaskEnv")
 
 
-def make_env(task: str, config: ScenarioConfig | None = None, render_mode: str | None = None) -> IntersectionTaskEnv:
-    """Build the intersection for ``task`` (``left | straight | right``)."""
-    env = gym.make(ENV_ID, config={"task": task, "scenario": config or ScenarioConfig()}, render_mode=render_mode,
-                   disable_env_checker=True)
+def make_env(task: str, config: ScenarioConfig | None = None, render_mode: str | None = None,
+             fast_road: bool = True) -> IntersectionTaskEnv:
+    """Build the intersection for ``task`` (``left | straight | right``).
+
+    ``fast_road=False`` runs highway-env's stock road classes instead of the
+    bit-identical faster ones (``mtd_ros.fast_road``): the reference they are tested against.
+    """
+    env = gym.make(ENV_ID, config={"task": task, "scenario": config or ScenarioConfig(), "fast_road": fast_road},
+                   render_mode=render_mode, disable_env_checker=True)
     return env.unwrapped
