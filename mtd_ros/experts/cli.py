@@ -25,12 +25,35 @@ def cmd_train_expert(args: argparse.Namespace) -> int:
     from mtd_ros.experts.train import train
 
     config = scenario_from_args(args.scenario)
-    run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
-                overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
-                progress=not args.quiet, checkpoint_every=args.checkpoint_every)
+    try:
+        run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
+                    overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
+                    progress=not args.quiet, checkpoint_every=args.checkpoint_every, warm_start=args.warm_start,
+                    clone_epochs=args.clone_epochs)
+    except ValueError as exc:
+        print(f"mtd train-expert: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps({k: run[k] for k in ("task", "algo", "seed", "steps", "episodes", "train_success_last100",
                                           "wall_s", "steps_per_s")}))
     print(f"wrote {args.output}/expert.json (+ .safetensors), model.zip, curve.csv, run.json")
+    return 0
+
+
+def cmd_collect_demos(args: argparse.Namespace) -> int:
+    from mtd_ros.cli import scenario_from_args
+    from mtd_ros.experts.imitation import collect
+    from mtd_ros.policies.base import PolicyError
+
+    config = scenario_from_args(args.scenario)
+    try:
+        demos = collect(args.teacher, args.task, args.episodes, args.seed, config, progress=not args.quiet)
+    except (PolicyError, ValueError) as exc:
+        print(f"mtd collect-demos: {exc}", file=sys.stderr)
+        return 2
+    demos.meta["command"] = "mtd " + " ".join(sys.argv[1:])
+    path = demos.save(args.output)
+    print(json.dumps({k: demos.meta[k] for k in ("teacher", "task", "episodes", "steps", "success", "outcomes")}))
+    print(f"wrote {path}")
     return 0
 
 
@@ -73,8 +96,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
     tr.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also save model + export every STEPS env steps under -o/checkpoints/")
+    tr.add_argument("--warm-start", metavar="DEMOS.npz",
+                    help="behaviour-clone these demonstrations (mtd collect-demos) before PPO (not dqn)")
+    tr.add_argument("--clone-epochs", type=int, default=30, help="behaviour-cloning epochs with --warm-start")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=cmd_train_expert)
+
+    demos = sub.add_parser("collect-demos", help="play a teacher policy and keep its steps (for --warm-start)",
+                           description="Play a teacher (any policy spec: rule, oracle, expert, ...) on one task "
+                                       "and write every step (observation, action, reward) to an .npz file.")
+    demos.add_argument("--task", required=True, choices=TASKS)
+    demos.add_argument("--teacher", default="rule", help="policy spec, e.g. rule or oracle")
+    demos.add_argument("--episodes", type=int, default=200)
+    demos.add_argument("--seed", type=int, default=2000, help="first episode seed (keep clear of evaluation seeds)")
+    demos.add_argument("-o", "--output", required=True, help=".npz file to write")
+    demos.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    demos.add_argument("--quiet", action="store_true", help="no progress bar")
+    demos.set_defaults(func=cmd_collect_demos)
 
     curves = _plot_subparsers(sub).add_parser(
         "curves", help="training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)")

@@ -40,6 +40,7 @@ from tqdm import tqdm
 
 from mtd_ros.env import ScenarioConfig, make_env
 from mtd_ros.experts.features import NormalisedObservation
+from mtd_ros.experts.imitation import Demonstrations, clone
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
 from mtd_ros.tasks import check_task
 
@@ -173,8 +174,13 @@ def _versions() -> dict[str, str]:
 def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
           config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
           init: str | Path | None = None, command: str | None = None, progress: bool = True,
-          checkpoint_every: int = 0) -> dict[str, Any]:
+          checkpoint_every: int = 0, warm_start: str | Path | None = None, clone_epochs: int = 30
+          ) -> dict[str, Any]:
     """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict.
+
+    ``warm_start`` is a demonstrations file (``mtd collect-demos``): before PPO runs,
+    its actor and critic are fitted to the teacher by behaviour cloning
+    (``mtd_ros.experts.imitation``); the teacher's env steps count in the reported budget.
 
     With ``checkpoint_every`` the model and its export are also written every that many
     env steps to ``out/checkpoints/step_N.{zip,json,safetensors}``, and run.json is kept
@@ -184,6 +190,15 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
     check_algo(algo)
     if steps <= 0 or n_envs <= 0:
         raise ValueError(f"steps and n_envs must be positive, got {steps}, {n_envs}")
+    demos = None
+    if warm_start is not None:
+        if algo == "dqn":
+            raise ValueError("--warm-start clones an actor-critic; it works with ppo-attention and ppo, not dqn")
+        if init is not None:
+            raise ValueError("--warm-start starts a new expert; it cannot be combined with --init")
+        demos = Demonstrations.load(warm_start)
+        if demos.meta.get("task") != task:
+            raise ValueError(f"{warm_start}: demonstrations of task {demos.meta.get('task')!r}, training {task!r}")
     torch.set_num_threads(1)
     config = config or ScenarioConfig()
     out = Path(out)
@@ -215,6 +230,8 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "architecture": ARCHITECTURES[algo],
             "scenario": config.to_dict(),
             "init": init_run,
+            "warm_start": warm,
+            "env_steps_total": done + (demos.steps if demos is not None else 0),
             "episodes": logger.episodes,
             "train_success_last100": logger.recent_success(),
             "wall_s": round(wall, 1),
@@ -232,11 +249,23 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
         model.save(ckpt / f"step_{at}.zip")
         export(model.policy, ckpt / f"step_{at}.json", algo=algo, task=task, meta={"training": run})
 
+    warm: dict[str, Any] | None = None
     env = make_vec_env(task, config, n_envs)
     try:
         model = build_algorithm(algo, env, seed, overrides, init)
         logger = CurveLogger(out / "curve.csv", steps, show=progress, checkpoint_every=checkpoint_every,
                              on_checkpoint=checkpoint)
+        if demos is not None:
+            if demos.obs.shape[1] != config.vehicles_count:
+                raise ValueError(f"{warm_start}: demonstrations observe {demos.obs.shape[1]} vehicles, "
+                                 f"the scenario {config.vehicles_count}")
+            stats = clone(model.policy, demos, gamma=model.gamma, epochs=clone_epochs, seed=seed, progress=progress)
+            warm = {"path": str(warm_start), "teacher": demos.meta.get("teacher"), "steps": demos.steps,
+                    "episodes": demos.meta.get("episodes"), "seeds": demos.meta.get("seeds"),
+                    "teacher_success": demos.meta.get("success"), "clone_epochs": clone_epochs,
+                    **{k: round(v, 4) for k, v in stats.items()}}
+            if checkpoint_every:
+                checkpoint(0)
         model.learn(total_timesteps=steps, callback=logger, reset_num_timesteps=True)
     finally:
         env.close()

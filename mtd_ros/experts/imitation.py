@@ -1,0 +1,157 @@
+"""Warm starts for PPO experts: a teacher's demonstrations, then behaviour cloning.
+
+PPO from scratch on this intersection finds "always speed up" long before it finds
+yielding (docs/experts.md): a constant action is the easiest thing the gradient
+can learn, and a state-dependent yield is rare in random play. A warm start
+gives PPO a policy that already yields, and a value function that already
+knows what yielding is worth, and lets PPO improve on it.
+
+1. ``collect`` plays a teacher (any registered policy: ``rule`` is deployable and
+   reads only the observation; ``oracle`` reads the simulator) on seeds of its own
+   and keeps every step: observation matrix, action, reward, episode boundaries.
+   These env steps are part of the expert's training budget and are reported as such.
+2. ``clone`` fits an SB3 actor-critic to them: cross-entropy of the teacher's
+   action (the actor) plus squared error to the discounted return (the critic).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
+from tqdm import tqdm
+
+from mtd_ros.env import FEATURES, ScenarioConfig
+from mtd_ros.evaluation import PolicySpec
+from mtd_ros.experts.features import normalise
+from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.tasks import check_task
+
+FORMAT = "mtd_ros/Demonstrations/1"
+
+
+@dataclass
+class Demonstrations:
+    """Steps of whole teacher episodes, in order: ``obs[i]`` was seen, ``actions[i]`` taken, ``rewards[i]`` got."""
+
+    obs: np.ndarray  # (steps, vehicles, len(FEATURES)) physical values, as the env gives them
+    actions: np.ndarray  # (steps,) int
+    rewards: np.ndarray  # (steps,) float
+    episode_ends: np.ndarray  # (episodes,) index one past each episode's last step
+    meta: dict[str, Any]
+
+    @property
+    def steps(self) -> int:
+        return int(len(self.actions))
+
+    def returns(self, gamma: float) -> np.ndarray:
+        """Discounted return from each step to its episode's end."""
+        out = np.zeros(self.steps)
+        start = 0
+        for end in self.episode_ends:
+            running = 0.0
+            for i in range(end - 1, start - 1, -1):
+                running = self.rewards[i] + gamma * running
+                out[i] = running
+            start = end
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, obs=self.obs, actions=self.actions, rewards=self.rewards,
+                            episode_ends=self.episode_ends, meta=np.array(json.dumps(self.meta)))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Demonstrations":
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                demos = cls(f["obs"], f["actions"], f["rewards"], f["episode_ends"], json.loads(str(f["meta"])))
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"{path}: not a demonstrations file written by `mtd collect-demos` ({exc})") from None
+        if demos.meta.get("format") != FORMAT:
+            raise ValueError(f"{path}: format {demos.meta.get('format')!r}, expected {FORMAT!r}")
+        if demos.obs.ndim != 3 or demos.obs.shape[2] != len(FEATURES) or len(demos.obs) != demos.steps:
+            raise ValueError(f"{path}: observations of shape {demos.obs.shape} do not fit {demos.steps} steps "
+                             f"of (vehicles, {len(FEATURES)}) matrices")
+        return demos
+
+
+def collect(teacher: str, task: str, episodes: int, seed: int, config: ScenarioConfig | None = None,
+            progress: bool = True) -> Demonstrations:
+    """Play ``teacher`` on ``episodes`` episodes of ``task`` (seeds ``seed..``) and keep every step."""
+    check_task(task)
+    config = config or ScenarioConfig()
+    spec = PolicySpec.parse(teacher)
+    sim = Simulation(config)
+    policy = spec.build(sim)
+    obs_rows, actions, rewards, ends, outcomes = [], [], [], [], []
+    for ep in tqdm(episode_plan((task,), episodes, seed), desc=f"{spec.label} on {task}", unit="ep",
+                   disable=not progress):
+        policy.reset(ep.task, ep.seed)
+        obs = sim.start(ep.episode, ep.task, ep.seed)
+        while not obs.done:
+            action = int(policy.act(obs))
+            obs_rows.append(obs.matrix)
+            actions.append(action)
+            obs = sim.step(action)
+            rewards.append(obs.reward)
+        ends.append(len(actions))
+        outcomes.append(obs.outcome)
+    meta = {
+        "format": FORMAT,
+        "teacher": spec.label,
+        "task": task,
+        "episodes": episodes,
+        "seeds": [seed, seed + episodes - 1],
+        "steps": len(actions),
+        "success": outcomes.count("arrived") / max(episodes, 1),
+        "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
+        "scenario": config.to_dict(),
+    }
+    return Demonstrations(np.asarray(obs_rows, dtype=np.float32), np.asarray(actions, dtype=np.int64),
+                          np.asarray(rewards, dtype=np.float64), np.asarray(ends, dtype=np.int64), meta)
+
+
+def clone(policy: ActorCriticPolicy, demos: Demonstrations, *, gamma: float, epochs: int = 30,
+          batch_size: int = 256, learning_rate: float = 1e-3, value_weight: float = 0.5, seed: int = 0,
+          progress: bool = True) -> dict[str, float]:
+    """Fit ``policy``'s actor to the teacher's actions and its critic to the discounted returns.
+
+    Returns the last epoch's mean losses and the actor's accuracy on the demonstrations.
+    """
+    if demos.steps == 0:
+        raise ValueError("no demonstration steps to clone")
+    generator = torch.Generator().manual_seed(seed)
+    obs = torch.as_tensor(normalise(demos.obs))
+    actions = torch.as_tensor(demos.actions)
+    returns = torch.as_tensor(demos.returns(gamma), dtype=torch.float32)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=learning_rate)
+    policy.set_training_mode(True)
+    stats: dict[str, float] = {}
+    for _ in tqdm(range(epochs), desc="behaviour cloning", unit="epoch", disable=not progress):
+        order = torch.randperm(demos.steps, generator=generator)
+        sums = {"actor_loss": 0.0, "critic_loss": 0.0}
+        for start in range(0, demos.steps, batch_size):
+            idx = order[start:start + batch_size]
+            values, log_prob, _ = policy.evaluate_actions(obs[idx], actions[idx])
+            actor_loss = -log_prob.mean()
+            critic_loss = torch.nn.functional.mse_loss(values.flatten(), returns[idx])
+            optimiser.zero_grad()
+            (actor_loss + value_weight * critic_loss).backward()
+            optimiser.step()
+            sums["actor_loss"] += actor_loss.item() * len(idx)
+            sums["critic_loss"] += critic_loss.item() * len(idx)
+        stats = {k: v / demos.steps for k, v in sums.items()}
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        predicted = policy.get_distribution(obs).distribution.probs.argmax(dim=1)
+    stats["accuracy"] = float((predicted == actions).float().mean())
+    return stats
