@@ -85,14 +85,19 @@ def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec) -> EpisodeRe
                          tuple(actions), sim.background_crashes)
 
 
-def _run_chunk(args: tuple[PolicySpec, ScenarioConfig, list[EpisodeSpec]]) -> list[EpisodeResult]:
-    policy_spec, config, specs = args
+def _single_thread_torch() -> None:
+    """Small networks run fastest on one thread, and workers must not oversubscribe the cores."""
     try:
         import torch
 
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _run_chunk(args: tuple[PolicySpec, ScenarioConfig, list[EpisodeSpec]]) -> list[EpisodeResult]:
+    policy_spec, config, specs = args
+    _single_thread_torch()
     sim = Simulation(config)
     policy = policy_spec.build(sim)
     return [run_episode(policy, sim, spec) for spec in specs]
@@ -116,6 +121,7 @@ def evaluate(
     bar = tqdm(total=len(plan), desc=policy.label, unit="ep", disable=not progress, leave=False)
     results: list[EpisodeResult] = []
     if workers <= 1:
+        _single_thread_torch()
         built = policy.build(sim)
         for spec in plan:
             results.append(run_episode(built, sim, spec))

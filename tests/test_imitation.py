@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mtd_ros.env import FEATURES, ScenarioConfig
-from mtd_ros.experts.imitation import Demonstrations, clone, collect
+from mtd_ros.experts.imitation import Demonstrations, clone, collect, concatenate
 from mtd_ros.experts.model import build_network
 from mtd_ros.evaluation import evaluate
 
@@ -80,3 +80,19 @@ def test_warm_start_in_training(demos: Demonstrations, tmp_path) -> None:
         train("right", "dqn", 32, seed=1, out=tmp_path / "x", n_envs=1, progress=False, warm_start=path)
     with pytest.raises(ValueError, match="task 'right', training 'left'"):
         train("left", "ppo-attention", 32, seed=1, out=tmp_path / "y", n_envs=1, progress=False, warm_start=path)
+
+
+def test_dagger_round_labels_the_students_states(tmp_path) -> None:
+    # the student always slows down, the teacher always speeds up: every label is the teacher's,
+    # every step driven is the student's (so the ego never arrives and every episode times out)
+    d = collect("constant:action=2", "right", episodes=1, seed=5, student="constant:action=0", beta=0.0,
+                progress=False)
+    assert set(d.actions.tolist()) == {2}
+    assert d.meta["outcomes"] == {"timeout": 1} and d.meta["driver"] == "constant:action=0"
+    teacher = collect("constant:action=2", "right", episodes=1, seed=5, progress=False)
+    both = concatenate([teacher, d])
+    assert both.steps == teacher.steps + d.steps
+    assert both.episode_ends.tolist() == [teacher.steps, teacher.steps + d.steps]
+    np.testing.assert_array_equal(both.obs[teacher.steps:], d.obs)
+    with pytest.raises(ValueError, match="different tasks"):
+        concatenate([d, collect("constant:action=2", "left", episodes=1, seed=5, progress=False)])

@@ -46,7 +46,8 @@ def cmd_collect_demos(args: argparse.Namespace) -> int:
 
     config = scenario_from_args(args.scenario)
     try:
-        demos = collect(args.teacher, args.task, args.episodes, args.seed, config, progress=not args.quiet)
+        demos = collect(args.teacher, args.task, args.episodes, args.seed, config, progress=not args.quiet,
+                        student=args.student, beta=args.beta)
     except (PolicyError, ValueError) as exc:
         print(f"mtd collect-demos: {exc}", file=sys.stderr)
         return 2
@@ -96,7 +97,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
     tr.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                     help="also save model + export every STEPS env steps under -o/checkpoints/")
-    tr.add_argument("--warm-start", metavar="DEMOS.npz",
+    tr.add_argument("--warm-start", nargs="+", metavar="DEMOS.npz",
                     help="behaviour-clone these demonstrations (mtd collect-demos) before PPO (not dqn)")
     tr.add_argument("--clone-epochs", type=int, default=30, help="behaviour-cloning epochs with --warm-start")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -109,6 +110,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     demos.add_argument("--teacher", default="rule", help="policy spec, e.g. rule or oracle")
     demos.add_argument("--episodes", type=int, default=200)
     demos.add_argument("--seed", type=int, default=2000, help="first episode seed (keep clear of evaluation seeds)")
+    demos.add_argument("--student", metavar="SPEC",
+                       help="DAgger: this policy drives, the teacher labels every step (e.g. expert:left=RUN,tasks=left)")
+    demos.add_argument("--beta", type=float, default=0.0, help="with --student: chance the teacher drives a step")
     demos.add_argument("-o", "--output", required=True, help=".npz file to write")
     demos.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
     demos.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -84,35 +84,79 @@ class Demonstrations:
         return demos
 
 
+def concatenate(parts: list[Demonstrations]) -> Demonstrations:
+    """Several demonstration files as one (DAgger aggregates its rounds); they must be of one task."""
+    if not parts:
+        raise ValueError("no demonstrations given")
+    tasks = {p.meta.get("task") for p in parts}
+    if len(tasks) != 1:
+        raise ValueError(f"demonstrations of different tasks: {sorted(map(str, tasks))}")
+    if len({p.obs.shape[1:] for p in parts}) != 1:
+        raise ValueError(f"demonstrations of different observation shapes: {[p.obs.shape[1:] for p in parts]}")
+    if len(parts) == 1:
+        return parts[0]
+    offsets = np.cumsum([0] + [p.steps for p in parts[:-1]])
+    meta = {"format": FORMAT, "task": tasks.pop(), "parts": [p.meta for p in parts],
+            "teacher": "+".join(dict.fromkeys(str(p.meta.get("teacher")) for p in parts)),
+            "episodes": sum(int(p.meta.get("episodes", len(p.episode_ends))) for p in parts),
+            "steps": sum(p.steps for p in parts),
+            "seeds": [min(p.meta["seeds"][0] for p in parts), max(p.meta["seeds"][1] for p in parts)],
+            "success": None}
+    return Demonstrations(np.concatenate([p.obs for p in parts]), np.concatenate([p.actions for p in parts]),
+                          np.concatenate([p.rewards for p in parts]),
+                          np.concatenate([p.episode_ends + o for p, o in zip(parts, offsets)]), meta)
+
+
 def collect(teacher: str, task: str, episodes: int, seed: int, config: ScenarioConfig | None = None,
-            progress: bool = True) -> Demonstrations:
-    """Play ``teacher`` on ``episodes`` episodes of ``task`` (seeds ``seed..``) and keep every step."""
+            progress: bool = True, student: str | None = None, beta: float = 0.0) -> Demonstrations:
+    """Play ``teacher`` on ``episodes`` episodes of ``task`` (seeds ``seed..``) and keep every step.
+
+    With ``student`` (a policy spec) this is a DAgger round: the student drives (the
+    teacher's action is taken instead with probability ``beta``) and every step is
+    labelled with the teacher's action, so the demonstrations cover the states the
+    student gets itself into, not only the teacher's. The rewards are then the
+    driven episode's, which is what the critic should learn.
+    """
     check_task(task)
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"beta is a probability, got {beta}")
     config = config or ScenarioConfig()
     spec = PolicySpec.parse(teacher)
     sim = Simulation(config)
     policy = spec.build(sim)
+    driver = PolicySpec.parse(student).build(sim) if student else None
+    rng = np.random.default_rng(seed)
     obs_rows, actions, rewards, ends, outcomes = [], [], [], [], []
-    for ep in tqdm(episode_plan((task,), episodes, seed), desc=f"{spec.label} on {task}", unit="ep",
+    label = spec.label if driver is None else f"{spec.label} labelling {student}"
+    for ep in tqdm(episode_plan((task,), episodes, seed), desc=f"{label} on {task}", unit="ep",
                    disable=not progress):
         policy.reset(ep.task, ep.seed)
+        if driver is not None:
+            driver.reset(ep.task, ep.seed)
         obs = sim.start(ep.episode, ep.task, ep.seed)
         while not obs.done:
             action = int(policy.act(obs))
+            driven = action
+            if driver is not None:
+                driven = int(driver.act(obs))
+                if rng.random() < beta:
+                    driven = action
             obs_rows.append(obs.matrix)
             actions.append(action)
-            obs = sim.step(action)
+            obs = sim.step(driven)
             rewards.append(obs.reward)
         ends.append(len(actions))
         outcomes.append(obs.outcome)
     meta = {
         "format": FORMAT,
         "teacher": spec.label,
+        "driver": student,
+        "beta": beta if student else None,
         "task": task,
         "episodes": episodes,
         "seeds": [seed, seed + episodes - 1],
         "steps": len(actions),
-        "success": outcomes.count("arrived") / max(episodes, 1),
+        "success": outcomes.count("arrived") / max(episodes, 1),  # of the driven episodes
         "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
         "scenario": config.to_dict(),
     }

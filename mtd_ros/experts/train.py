@@ -40,7 +40,7 @@ from tqdm import tqdm
 
 from mtd_ros.env import ScenarioConfig, make_env
 from mtd_ros.experts.features import NormalisedObservation
-from mtd_ros.experts.imitation import Demonstrations, clone
+from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
 from mtd_ros.tasks import check_task
 
@@ -174,11 +174,11 @@ def _versions() -> dict[str, str]:
 def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
           config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
           init: str | Path | None = None, command: str | None = None, progress: bool = True,
-          checkpoint_every: int = 0, warm_start: str | Path | None = None, clone_epochs: int = 30
+          checkpoint_every: int = 0, warm_start: str | Path | list[str | Path] | None = None, clone_epochs: int = 30
           ) -> dict[str, Any]:
     """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict.
 
-    ``warm_start`` is a demonstrations file (``mtd collect-demos``): before PPO runs,
+    ``warm_start`` is one or more demonstrations files (``mtd collect-demos``): before PPO runs,
     its actor and critic are fitted to the teacher by behaviour cloning
     (``mtd_ros.experts.imitation``); the teacher's env steps count in the reported budget.
 
@@ -196,7 +196,9 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             raise ValueError("--warm-start clones an actor-critic; it works with ppo-attention and ppo, not dqn")
         if init is not None:
             raise ValueError("--warm-start starts a new expert; it cannot be combined with --init")
-        demos = Demonstrations.load(warm_start)
+        paths = [warm_start] if isinstance(warm_start, (str, Path)) else list(warm_start)
+        demos = concatenate([Demonstrations.load(p) for p in paths])
+        warm_start = ",".join(map(str, paths))
         if demos.meta.get("task") != task:
             raise ValueError(f"{warm_start}: demonstrations of task {demos.meta.get('task')!r}, training {task!r}")
     torch.set_num_threads(1)
@@ -263,6 +265,8 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             warm = {"path": str(warm_start), "teacher": demos.meta.get("teacher"), "steps": demos.steps,
                     "episodes": demos.meta.get("episodes"), "seeds": demos.meta.get("seeds"),
                     "teacher_success": demos.meta.get("success"), "clone_epochs": clone_epochs,
+                    "parts": [{k: m.get(k) for k in ("teacher", "driver", "beta", "episodes", "seeds", "steps",
+                                                     "success", "command")} for m in demos.meta.get("parts", [])],
                     **{k: round(v, 4) for k, v in stats.items()}}
             if checkpoint_every:
                 checkpoint(0)

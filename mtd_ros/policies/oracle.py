@@ -4,7 +4,7 @@ It is the ceiling of a task, not a deployable policy: it reads the simulator's s
 (``simulator.env``), so it is registered with ``needs_simulator`` and only the
 in-process evaluator can build it.
 
-Why it is cheap enough to run on every episode of a table (an env step costs ~40 ms,
+Why it is cheap enough to run on every episode of a table (an env step costs ~15-40 ms,
 a deep copy of the env ~1 ms):
 
 - the env is deterministic, its random state included, so a plan checked on a deep
