@@ -27,7 +27,12 @@ def describe(label: str, task: str | None = None) -> str:
     if not resolve(paths[0]).exists():  # a results file read where its runs/ directory is not
         return f"`{label}`"
     config = json.loads(resolve(paths[0]).read_text())
-    return f"{config['algo']}, {config['training']['env_steps_done']} steps (`{paths[0]}`)"
+    training = config["training"]
+    warm = training.get("warm_start")
+    if warm:
+        return (f"{config['algo']}, cloned from {warm['steps']} `{warm['teacher']}` steps + "
+                f"{training['env_steps_done']} PPO steps (`{paths[0]}`)")
+    return f"{config['algo']}, {training['env_steps_done']} steps (`{paths[0]}`)"
 
 
 def markdown_table(paths: list[str | Path]) -> str:

@@ -237,7 +237,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "episodes": logger.episodes,
             "train_success_last100": logger.recent_success(),
             "wall_s": round(wall, 1),
-            "steps_per_s": round(done / wall, 1) if wall > 0 else None,
+            "steps_per_s": round(done / (wall - clone_s), 1) if wall > clone_s else None,  # PPO's own steps/s
             "started_utc": started.isoformat(timespec="seconds"),
             **code,
             "versions": _versions(),
@@ -252,6 +252,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
         export(model.policy, ckpt / f"step_{at}.json", algo=algo, task=task, meta={"training": run})
 
     warm: dict[str, Any] | None = None
+    clone_s = 0.0
     env = make_vec_env(task, config, n_envs)
     try:
         model = build_algorithm(algo, env, seed, overrides, init)
@@ -261,10 +262,13 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             if demos.obs.shape[1] != config.vehicles_count:
                 raise ValueError(f"{warm_start}: demonstrations observe {demos.obs.shape[1]} vehicles, "
                                  f"the scenario {config.vehicles_count}")
+            t_clone = time.time()
             stats = clone(model.policy, demos, gamma=model.gamma, epochs=clone_epochs, seed=seed, progress=progress)
+            clone_s = time.time() - t_clone
             warm = {"path": str(warm_start), "teacher": demos.meta.get("teacher"), "steps": demos.steps,
                     "episodes": demos.meta.get("episodes"), "seeds": demos.meta.get("seeds"),
                     "teacher_success": demos.meta.get("success"), "clone_epochs": clone_epochs,
+                    "clone_wall_s": round(clone_s, 1),
                     "parts": [{k: m.get(k) for k in ("teacher", "driver", "beta", "episodes", "seeds", "steps",
                                                      "success", "command")} for m in demos.meta.get("parts", [])],
                     **{k: round(v, 4) for k, v in stats.items()}}
