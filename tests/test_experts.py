@@ -222,3 +222,23 @@ def test_shipped_experts_load_route_and_carry_provenance():
     obs = sim.start(0, "straight", 1000)
     policy.reset("straight", 1000)
     assert policy.act(obs) in (0, 1, 2)
+
+
+def test_shipped_experts_yield_where_speeding_up_crashes():
+    """On report seeds where always-speed-up crashes on left and straight, the shipped experts get through.
+
+    Outcomes of ``docs/results/experts/shipped.json`` (seeds 1000-1002); constant
+    experts, such as the ones PPO finds from scratch, would fail this.
+    """
+    from mtd_ros.evaluation import evaluate
+    from mtd_ros.experts.policy import SHIPPED
+
+    experts = evaluate("expert", tasks=["left", "straight"], episodes=3, seed=1000, progress=False)
+    speed_up = evaluate("constant:action=2", tasks=["left", "straight"], episodes=3, seed=1000, progress=False)
+    assert [r.outcome for r in experts] == ["arrived"] * 6
+    assert sum(r.outcome == "arrived" for r in speed_up) == 1
+    assert all(len(set(r.actions)) > 1 for r in experts)
+    for task in TASKS:
+        training = json.loads((SHIPPED / f"{task}.json").read_text())["training"]
+        assert training["warm_start"]["teacher"] == "rule"
+        assert training["env_steps_total"] == training["warm_start"]["steps"] + training["env_steps_done"]
