@@ -66,23 +66,22 @@ class FastRoadNetwork(RoadNetwork):
                 self._origin[i] = lane.center
                 self._arc[i] = [lane.radius, lane.start_phase, lane.direction]
 
-    def coordinates(self, positions: np.ndarray, lanes: np.ndarray | slice = slice(None)
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def coordinates(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each lane's ``local_coordinates`` and ``heading_at``, positions x lanes, vectorised.
 
         Equal to the lanes' own scalar results up to rounding (~1e-13); meaningless
         for lane types other than straight and circular.
         """
         x, y = positions[:, :1], positions[:, 1:]
-        dx, dy = x - self._origin[lanes, 0], y - self._origin[lanes, 1]
-        axes = self._axes[lanes]
-        radius, phase, direction = self._arc[lanes].T
+        dx, dy = x - self._origin[:, 0], y - self._origin[:, 1]
+        axes = self._axes
+        radius, phase, direction = self._arc.T
         phi = phase + _wrap_to_pi(np.arctan2(dy, dx) - phase)
         arc_s = direction * (phi - phase) * radius
-        circular = self._circular[lanes]
+        circular = self._circular
         s = np.where(circular, arc_s, dx * axes[:, 0] + dy * axes[:, 1])
         lat = np.where(circular, direction * (radius - np.hypot(dx, dy)), dx * axes[:, 2] + dy * axes[:, 3])
-        heading = np.where(circular, direction * s / radius + phase + np.pi / 2 * direction, self._heading[lanes])
+        heading = np.where(circular, direction * s / radius + phase + np.pi / 2 * direction, self._heading)
         return s, lat, heading
 
     def _approximate_distances(self, positions: np.ndarray, headings: np.ndarray | None) -> np.ndarray:
