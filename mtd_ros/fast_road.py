@@ -74,11 +74,10 @@ class FastRoadNetwork(RoadNetwork):
         """
         x, y = positions[:, :1], positions[:, 1:]
         dx, dy = x - self._origin[:, 0], y - self._origin[:, 1]
-        axes = self._axes
+        axes, circular = self._axes, self._circular
         radius, phase, direction = self._arc.T
         phi = phase + _wrap_to_pi(np.arctan2(dy, dx) - phase)
         arc_s = direction * (phi - phase) * radius
-        circular = self._circular
         s = np.where(circular, arc_s, dx * axes[:, 0] + dy * axes[:, 1])
         lat = np.where(circular, direction * (radius - np.hypot(dx, dy)), dx * axes[:, 2] + dy * axes[:, 3])
         heading = np.where(circular, direction * s / radius + phase + np.pi / 2 * direction, self._heading)

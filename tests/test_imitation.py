@@ -74,6 +74,7 @@ def test_warm_start_in_training(demos: Demonstrations, tmp_path) -> None:
                 checkpoint_every=32)
     assert run["warm_start"]["steps"] == demos.steps and run["warm_start"]["teacher"] == "constant:action=2"
     assert run["env_steps_total"] == demos.steps + run["env_steps_done"]
+    assert [part["steps"] for part in run["warm_start"]["parts"]] == [demos.steps]
     assert (tmp_path / "run" / "checkpoints" / "step_0.json").exists()  # the cloned policy, before PPO
     assert json.loads((tmp_path / "run" / "expert.json").read_text())["training"]["warm_start"]["clone_epochs"] == 3
     with pytest.raises(ValueError, match="not dqn"):

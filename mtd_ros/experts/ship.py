@@ -54,13 +54,11 @@ def provenance_markdown(shipped: Path = SHIPPED) -> str:
                   f"- scenario: `{json.dumps(t['scenario'])}`"]
         w = t.get("warm_start")
         if w:
-            parts = w.get("parts") or [{"teacher": w["teacher"], "seeds": w["seeds"], "steps": w["steps"],
-                                        "success": w["teacher_success"]}]
             described = "; ".join(
                 f"{p['steps']} steps of `{p['teacher']}`"
                 + (f" labelling `{p['driver']}` (beta {p['beta']})" if p.get("driver") else "")
                 + f", seeds {p['seeds'][0]}..{p['seeds'][1]}, driven success {100 * p['success']:.1f} %"
-                for p in parts)
+                for p in w["parts"])
             lines.append(f"- warm start: behaviour cloning ({w['clone_epochs']} epochs, accuracy "
                          f"{100 * w['accuracy']:.1f} %) of demonstrations `{w['path']}`: {described}; then the "
                          f"PPO steps above: {t['env_steps_total']} env steps in all")

@@ -203,6 +203,9 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             raise ValueError(f"{warm_start}: demonstrations of task {demos.meta.get('task')!r}, training {task!r}")
     torch.set_num_threads(1)
     config = config or ScenarioConfig()
+    if demos is not None and demos.obs.shape[1] != config.vehicles_count:
+        raise ValueError(f"{warm_start}: demonstrations observe {demos.obs.shape[1]} vehicles, "
+                         f"the scenario {config.vehicles_count}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     started = datetime.now(timezone.utc)
@@ -259,9 +262,6 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
         logger = CurveLogger(out / "curve.csv", steps, show=progress, checkpoint_every=checkpoint_every,
                              on_checkpoint=checkpoint)
         if demos is not None:
-            if demos.obs.shape[1] != config.vehicles_count:
-                raise ValueError(f"{warm_start}: demonstrations observe {demos.obs.shape[1]} vehicles, "
-                                 f"the scenario {config.vehicles_count}")
             t_clone = time.time()
             stats = clone(model.policy, demos, gamma=model.gamma, epochs=clone_epochs, seed=seed, progress=progress)
             clone_s = time.time() - t_clone
@@ -270,7 +270,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
                     "teacher_success": demos.meta.get("success"), "clone_epochs": clone_epochs,
                     "clone_wall_s": round(clone_s, 1),
                     "parts": [{k: m.get(k) for k in ("teacher", "driver", "beta", "episodes", "seeds", "steps",
-                                                     "success", "command")} for m in demos.meta.get("parts", [])],
+                                                     "success", "command")} for m in demos.meta.get("parts", [demos.meta])],
                     **{k: round(v, 4) for k, v in stats.items()}}
             if checkpoint_every:
                 checkpoint(0)
