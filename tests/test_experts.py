@@ -11,7 +11,7 @@ import torch
 
 from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.experts.attention import EgoAttentionExtractor
-from mtd_ros.experts.features import NORM_FEATURES, normalise, normalised_space
+from mtd_ros.features import NORM_FEATURES, normalise, normalised_space
 from mtd_ros.experts.model import ALGOS, ExpertLoadError, build_network, export, load
 from mtd_ros.messages import Observation
 from mtd_ros.policies import PolicyError, make_policy

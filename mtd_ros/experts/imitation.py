@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
-from mtd_ros.experts.features import normalise
+from mtd_ros.features import normalise
 from mtd_ros.simulation import Simulation, episode_plan
 from mtd_ros.tasks import check_task
 

@@ -25,7 +25,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 
 from mtd_ros.env import FEATURES
 from mtd_ros.experts.attention import EgoAttentionExtractor
-from mtd_ros.experts.features import NORM_FEATURES, NORMALISATION, normalise, normalised_space
+from mtd_ros.features import NORM_FEATURES, NORMALISATION, normalise, normalised_space
 from mtd_ros.tasks import ACTIONS
 
 FORMAT = "mtd_ros/Expert/1"

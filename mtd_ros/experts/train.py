@@ -39,7 +39,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm import tqdm
 
 from mtd_ros.env import ScenarioConfig, make_env
-from mtd_ros.experts.features import NormalisedObservation
+from mtd_ros.features import NormalisedObservation
 from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
 from mtd_ros.tasks import check_task

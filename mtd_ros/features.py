@@ -1,8 +1,8 @@
-"""The experts' observation normalisation: physical matrix in, scaled ego-relative matrix out.
+"""The observation normalisation shared by the experts and the GPT: physical matrix in, scaled ego-relative matrix out.
 
 The env (and every ROS message) carries physical values so that bags stay policy-agnostic;
-what a network wants to see is the experts' own business, so it lives here and is
-recorded by name in every exported expert (``NORMALISATION``). A network sees, per
+what a network wants to see is the policy's own business, so it lives here and is
+recorded by name in every exported expert and GPT checkpoint (``NORMALISATION``). A network sees, per
 vehicle row: presence, its position in the intersection frame (the intersection's
 centre is the origin, so absolute position says which lane and how far from the
 conflict zone), its position and velocity relative to the ego, its velocity, and its
