@@ -111,6 +111,11 @@ class ScenarioConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "ScenarioConfig":
+        """The inverse of ``to_dict`` after a JSON round trip (lists back to tuples)."""
+        return cls().replace(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
     def __post_init__(self) -> None:
         if not 0 < self.spawn_distance < APPROACH_LENGTH:
             raise ValueError(f"spawn_distance must be in (0, {APPROACH_LENGTH}) m, got {self.spawn_distance}")

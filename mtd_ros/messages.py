@@ -21,7 +21,9 @@ import numpy as np
 OBSERVATION = "mtd_ros/Observation/1"
 ACTION = "mtd_ros/Action/1"
 EPISODE_EVENT = "mtd_ros/EpisodeEvent/1"
-SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT)
+TEACHER = "mtd_ros/Teacher/1"
+POLICY_INFO = "mtd_ros/PolicyInfo/1"
+SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT, TEACHER, POLICY_INFO)
 
 
 class MessageError(ValueError):
@@ -118,6 +120,10 @@ class Observation:
     done: bool = False
     outcome: str | None = None
     stamp: float = 0.0
+    executed: int | None = None
+    """the action executed on the step that led here (None at step 0)"""
+    fallback: bool = False
+    """that action was the realtime fallback, not a decision"""
 
     def column(self, name: str) -> np.ndarray:
         return self.matrix[:, self.features.index(name)]
@@ -135,6 +141,8 @@ class Observation:
             "reward": float(self.reward),
             "done": bool(self.done),
             "outcome": self.outcome,
+            "executed": None if self.executed is None else int(self.executed),
+            "fallback": bool(self.fallback),
         }
 
     @classmethod
@@ -151,6 +159,8 @@ class Observation:
             done=doc["done"],
             outcome=doc["outcome"],
             stamp=float(doc["stamp"]),
+            executed=doc.get("executed"),
+            fallback=bool(doc.get("fallback", False)),
         )
 
 
@@ -165,6 +175,21 @@ def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: fl
         "action_name": ACTIONS[int(action)],
         "policy": policy,
         "latency_ms": max(0.0, float(latency_ms)),
+    }
+
+
+def teacher_doc(episode: int, step: int, action: int, teacher: str, latency_ms: float, searched: bool) -> dict:
+    from mtd_ros.tasks import ACTIONS
+
+    return {
+        "schema": TEACHER,
+        "episode": int(episode),
+        "step": int(step),
+        "action": int(action),
+        "action_name": ACTIONS[int(action)],
+        "teacher": teacher,
+        "latency_ms": max(0.0, float(latency_ms)),
+        "searched": bool(searched),
     }
 
 

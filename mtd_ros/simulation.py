@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mtd_ros.env import FEATURES, IntersectionTaskEnv, ScenarioConfig, make_env
-from mtd_ros.messages import Observation
+from mtd_ros.messages import SCHEMAS, Observation, episode_event_doc
 from mtd_ros.tasks import check_action, check_task
 
 
@@ -33,6 +33,14 @@ def episode_plan(tasks: list[str] | tuple[str, ...], episodes: int, seed: int) -
         for task in tasks:
             plan.append(EpisodeSpec(episode=len(plan), task=task, seed=seed + i))
     return plan
+
+
+def start_event(spec: EpisodeSpec, config: ScenarioConfig, mode: str, teacher: str | None) -> dict:
+    """The episode's start event: it says under what the episode runs, so that a bag describes its data."""
+    from mtd_ros.provenance import code_identity
+
+    return episode_event_doc("start", spec.episode, spec.task, spec.seed, scenario=config.to_dict(),
+                             code=code_identity(), schemas=list(SCHEMAS), mode=mode, teacher=teacher)
 
 
 class Simulation:
@@ -60,22 +68,25 @@ class Simulation:
         self.step_index, self.ret, self.outcome, self.background_crashes = 0, 0.0, None, 0
         return self._observation(matrix, 0.0)
 
-    def step(self, action: int) -> Observation:
+    def step(self, action: int, fallback: bool = False) -> Observation:
+        """Execute ``action`` (``fallback``: it is the safe fallback, not a decision) for one decision period."""
         if self.env is None or self.outcome is not None:
             raise RuntimeError("start an episode before stepping it, and do not step a finished one")
-        matrix, reward, terminated, truncated, info = self.env.step(check_action(int(action)))
+        action = check_action(int(action))
+        matrix, reward, terminated, truncated, info = self.env.step(action)
         self.step_index += 1
         self.ret += float(reward)
         self.background_crashes = info["background_crashes"]
         if terminated or truncated:
             self.outcome = info["outcome"] or "timeout"
-        return self._observation(matrix, float(reward))
+        return self._observation(matrix, float(reward), action, fallback)
 
     def end(self, outcome: str) -> None:
         """End the running episode from outside (a decision that never came)."""
         self.outcome = outcome
 
-    def _observation(self, matrix: np.ndarray, reward: float) -> Observation:
+    def _observation(self, matrix: np.ndarray, reward: float, executed: int | None = None,
+                     fallback: bool = False) -> Observation:
         assert self.spec is not None and self.env is not None
         return Observation(
             episode=self.spec.episode,
@@ -88,4 +99,6 @@ class Simulation:
             done=self.outcome is not None,
             outcome=self.outcome,
             stamp=float(self.env.time),
+            executed=executed,
+            fallback=fallback,
         )

@@ -17,9 +17,11 @@ import time
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     OBSERVATION_TOPIC,
+    POLICY_TOPIC,
     StackNode,
     StartupError,
     describe,
+    latched_qos,
     reliable_qos,
     run,
 )
@@ -28,6 +30,7 @@ from std_msgs.msg import String
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.messages import (
     OBSERVATION,
+    POLICY_INFO,
     MessageError,
     Observation,
     action_doc,
@@ -35,6 +38,7 @@ from mtd_ros.messages import (
     encode,
 )
 from mtd_ros.policies import PolicyError, make_policy
+from mtd_ros.provenance import checkpoint_hashes, code_identity
 from mtd_ros.tasks import check_action
 
 
@@ -74,6 +78,11 @@ class DecisionNode(StackNode):
         self.dropped = 0
         self.depth = depth
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
+        self.info_pub = self.create_publisher(String, POLICY_TOPIC, latched_qos())
+        self.info_pub.publish(String(data=encode({
+            "schema": POLICY_INFO, "node": self.get_fully_qualified_name(), "policy": self.policy.name,
+            "spec": spec, "params": json.loads(params or "{}"), "checkpoints": checkpoint_hashes(self.policy),
+            "code": code_identity()})))
         observations = self.resolve_topic_name(OBSERVATION_TOPIC)
         self.get_logger().info(f"policy {self.policy.name}: observations on {observations}, "
                                f"actions on {self.action_pub.topic_name}")

@@ -65,6 +65,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--traffic-density", type=float, help="chance per step that a car enters")
     parser.add_argument("--duration", type=float, help="episode length before a timeout [s]")
     parser.add_argument("--policy-frequency", type=int, help="decisions per second")
+    parser.add_argument("--teacher", help="policy spec the simulator labels every state with, recorded on the "
+                        "teacher topic (e.g. oracle)")
     parser.add_argument("--scenario", nargs="+", default=[], metavar="KEY=VALUE", help="more ScenarioConfig overrides")
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
@@ -204,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     bag = bag or temp / "bag"
     profile = PROFILES[args.profile]
     sim_params = {**given(args, "tasks", "episodes", "seed", "mode", "action_timeout", "traffic_density",
-                          "duration", "policy_frequency"), "wait_recorders": 1}
+                          "duration", "policy_frequency", "teacher"), "wait_recorders": 1}
     if profile.lockstep_only:
         sim_params["mode"] = "lockstep"
     if args.scenario:

@@ -21,9 +21,12 @@ from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    POLICY_TOPIC,
+    TEACHER_TOPIC,
     StackNode,
     StartupError,
     describe,
+    latched_qos,
     reliable_qos,
     run,
 )
@@ -40,8 +43,9 @@ def default_bag_folder() -> Path:
 class RecorderNode(StackNode):
     def __init__(self) -> None:
         super().__init__("recorder")
-        topics = self.declare_parameter("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC], describe(
-            "topics to record (relative names follow the namespace)",
+        topics = self.declare_parameter("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC,
+                                                   POLICY_TOPIC], describe(
+            "topics to record (relative names follow the namespace; .../policy is taken transient local)",
             type=ParameterType.PARAMETER_STRING_ARRAY)).value
         output = self.declare_parameter("output", "", describe(
             "bag folder to create; empty: runs/bag_<date>_<time>")).value
@@ -70,8 +74,8 @@ class RecorderNode(StackNode):
         for topic in topics:
             name = self.resolve_topic_name(topic)
             self.writer.add_topic(name)
-            self.subs.append(self.create_subscription(String, topic, partial(self.on_message, name),
-                                                      reliable_qos(depth), raw=True))
+            qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
+            self.subs.append(self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True))
         self.create_timer(0.1, self.writer.tick)
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 

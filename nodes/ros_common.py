@@ -23,6 +23,8 @@ from rclpy.signals import SignalHandlerOptions
 OBSERVATION_TOPIC = "mtd/observation"
 ACTION_TOPIC = "mtd/action"
 EPISODE_TOPIC = "mtd/episode"
+TEACHER_TOPIC = "mtd/teacher"
+POLICY_TOPIC = "mtd/policy"
 """Relative names: a node's namespace (``-r __ns:=/robot1``) and remaps apply to them."""
 
 
@@ -34,6 +36,12 @@ def reliable_qos(depth: int = 100) -> QoSProfile:
     """Reliable, volatile, keep-last ``depth``: nothing dropped at the stack's rates."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos() -> QoSProfile:
+    """Reliable, transient local, keep-last 1: a late subscriber still gets the one message (policy info)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def describe(text: str, **kwargs) -> ParameterDescriptor:

@@ -20,6 +20,7 @@ from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    TEACHER_TOPIC,
     StackNode,
     StartupError,
     describe,
@@ -37,9 +38,12 @@ from mtd_ros.messages import (
     decode,
     encode,
     episode_event_doc,
+    teacher_doc,
 )
-from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.policies import PolicyError
+from mtd_ros.simulation import Simulation, episode_plan, start_event
 from mtd_ros.tasks import TASKS
+from mtd_ros.teacher import Teacher
 
 SLOW_DOWN = 0
 MODES = ("lockstep", "realtime")
@@ -85,6 +89,8 @@ class SimulatorNode(StackNode):
             "wait_timeout": self.declare_parameter("wait_timeout", 60.0, describe(
                 "seconds to wait for those peers before giving up (exit 1)")).value,
             "depth": self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value,
+            "teacher": self.declare_parameter("teacher", "", describe(
+                "policy spec that labels every visited state on the teacher topic (e.g. oracle); empty: none")).value,
         }
         if p["mode"] not in MODES:
             raise StartupError(f"mode must be one of {', '.join(MODES)}, got {p['mode']!r}")
@@ -109,10 +115,17 @@ class SimulatorNode(StackNode):
         self.wait_recorders = int(p["wait_recorders"])
         self.wait_deadline = time.monotonic() + float(p["wait_timeout"])
         self.sim = Simulation(self.config)
+        self.teacher = None
+        if p["teacher"]:
+            try:
+                self.teacher = Teacher(p["teacher"], self.sim)
+            except (PolicyError, ValueError, OSError) as exc:
+                raise StartupError(f"teacher {p['teacher']!r}: {exc}") from None
 
         qos = reliable_qos(p["depth"])
         self.obs_pub = self.create_publisher(String, OBSERVATION_TOPIC, qos)
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, qos)
+        self.teacher_pub = self.create_publisher(String, TEACHER_TOPIC, qos) if self.teacher else None
         self.action_sub = self.create_subscription(String, ACTION_TOPIC, self.on_action, qos)
         self.action_topic = self.resolve_topic_name(ACTION_TOPIC)
 
@@ -133,8 +146,9 @@ class SimulatorNode(StackNode):
     def peers_ready(self) -> bool:
         recorders = self.wait_recorders
         decision = 1 if self.wait_decision else 0
+        teacher_ready = self.teacher_pub is None or self.teacher_pub.get_subscription_count() >= recorders
         return (self.obs_pub.get_subscription_count() >= decision + recorders
-                and self.episode_pub.get_subscription_count() >= recorders
+                and self.episode_pub.get_subscription_count() >= recorders and teacher_ready
                 and self.action_sub.get_publisher_count() >= decision
                 and self.count_subscribers(self.action_topic) >= 1 + recorders)
 
@@ -166,7 +180,7 @@ class SimulatorNode(StackNode):
     def start_next(self) -> None:
         if self.next_index >= len(self.plan):
             self.obs = None
-            self.wait_acked([self.obs_pub, self.episode_pub])
+            self.wait_acked([pub for pub in (self.obs_pub, self.episode_pub, self.teacher_pub) if pub])
             self.get_logger().info(f"done: {len(self.plan)} episodes")
             self.finished = True
             return
@@ -174,7 +188,10 @@ class SimulatorNode(StackNode):
         self.next_index += 1
         self.fallbacks = 0
         self.pending = None
-        self.episode_pub.publish(String(data=encode(episode_event_doc("start", spec.episode, spec.task, spec.seed))))
+        start = start_event(spec, self.config, self.mode, self.teacher.name if self.teacher else None)
+        self.episode_pub.publish(String(data=encode(start)))
+        if self.teacher:
+            self.teacher.reset(spec.task, spec.seed)
         self.publish(self.sim.start(spec.episode, spec.task, spec.seed))
         if self.mode == "realtime" and self.clock_timer is None:
             self.clock_timer = self.create_timer(1.0 / self.config.policy_frequency, self.on_clock)
@@ -185,6 +202,15 @@ class SimulatorNode(StackNode):
         self.sent_at = time.monotonic()
         if obs.done:
             self.end_episode(str(obs.outcome))
+        elif self.teacher:
+            self.label(obs)
+
+    def label(self, obs: Observation) -> None:
+        """The teacher's action for this state; computed while the decision node thinks about the same one."""
+        label = self.teacher.label(obs)
+        doc = teacher_doc(obs.episode, obs.step, label.action, self.teacher.name, label.latency_ms, label.searched)
+        self.teacher_pub.publish(String(data=encode(doc)))
+        self.sent_at = time.monotonic()  # the decision's timeout counts from here, not from before the label
 
     def end_episode(self, outcome: str) -> None:
         spec = self.sim.spec
@@ -198,8 +224,8 @@ class SimulatorNode(StackNode):
         self.obs = None
         self.start_next()
 
-    def step(self, action: int) -> None:
-        self.publish(self.sim.step(action))
+    def step(self, action: int, fallback: bool = False) -> None:
+        self.publish(self.sim.step(action, fallback))
 
     # ---- actions and the clock -------------------------------------------
 
@@ -222,13 +248,13 @@ class SimulatorNode(StackNode):
     def on_clock(self) -> None:
         if self.obs is None or self.finished:
             return
-        action = self.pending
-        if action is None:
+        action, fallback = self.pending, self.pending is None
+        if fallback:
             self.fallbacks += 1
             action = SLOW_DOWN
             self.get_logger().debug(f"no action in time for step {self.obs.step}: fallback slow down")
         self.pending = None
-        self.step(action)
+        self.step(action, fallback)
 
 
 def main(args: list[str] | None = None) -> int:

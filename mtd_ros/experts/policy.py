@@ -59,6 +59,8 @@ class ExpertPolicy:
                 self.experts[task] = load(path, vehicles_count=count, task=task)
             except ExpertLoadError as exc:
                 raise PolicyError(f"expert for task {task}: {exc}") from None
+        self.checkpoints = [f for e in self.experts.values()
+                            for f in (e.path, e.path.with_name(e.config.get("weights", e.path.stem + ".safetensors")))]
         algos = sorted({e.algo for e in self.experts.values()})
         self.name = "expert" if algos == ["ppo-attention"] else f"expert-{'+'.join(algos)}"
 

@@ -19,8 +19,6 @@ from __future__ import annotations
 import csv
 import functools
 import json
-import platform
-import subprocess
 import sys
 import time
 from collections import deque
@@ -40,6 +38,7 @@ from tqdm import tqdm
 
 from mtd_ros.env import ScenarioConfig, make_env
 from mtd_ros.features import NormalisedObservation
+from mtd_ros.provenance import env_hash, git_commit, versions
 from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
 from mtd_ros.tasks import check_task
@@ -137,40 +136,6 @@ class CurveLogger(BaseCallback):
         return float(np.mean([s for _, s in self.recent])) if self.recent else None
 
 
-def _git_commit() -> str | None:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "mtd_ros"], cwd=root, capture_output=True,
-                               text=True, timeout=10)
-        if commit.returncode:
-            return None
-        return commit.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-def _env_hash() -> str:
-    """Hash of the env module the run imported: ties a run to its exact scenario code."""
-    import hashlib
-
-    import mtd_ros.env
-
-    return hashlib.sha256(Path(mtd_ros.env.__file__).read_bytes()).hexdigest()[:16]
-
-
-def _versions() -> dict[str, str]:
-    from importlib.metadata import version
-
-    out = {"python": platform.python_version()}
-    for pkg in ("stable-baselines3", "torch", "highway-env", "gymnasium"):
-        try:
-            out[pkg] = version(pkg)
-        except Exception:  # noqa: BLE001 - provenance is best effort
-            pass
-    return out
-
-
 def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
           config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
           init: str | Path | None = None, command: str | None = None, progress: bool = True,
@@ -210,7 +175,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
     out.mkdir(parents=True, exist_ok=True)
     started = datetime.now(timezone.utc)
     t0 = time.time()
-    code = {"git_commit": _git_commit(), "env_py_sha256": _env_hash()}  # at the start: what this run imported
+    code = {"git_commit": git_commit(), "env_py_sha256": env_hash()}  # at the start: what this run imported
     init_run = None
     if init is not None:
         run_json = (Path(init) if Path(init).is_dir() else Path(init).parent) / "run.json"
@@ -243,7 +208,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "steps_per_s": round(done / (wall - clone_s), 1) if wall > clone_s else None,  # PPO's own steps/s
             "started_utc": started.isoformat(timespec="seconds"),
             **code,
-            "versions": _versions(),
+            "versions": versions(),
         }
 
     def checkpoint(at: int) -> None:

@@ -1,0 +1,89 @@
+"""``mtd dataset build`` and ``mtd dataset info``: bags -> an offline dataset, and what is in one."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from mtd_ros.bag import BagError
+from mtd_ros.data.build import MIXES, BuildOptions, build
+from mtd_ros.data.dataset import DatasetError, read_manifest
+from mtd_ros.tasks import OUTCOMES, TASKS
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    outcomes = ("arrived",) if args.success_only else tuple(args.outcomes)
+    try:
+        options = BuildOptions(mix=args.mix, outcomes=outcomes, policies=tuple(args.policy or ()),
+                               tasks=tuple(args.tasks), allow_mixed_scenarios=args.allow_mixed_scenarios,
+                               command=" ".join(["mtd", *sys.argv[1:]]))
+        start = time.perf_counter()
+        data = build(args.bags, options, progress=not args.quiet)
+        if data.episodes == 0:
+            raise DatasetError(f"no episode is left to build a dataset from ({json.dumps(data.manifest['read'])})")
+        data.save(args.output)
+    except (DatasetError, BagError, ValueError, OSError) as exc:
+        print(f"mtd dataset build: {exc}", file=sys.stderr)
+        return 2
+    print(format_manifest(data.manifest))
+    print(f"wrote {args.output} in {time.perf_counter() - start:.1f} s   (mtd dataset info {args.output})")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    try:
+        manifest = read_manifest(args.dataset)
+    except DatasetError as exc:
+        print(f"mtd dataset info: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(manifest, indent=2, sort_keys=True) if args.json else format_manifest(manifest))
+    return 0
+
+
+def format_manifest(m: dict) -> str:
+    c = m["counts"]
+    lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label; "
+             f"policies: {', '.join(f'{p} ({n})' for p, n in c['per_policy'].items()) or '-'}",
+             f"{'task':<9} {'episodes':>8} {'steps':>6} {'success':>8}  " + " ".join(f"{o:>8}" for o in OUTCOMES[1:])
+             + "  return mean [min, max]"]
+    for task in TASKS:
+        row = c["per_task"][task]
+        if not row["episodes"]:
+            continue
+        r = row["return"]
+        lines.append(f"{task:<9} {row['episodes']:>8} {row['steps']:>6} {100 * row['success_share']:7.1f}%  "
+                     + " ".join(f"{row['outcomes'][o]:>8}" for o in OUTCOMES[1:])
+                     + f"  {r['mean']:.2f} [{r['min']:.2f}, {r['max']:.2f}]")
+    read = m["read"]
+    refused = {k: v for k, v in read["refused"].items() if v}
+    lines.append(f"from {len(m['sources'])} bag(s): refused {sum(refused.values())} episode(s)"
+                 + (f" ({', '.join(f'{k}: {v}' for k, v in refused.items())})" if refused else "")
+                 + f", {read['invalid_messages']} invalid message(s)"
+                 + (f", truncated files: {', '.join(read['truncated_files'])}" if read["truncated_files"] else "")
+                 + f"; filtered out {read['filtered_out']}, dropped by the task mix {read['dropped_by_mix']}")
+    return "\n".join(lines)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    ds = sub.add_parser("dataset", help="build an offline dataset from bags, or describe one")
+    ds_sub = ds.add_subparsers(dest="dataset_command", required=True)
+    b = ds_sub.add_parser("build", help="bags -> one multi-task dataset (data.safetensors + manifest.json)",
+                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b.add_argument("bags", nargs="+", help="bag folders or .mcap files written by mtd-record")
+    b.add_argument("-o", "--output", required=True, help="dataset folder to write")
+    b.add_argument("--mix", choices=MIXES, default="equal",
+                   help="equal: one third per task (every task cut to the rarest one's count); all: every episode")
+    b.add_argument("--success-only", action="store_true", help="keep only episodes that arrived")
+    b.add_argument("--outcomes", nargs="+", choices=OUTCOMES, default=list(OUTCOMES), help="keep these outcomes")
+    b.add_argument("--policy", nargs="+", help="keep only episodes driven by these policies (names)")
+    b.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    b.add_argument("--allow-mixed-scenarios", action="store_true",
+                   help="build from bags recorded under different scenario configs")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_build)
+    i = ds_sub.add_parser("info", help="what a dataset holds (its manifest)")
+    i.add_argument("dataset", help="dataset folder")
+    i.add_argument("--json", action="store_true", help="print the whole manifest as JSON")
+    i.set_defaults(func=cmd_info)
