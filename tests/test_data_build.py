@@ -145,3 +145,17 @@ def test_cli_build_and_info(tmp_path, documents, capsys):
     assert main(["dataset", "info", str(tmp_path / "nowhere")]) == 2
     assert main(["dataset", "build", str(tmp_path / "nowhere"), "-o", str(tmp_path / "ds2")]) == 2
     assert not os.path.exists(tmp_path / "ds2")
+
+
+def test_demonstrations_are_a_view_of_the_dataset(tmp_path):
+    from data_helpers import run_documents as docs_of
+    from mtd_ros.experts.imitation import Demonstrations
+
+    bag = write_bag(tmp_path / "bag", docs_of("constant:action=2", ["right"], 2, 0, teacher="constant:action=0"))
+    build([bag], BuildOptions(mix="all"), progress=False).save(tmp_path / "ds")
+    demos = Demonstrations.load(tmp_path / "ds")
+    data = Dataset.load(tmp_path / "ds")
+    assert demos.steps == data.steps and demos.meta["task"] == "right"
+    assert set(demos.actions.tolist()) == {0}  # the teacher's labels, not the executed speed-ups
+    assert set(data.arrays["actions"].tolist()) == {2}
+    assert demos.episode_ends.tolist() == [data.episode_slice(i).stop for i in range(data.episodes)]

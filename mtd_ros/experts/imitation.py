@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -29,8 +29,10 @@ from tqdm import tqdm
 from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.features import normalise
-from mtd_ros.simulation import Simulation, episode_plan
 from mtd_ros.tasks import check_task
+
+if TYPE_CHECKING:
+    from mtd_ros.data.dataset import Dataset
 
 FORMAT = "mtd_ros/Demonstrations/1"
 
@@ -69,8 +71,30 @@ class Demonstrations:
         return path
 
     @classmethod
+    def from_dataset(cls, data: "Dataset", labels: str = "executed") -> "Demonstrations":
+        """A view of a dataset: its steps with the executed actions, or the teacher's where labelled."""
+        from mtd_ros.data.dataset import NO_LABEL
+
+        if labels not in ("executed", "teacher"):
+            raise ValueError(f"labels must be executed or teacher, got {labels!r}")
+        a = data.arrays
+        actions = a["actions"].astype(np.int64)
+        if labels == "teacher":
+            actions = np.where(a["teacher"] != NO_LABEL, a["teacher"], actions).astype(np.int64)
+        tasks = sorted({data.task_of(i) for i in range(data.episodes)})
+        ends = (a["episode_start"] + a["episode_length"]).astype(np.int64)
+        meta = {"format": FORMAT, "task": tasks[0] if len(tasks) == 1 else "+".join(tasks), "labels": labels,
+                "steps": data.steps, "episodes": data.episodes, "source": data.manifest.get("command"),
+                "seeds": [int(a["episode_seed"].min(initial=0)), int(a["episode_seed"].max(initial=0))]}
+        return cls(a["obs"], actions, a["rewards"].astype(np.float64), ends, meta)
+
+    @classmethod
     def load(cls, path: str | Path) -> "Demonstrations":
         path = Path(path)
+        if path.is_dir():  # a dataset folder (mtd dataset build, or collect-demos -o DIR)
+            from mtd_ros.data.dataset import Dataset
+
+            return cls.from_dataset(Dataset.load(path), labels="teacher")
         try:
             with np.load(path, allow_pickle=False) as f:
                 demos = cls(f["obs"], f["actions"], f["rewards"], f["episode_ends"], json.loads(str(f["meta"])))
@@ -115,53 +139,33 @@ def collect(teacher: str, task: str, episodes: int, seed: int, config: ScenarioC
     teacher's action is taken instead with probability ``beta``) and every step is
     labelled with the teacher's action, so the demonstrations cover the states the
     student gets itself into, not only the teacher's. The rewards are then the
-    driven episode's, which is what the critic should learn.
+    driven episode's, which is what the critic should learn. The episodes are
+    recorded by ``mtd_ros.data.inprocess`` in the one trajectory format.
     """
+    from mtd_ros.data.dataset import Dataset
+    from mtd_ros.data.inprocess import record_episodes
+
     check_task(task)
-    if not 0.0 <= beta <= 1.0:
-        raise ValueError(f"beta is a probability, got {beta}")
     config = config or ScenarioConfig()
-    spec = PolicySpec.parse(teacher)
-    sim = Simulation(config)
-    policy = spec.build(sim)
-    driver = PolicySpec.parse(student).build(sim) if student else None
-    rng = np.random.default_rng(seed)
-    obs_rows, actions, rewards, ends, outcomes = [], [], [], [], []
-    label = spec.label if driver is None else f"{spec.label} labelling {student}"
-    for ep in tqdm(episode_plan((task,), episodes, seed), desc=f"{label} on {task}", unit="ep",
-                   disable=not progress):
-        policy.reset(ep.task, ep.seed)
-        if driver is not None:
-            driver.reset(ep.task, ep.seed)
-        obs = sim.start(ep.episode, ep.task, ep.seed)
-        while not obs.done:
-            action = int(policy.act(obs))
-            driven = action
-            if driver is not None:
-                driven = int(driver.act(obs))
-                if rng.random() < beta:
-                    driven = action
-            obs_rows.append(obs.matrix)
-            actions.append(action)
-            obs = sim.step(driven)
-            rewards.append(obs.reward)
-        ends.append(len(actions))
-        outcomes.append(obs.outcome)
-    meta = {
-        "format": FORMAT,
-        "teacher": spec.label,
+    if student:
+        recorded = record_episodes(student, (task,), episodes, seed, config, teacher=teacher, beta=beta,
+                                   progress=progress)
+    else:
+        recorded = record_episodes(teacher, (task,), episodes, seed, config, progress=progress)
+    demos = Demonstrations.from_dataset(Dataset.from_episodes(recorded), labels="teacher")
+    outcomes = [e.outcome for e in recorded]
+    demos.meta.update({
+        "teacher": PolicySpec.parse(teacher).label,
         "driver": student,
         "beta": beta if student else None,
         "task": task,
         "episodes": episodes,
         "seeds": [seed, seed + episodes - 1],
-        "steps": len(actions),
         "success": outcomes.count("arrived") / max(episodes, 1),  # of the driven episodes
         "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
         "scenario": config.to_dict(),
-    }
-    return Demonstrations(np.asarray(obs_rows, dtype=np.float32), np.asarray(actions, dtype=np.int64),
-                          np.asarray(rewards, dtype=np.float64), np.asarray(ends, dtype=np.int64), meta)
+    })
+    return demos
 
 
 def clone(policy: ActorCriticPolicy, demos: Demonstrations, *, gamma: float, epochs: int = 30,

@@ -1,0 +1,58 @@
+"""Episodes recorded in-process: the twin of a lockstep collect run, without ROS.
+
+The driving policy chooses the states; a teacher (any policy spec, the oracle
+included) labels each of them, exactly as the simulator node's teacher does.
+With ``beta`` the teacher's own action is executed instead of the driver's with
+that probability (a DAgger round's mixture). What comes out is the same
+``Episode`` the bag reader makes, so every learner reads one format.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from tqdm import tqdm
+
+from mtd_ros.data.dataset import Episode
+from mtd_ros.env import ScenarioConfig
+from mtd_ros.evaluation import PolicySpec
+from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.teacher import Teacher
+
+
+def record_episodes(policy: PolicySpec | str, tasks: list[str] | tuple[str, ...], episodes: int, seed: int,
+                    config: ScenarioConfig | None = None, teacher: PolicySpec | str | None = None,
+                    beta: float = 0.0, progress: bool = False) -> list[Episode]:
+    """``episodes`` per task (seeds ``seed..``, as ``episode_plan``) driven by ``policy``, labelled by ``teacher``."""
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"beta is a probability, got {beta}")
+    if beta and teacher is None:
+        raise ValueError("beta mixes in the teacher's actions: give a teacher")
+    policy = PolicySpec.parse(policy) if isinstance(policy, str) else policy
+    sim = Simulation(config or ScenarioConfig())
+    driver = policy.build(sim)
+    labeller = Teacher(teacher, sim) if teacher is not None else None
+    rng = np.random.default_rng(seed)
+    plan = episode_plan(tuple(tasks), episodes, seed)
+    label = policy.label + (f" labelled by {labeller.name}" if labeller else "")
+    out: list[Episode] = []
+    for spec in tqdm(plan, desc=label, unit="ep", disable=not progress):
+        driver.reset(spec.task, spec.seed)
+        if labeller:
+            labeller.reset(spec.task, spec.seed)
+        obs = sim.start(spec.episode, spec.task, spec.seed)
+        rows, actions, labels, rewards = [], [], [], []
+        while not obs.done:
+            rows.append(obs.matrix)
+            action = int(driver.act(obs))
+            if labeller:
+                labels.append(labeller.label(obs).action)
+                if beta and rng.random() < beta:
+                    action = labels[-1]
+            actions.append(action)
+            obs = sim.step(action)
+            rewards.append(obs.reward)
+        out.append(Episode(spec.task, spec.seed, spec.episode, driver.name, str(obs.outcome),
+                           np.asarray(rows, dtype=np.float32), np.asarray(actions, dtype=np.int8),
+                           np.asarray(rewards, dtype=np.float32),
+                           np.asarray(labels, dtype=np.int8) if labeller else None, "in-process"))
+    return out
