@@ -50,7 +50,12 @@ def test_lockstep_drive_matches_in_process_evaluation(drive):
         assert name in out
     assert "success %" in out and str(folder) in out
     info = bag.info(folder)
-    assert {t.name for t in info.topics} == {"/mtd/observation", "/mtd/action", "/mtd/episode"}
+    assert {t.name for t in info.topics} == {"/mtd/observation", "/mtd/action", "/mtd/episode", "/mtd/policy"}
+    (policy,) = recorded(folder, "/mtd/policy")
+    assert policy["policy"] == "random" and policy["spec"] == POLICY and policy["checkpoints"] == {}
+    start = next(e for e in bag.episode_events(folder) if e["event"] == "start")
+    assert start["scenario"]["spawn_probability"] == 0.6 and start["mode"] == "lockstep"
+    assert start["code"]["package_version"] and "mtd_ros/Teacher/1" in start["schemas"]
     assert sum(sum(c.values()) for c in info.episodes.values()) == len(expected)
 
 
