@@ -85,21 +85,30 @@ def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec) -> EpisodeRe
                          tuple(actions), sim.background_crashes)
 
 
-def _single_thread_torch() -> None:
+def _set_torch_threads(threads: int) -> None:
     """Small networks run fastest on one thread, and workers must not oversubscribe the cores."""
     try:
         import torch
 
-        torch.set_num_threads(1)
+        torch.set_num_threads(max(1, int(threads)))
     except ImportError:
         pass
 
 
-def _run_chunk(args: tuple[PolicySpec, ScenarioConfig, list[EpisodeSpec]]) -> list[EpisodeResult]:
-    policy_spec, config, specs = args
-    _single_thread_torch()
+_WORKER: tuple[Policy, Simulation] | None = None
+
+
+def _init_worker(policy_spec: PolicySpec, config: ScenarioConfig, threads: int) -> None:
+    """Build the worker's simulation and policy once (loading a checkpoint per chunk would repeat it)."""
+    global _WORKER
+    _set_torch_threads(threads)
     sim = Simulation(config)
-    policy = policy_spec.build(sim)
+    _WORKER = (policy_spec.build(sim), sim)
+
+
+def _run_chunk(specs: list[EpisodeSpec]) -> list[EpisodeResult]:
+    assert _WORKER is not None, "the pool's initializer builds the policy"
+    policy, sim = _WORKER
     return [run_episode(policy, sim, spec) for spec in specs]
 
 
@@ -111,25 +120,30 @@ def evaluate(
     config: ScenarioConfig | None = None,
     workers: int = 1,
     progress: bool = True,
+    threads: int = 1,
 ) -> list[EpisodeResult]:
-    """Episodes ``seed .. seed+episodes-1`` of every task; same outcomes for any ``workers``."""
+    """Episodes ``seed .. seed+episodes-1`` of every task; same outcomes for any ``workers``.
+
+    ``threads``: torch threads per worker process (the policy's own ``threads``
+    parameter, where it has one, wins).
+    """
     policy = PolicySpec.parse(policy) if isinstance(policy, str) else policy
     config = config or ScenarioConfig()
     plan = episode_plan(tuple(tasks), episodes, seed)
     sim = Simulation(config)
-    policy.build(sim)  # fail fast on a bad name or parameter, before any worker starts
+    _set_torch_threads(threads)
+    built = policy.build(sim)  # fails fast on a bad name or parameter, before any worker starts
     bar = tqdm(total=len(plan), desc=policy.label, unit="ep", disable=not progress, leave=False)
     results: list[EpisodeResult] = []
     if workers <= 1:
-        _single_thread_torch()
-        built = policy.build(sim)
         for spec in plan:
             results.append(run_episode(built, sim, spec))
             bar.update()
     else:
-        chunks = [(policy, config, plan[i::workers * 4]) for i in range(workers * 4)]
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for chunk in pool.map(_run_chunk, [c for c in chunks if c[2]]):
+        chunks = [plan[i::workers * 4] for i in range(workers * 4)]
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                                 initargs=(policy, config, threads)) as pool:
+            for chunk in pool.map(_run_chunk, [c for c in chunks if c]):
                 results.extend(chunk)
                 bar.update(len(chunk))
     bar.close()

@@ -20,7 +20,6 @@ import csv
 import functools
 import json
 import platform
-import subprocess
 import sys
 import time
 from collections import deque
@@ -42,6 +41,7 @@ from mtd_ros.env import ScenarioConfig, make_env
 from mtd_ros.features import NormalisedObservation
 from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
+from mtd_ros.provenance import git_commit as _git_commit
 from mtd_ros.tasks import check_task
 
 # Defaults for ~10-40 step episodes with terminal +-10: gamma 0.95 still sees the
@@ -135,19 +135,6 @@ class CurveLogger(BaseCallback):
 
     def recent_success(self) -> float | None:
         return float(np.mean([s for _, s in self.recent])) if self.recent else None
-
-
-def _git_commit() -> str | None:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "mtd_ros"], cwd=root, capture_output=True,
-                               text=True, timeout=10)
-        if commit.returncode:
-            return None
-        return commit.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def _env_hash() -> str:

@@ -4,10 +4,24 @@ A policy is reset at the start of each episode with its task and seed, then aske
 for one action per observation; ``obs.reward`` is the reward of the step that led
 to the observation, so a policy that needs it (return-to-go) sees it every step.
 A policy may keep any per-episode state between ``reset`` calls.
+
+Optional hook: a policy may define ``observe_executed(action: int) -> None``. A host
+that executes another action than the one ``act`` returned (a realtime fallback
+when the decision came late) calls it before the next ``act``, so that a policy
+whose context holds the executed actions (``gpt``) sees what the car really did.
+Without the call, the action ``act`` returned counts as executed (lockstep).
+
+Where policies come from: the entry points of group ``mtd_ros.policies``
+(``name = "module:Class"`` or ``name = "module"`` in a package's pyproject), this
+package's and any other installed one's. The registry imports a policy's module
+only when that policy is first built or asked about; the module registers its
+class with ``@register(name)`` (an entry point naming a class that is not
+registered is registered under the entry point's name).
 """
 
 from __future__ import annotations
 
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Callable, Protocol, runtime_checkable
 
 from mtd_ros.messages import Observation
@@ -48,13 +62,44 @@ def register(name: str, *, needs_simulator: bool = False) -> Callable:
     return decorate
 
 
+ENTRY_POINT_GROUP = "mtd_ros.policies"
+
+
+def _entry_points() -> dict[str, EntryPoint]:
+    found: dict[str, EntryPoint] = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep)
+    return found
+
+
+def _ensure_loaded(name: str) -> None:
+    """Import the module behind policy ``name`` (once); raises PolicyError if there is none."""
+    if name in _REGISTRY:
+        return
+    eps = _entry_points()
+    if name not in eps:
+        known = sorted(set(_REGISTRY) | set(eps))
+        hint = "" if eps else (" (no policies found at all: the package's entry points are missing; "
+                               "reinstall it with `pip install -e .`)")
+        raise PolicyError(f"unknown policy {name!r}; known policies: {', '.join(known)}{hint}")
+    try:
+        loaded = eps[name].load()
+    except Exception as exc:  # an import error of a third-party module, say what and where
+        raise PolicyError(f"policy {name!r}: its module {eps[name].value!r} (entry point group "
+                          f"{ENTRY_POINT_GROUP!r}) failed to import: {type(exc).__name__}: {exc}") from exc
+    if name not in _REGISTRY:
+        if not callable(loaded):  # a module path whose module registered nothing under this name
+            raise PolicyError(f"policy {name!r}: entry point {eps[name].value!r} names no policy class and its "
+                              f"module registers none under {name!r} (use @register({name!r}))")
+        register(name, needs_simulator=bool(getattr(loaded, "needs_simulator", False)))(loaded)
+
+
 def known_policies() -> list[str]:
-    _load_builtin()
-    return sorted(_REGISTRY)
+    return sorted(set(_REGISTRY) | set(_entry_points()))
 
 
 def needs_simulator(name: str) -> bool:
-    _load_builtin()
+    _ensure_loaded(name)
     return name in _NEEDS_SIMULATOR
 
 
@@ -64,9 +109,7 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
     ``simulator`` is the in-process env; only policies registered with
     ``needs_simulator`` take it, and they refuse to be built without it.
     """
-    _load_builtin()
-    if name not in _REGISTRY:
-        raise PolicyError(f"unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}")
+    _ensure_loaded(name)
     if name in _NEEDS_SIMULATOR:
         if simulator is None:
             raise PolicyError(
@@ -78,11 +121,3 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
         return _REGISTRY[name](**params)
     except TypeError as exc:
         raise PolicyError(f"policy {name!r}: bad parameters {sorted(params)}: {exc}") from None
-
-
-def _load_builtin() -> None:
-    """Import the modules that register the built-in policies (once)."""
-    import mtd_ros.policies.oracle  # noqa: F401
-    import mtd_ros.policies.rule  # noqa: F401
-    import mtd_ros.policies.simple  # noqa: F401
-    import mtd_ros.experts.policy  # noqa: F401
