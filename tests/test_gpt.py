@@ -262,3 +262,13 @@ def test_the_registry_finds_policies_through_entry_points(monkeypatch):
         make_policy("broken")
     with pytest.raises(PolicyError, match="unknown policy 'nope'; known policies: .*gpt"):
         make_policy("nope")
+
+
+def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
+    from mtd_ros.gpt.ship import ship
+
+    train(_config(dataset_dir, tmp_path / "run", steps=3, log_every=3), progress=False, command="mtd train-gpt x")
+    shipped = ship(tmp_path / "run", dest=tmp_path / "shipped")
+    text = (tmp_path / "shipped" / "PROVENANCE.md").read_text()
+    assert "`mtd train-gpt x`" in text and "manifest sha256" in text and "seed 0" in text
+    assert make_policy("gpt", checkpoint=str(shipped)).config.n_embd == 32

@@ -42,7 +42,9 @@ from mtd_ros.provenance import provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
 
 LABELS = ("executed", "teacher", "teacher-else-executed")
-SCHEDULES = {"cpu": 6000, "paper": 100 * 10_000}
+# cpu: 1.2M (step layout) ran 0.55 steps/s at batch 64, K = 30 on one thread of this 2-core machine under load
+# (others' jobs: load average 9-11); 1,800 steps and 3 closed-loop evaluations fit an hour there.
+SCHEDULES = {"cpu": 1800, "paper": 100 * 10_000}
 TARGET_STATS = ("max", "p90", "p75", "p50", "mean")
 LOG_COLUMNS = ["step", "loss", "action_error", "lr", "success_left", "success_straight", "success_right",
                "samples_per_s", "wall_s"]
@@ -66,7 +68,7 @@ class TrainConfig:
     task_input: bool = _f(True, "give the model the task (off: the ablation)")
     context: int = _f(30, "K, steps per window")
     batch_size: int = _f(64, "windows per step")
-    schedule: str = _f("cpu", "cpu: 6000 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",
+    schedule: str = _f("cpu", "cpu: 1800 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",
                        choices=tuple(SCHEDULES))
     steps: int = _f(0, "training steps (0: the schedule's)")
     lr: float = _f(6e-4, "peak learning rate")
@@ -85,14 +87,15 @@ class TrainConfig:
     holdout: float = _f(0.05, "share of the episodes held out for the action error (chosen by seed)")
     target: str = _f("p90", "target return per task in the checkpoint: this statistic of the returns of the "
                      "data's arrived episodes of the task", choices=TARGET_STATS)
-    log_every: int = _f(100, "steps between log.csv rows")
-    eval_every: int = _f(2000, "steps between closed-loop evaluations on tuning seeds (0: none)")
+    log_every: int = _f(50, "steps between log.csv rows")
+    eval_every: int = _f(600, "steps between closed-loop evaluations on tuning seeds (0: none)")
     eval_episodes: int = _f(10, "episodes per task of each closed-loop evaluation")
     eval_seed: int = _f(500, "first tuning seed of the closed-loop evaluations")
-    checkpoint_every: int = _f(500, "steps between writes of OUT/last/ (what --resume continues from)")
+    checkpoint_every: int = _f(200, "steps between writes of OUT/last/ (what --resume continues from)")
     seed: int = _f(0, "seed of the initialisation, the held-out split, the sampling and dropout")
     device: str = _f("auto", "auto (CUDA when present), cpu, cuda, cuda:N")
-    threads: int = _f(0, "torch threads (0: all cores)")
+    threads: int = _f(0, "torch threads (0: all cores); on a machine other jobs load, 1 can be much faster "
+                    "(measured here under load 10: 0.55 steps/s on 1 thread, 0.06 on 2)")
     resume: bool = _f(False, "continue the run in OUT from OUT/last/")
 
     @property
