@@ -9,6 +9,8 @@ from __future__ import annotations
 import hashlib
 import platform
 import subprocess
+import sys
+from datetime import datetime, timezone
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -73,3 +75,13 @@ def code_identity() -> dict[str, Any]:
 def checkpoint_hashes(policy: Any) -> dict[str, str]:
     """sha256 of every file a policy loaded (a policy lists them in an optional ``checkpoints`` attribute)."""
     return {str(Path(f).resolve()): file_sha256(f) for f in getattr(policy, "checkpoints", ()) or ()}
+
+
+def provenance(command: str | None = None) -> dict[str, Any]:
+    """What a trained artefact records of its making: commit, date, versions, command line."""
+    import torch
+
+    return {"git_commit": git_commit(), "date_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "package_version": package_version(), "torch_version": torch.__version__,
+            "python": sys.version.split()[0], "env_py_sha256": env_hash(),
+            "command": command if command is not None else " ".join(sys.argv)}

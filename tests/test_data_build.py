@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from data_helpers import ACT, EPI, OBS, run_documents, write_bag
+from data_helpers import EPI, OBS, run_documents, write_bag
 from mtd_ros.data.build import BuildOptions, build
 from mtd_ros.data.cli import add_parser  # noqa: F401 - the CLI module imports cleanly
 from mtd_ros.data.dataset import Dataset, DatasetError, returns_to_go

@@ -9,6 +9,8 @@ that probability (a DAgger round's mixture). What comes out is the same
 
 from __future__ import annotations
 
+from typing import Iterable
+
 import numpy as np
 from tqdm import tqdm
 
@@ -16,10 +18,11 @@ from mtd_ros.data.dataset import Episode
 from mtd_ros.env import ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.tasks import TASKS
 from mtd_ros.teacher import Teacher
 
 
-def record_episodes(policy: PolicySpec | str, tasks: list[str] | tuple[str, ...], episodes: int, seed: int,
+def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, episodes: int = 10, seed: int = 0,
                     config: ScenarioConfig | None = None, teacher: PolicySpec | str | None = None,
                     beta: float = 0.0, progress: bool = False) -> list[Episode]:
     """``episodes`` per task (seeds ``seed..``, as ``episode_plan``) driven by ``policy``, labelled by ``teacher``."""
