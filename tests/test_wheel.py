@@ -11,6 +11,7 @@ there: the dependencies are the test venv's, every mtd-ros file is the wheel's.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -43,8 +44,11 @@ def test_pyproject_lists_every_package():
 @pytest.fixture(scope="module")
 def wheel_venv(tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("wheel")
+    source = work / "src"  # a copy: setuptools would reuse a stale build/ folder of the checkout
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "dist", "runs", "*.egg-info", "__pycache__", ".pytest_cache"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(work / "dist"), str(ROOT)], check=True, capture_output=True, timeout=TIMEOUT)
+                    "-w", str(work / "dist"), str(source)], check=True, capture_output=True, timeout=TIMEOUT)
     wheel = next((work / "dist").glob("mtd_ros-*.whl"))
     venv = work / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=TIMEOUT)
