@@ -40,12 +40,16 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add ``bag info`` and ``bag recover`` to the ``mtd`` command line."""
-    parser = subparsers.add_parser("bag", help="inspect or recover MCAP bags")
+    from mtd_ros.cli import HelpFormatter
+
+    parser = subparsers.add_parser("bag", help="inspect or recover MCAP bags", formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="bag_command", required=True)
-    info = sub.add_parser("info", help="topics, counts, duration, size and episodes of a bag (like ros2 bag info)")
+    info = sub.add_parser("info", help="topics, counts, duration, size and episodes of a bag (like ros2 bag info)",
+                          formatter_class=HelpFormatter)
     info.add_argument("bag", help="a bag folder or one .mcap file")
     info.set_defaults(func=cmd_info)
-    recover = sub.add_parser("recover", help="salvage every complete chunk of a killed recording into a valid bag")
+    recover = sub.add_parser("recover", help="salvage every complete chunk of a killed recording into a valid bag",
+                             formatter_class=HelpFormatter)
     recover.add_argument("source", help="the broken .mcap file")
     recover.add_argument("-o", "--output", help="the new .mcap file (default: <source>_recovered.mcap)")
     recover.add_argument("--force", action="store_true", help="overwrite the output if it exists")

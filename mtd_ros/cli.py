@@ -4,21 +4,54 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from mtd_ros.env import ScenarioConfig
+from mtd_ros.params import UsageError, parse_assignments
 from mtd_ros.tasks import TASKS
 
+if TYPE_CHECKING:
+    from mtd_ros.env import ScenarioConfig
 
-def scenario_from_args(overrides: list[str] | None) -> ScenarioConfig:
-    """``--scenario key=value ...`` on top of the defaults."""
-    from mtd_ros.evaluation import parse_assignments
 
+def plain(doc: str | None) -> str:
+    """A docstring as ``--help`` shows it: reST ``literals`` without their backticks."""
+    return re.sub(r"``([^`]+)``", r"\1", doc or "").strip()
+
+
+def policy_names(deployable: bool = False) -> str:
+    """The registry's policy names; ``deployable`` leaves out those that read the simulator (the oracle)."""
+    from mtd_ros.policies import known_policies, needs_simulator
+
+    return ", ".join(n for n in known_policies() if not (deployable and needs_simulator(n)))
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults after each option's help, descriptions as written, and ``%(policies)s`` in a help text
+    replaced by the registered policy names (read only when help is shown: the registry imports torch)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:  # nothing worth showing
+            return action.help
+        return super()._get_help_string(action)
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        if action.help and "%(policies)s" in action.help:
+            action.help = action.help.replace("%(policies)s", policy_names())
+        return super()._expand_help(action)
+
+
+def scenario_from_args(overrides: list[str] | None) -> "ScenarioConfig":
+    """``--scenario key=value ...`` on top of the defaults; ``UsageError`` names the field and its type."""
+    from mtd_ros.env import ScenarioConfig
+
+    changes = parse_assignments(overrides, "--scenario")
     try:
-        return ScenarioConfig().replace(**parse_assignments(overrides, "--scenario"))
-    except (TypeError, ValueError) as exc:
-        raise SystemExit(f"--scenario: {exc}") from None
+        return ScenarioConfig().replace(**changes)
+    except ValueError as exc:
+        raise UsageError(f"--scenario: {exc}") from None
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -59,17 +92,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mtd", description=__doc__)
+    parser = argparse.ArgumentParser(prog="mtd", description=plain(__doc__), formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    ev = sub.add_parser("evaluate", help="run policies in-process and print per-task outcome rates")
+    ev = sub.add_parser("evaluate", help="run policies in-process and print per-task outcome rates",
+                        formatter_class=HelpFormatter)
     ev.add_argument("--policy", nargs="+", default=["rule"],
-                    help="policy specs 'name[:key=value,...]', e.g. constant:action=2 random rule oracle")
-    ev.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+                    help="policy specs 'name[:key=value,...]', e.g. constant:action=2; policies: %(policies)s")
+    ev.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks to run")
     ev.add_argument("--episodes", type=int, default=20, help="episodes per task")
     ev.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
     ev.add_argument("--workers", type=int, default=1, help="processes to run episodes in")
-    ev.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (see mtd_ros.env.ScenarioConfig)")
+    ev.add_argument("--scenario", nargs="*", metavar="KEY=VALUE",
+                    help="scenario overrides, e.g. spawn_probability=0.3 (fields of mtd_ros.env.ScenarioConfig)")
     ev.add_argument("--json", help="write the summary and every episode to this JSON file")
     ev.add_argument("--plot", help="write a PNG bar chart of the outcomes")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -95,8 +130,14 @@ def _subcommand_hooks() -> list:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Usage and input errors exit 2 with one line saying what to fix, as argparse's own do."""
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except UsageError as exc:
+        command = " ".join(filter(None, ("mtd", args.command, getattr(args, "bag_command", None))))
+        print(f"{command}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ with the changes the paper needs:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -29,6 +29,7 @@ from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from mtd_ros.fast_road import DeferredLaneUpdate, FastKinematicObservation, FastRegulatedRoad, FastRoadNetwork
+from mtd_ros.params import check_fields
 from mtd_ros.tasks import DESTINATIONS, check_task
 
 ENV_ID = "mtd-intersection-v0"
@@ -102,11 +103,8 @@ class ScenarioConfig:
     w_a: float = 1.0
 
     def replace(self, **changes: Any) -> "ScenarioConfig":
-        known = {f.name for f in fields(self)}
-        unknown = sorted(set(changes) - known)
-        if unknown:
-            raise ValueError(f"unknown scenario parameter(s) {unknown}; known: {sorted(known)}")
-        return replace(self, **changes)
+        """A copy with ``changes``, each checked against its field's type (``UsageError`` names the field)."""
+        return replace(self, **check_fields(type(self), changes, "scenario"))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -11,6 +11,7 @@ from typing import Any, Iterable
 from tqdm import tqdm
 
 from mtd_ros.env import ScenarioConfig
+from mtd_ros.params import parse_assignments
 from mtd_ros.policies import make_policy, needs_simulator
 from mtd_ros.policies.base import Policy
 from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan
@@ -49,28 +50,6 @@ class PolicySpec:
         if needs_simulator(self.name):
             return make_policy(self.name, simulator=sim, **self.params)
         return make_policy(self.name, **self.params)
-
-
-def parse_assignments(items: Iterable[str] | None, what: str) -> dict[str, Any]:
-    """``["key=value", ...]`` as a dict of typed values; ``what`` names the source in errors."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"{what}: {item!r} is not key=value")
-        out[key] = parse_value(value)
-    return out
-
-
-def parse_value(value: str) -> Any:
-    if value.lower() in ("true", "false"):  # else "False" stays a (truthy) string
-        return value.lower() == "true"
-    for cast in (int, float):
-        try:
-            return cast(value)
-        except ValueError:
-            pass
-    return value
 
 
 def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec) -> EpisodeResult:

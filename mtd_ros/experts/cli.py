@@ -6,18 +6,16 @@ import argparse
 import json
 import sys
 
+from mtd_ros.cli import HelpFormatter
 from mtd_ros.tasks import TASKS
 
 ALGOS = ("ppo-attention", "ppo", "dqn")  # mirrors mtd_ros.experts.model.ALGOS without importing torch
 
 
 def _parse_overrides(items: list[str] | None) -> dict:
-    from mtd_ros.evaluation import parse_assignments
+    from mtd_ros.params import parse_assignments
 
-    try:
-        return parse_assignments(items, "--hp")
-    except ValueError as exc:
-        raise SystemExit(str(exc)) from None
+    return parse_assignments(items, "--hp")
 
 
 def cmd_train_expert(args: argparse.Namespace) -> int:
@@ -75,7 +73,7 @@ def _plot_subparsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAct
     """The ``plot`` command's own subcommands, shared with any other module that adds plots."""
     plot = sub.choices.get("plot")
     if plot is None:
-        plot = sub.add_parser("plot", help="draw figures (PNG)")
+        plot = sub.add_parser("plot", help="draw figures (PNG)", formatter_class=HelpFormatter)
     for action in plot._actions:
         if isinstance(action, argparse._SubParsersAction):
             return action
@@ -84,12 +82,13 @@ def _plot_subparsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAct
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     tr = sub.add_parser("train-expert", help="train one single-task RL expert (Stable-Baselines3)",
+                        formatter_class=HelpFormatter,
                         description="Train PPO-Attention (the paper's expert), PPO-MLP or DQN on one task; "
                                     "writes model.zip, expert.json/.safetensors, curve.csv and run.json to -o.")
-    tr.add_argument("--task", required=True, choices=TASKS)
-    tr.add_argument("--algo", default="ppo-attention", choices=ALGOS)
+    tr.add_argument("--task", required=True, choices=TASKS, help="the task to learn")
+    tr.add_argument("--algo", default="ppo-attention", choices=ALGOS, help="learning algorithm")
     tr.add_argument("--steps", type=int, default=20000, help="env steps (the paper: 20K)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=int, default=0, help="seed of the learner and of the training episodes")
     tr.add_argument("-o", "--output", required=True, help="run directory to write")
     tr.add_argument("--envs", type=int, default=2, help="parallel env processes")
     tr.add_argument("--init", help="resume from a run directory or model.zip (fine-tuning)")
@@ -104,11 +103,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.set_defaults(func=cmd_train_expert)
 
     demos = sub.add_parser("collect-demos", help="play a teacher policy and keep its steps (for --warm-start)",
+                           formatter_class=HelpFormatter,
                            description="Play a teacher (any policy spec: rule, oracle, expert, ...) on one task "
                                        "and write every step (observation, action, reward) to an .npz file.")
-    demos.add_argument("--task", required=True, choices=TASKS)
-    demos.add_argument("--teacher", default="rule", help="policy spec, e.g. rule or oracle")
-    demos.add_argument("--episodes", type=int, default=200)
+    demos.add_argument("--task", required=True, choices=TASKS, help="the task to play")
+    demos.add_argument("--teacher", default="rule", help="policy spec name[:key=value,...]; policies: %(policies)s")
+    demos.add_argument("--episodes", type=int, default=200, help="episodes to play")
     demos.add_argument("--seed", type=int, default=2000, help="first episode seed (keep clear of evaluation seeds)")
     demos.add_argument("--student", metavar="SPEC",
                        help="DAgger: this policy drives, the teacher labels every step (e.g. expert:left=RUN,tasks=left)")
@@ -119,11 +119,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     demos.set_defaults(func=cmd_collect_demos)
 
     curves = _plot_subparsers(sub).add_parser(
-        "curves", help="training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)")
+        "curves", help="training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)",
+        formatter_class=HelpFormatter)
     curves.add_argument("runs", nargs="+", help="run directories, or folders to search for them")
     curves.add_argument("-o", "--output", required=True, help="PNG to write")
     curves.add_argument("--window", type=int, default=50, help="episodes in the moving average")
-    curves.add_argument("--metric", choices=("return", "success"), default="return")
+    curves.add_argument("--metric", choices=("return", "success"), default="return", help="what to draw")
     curves.add_argument("--max-steps", type=int, help="cut every curve at this many env steps (a common budget)")
-    curves.add_argument("--title", default="")
+    curves.add_argument("--title", default="", help="figure title")
     curves.set_defaults(func=cmd_plot_curves)
