@@ -35,6 +35,8 @@ from mtd_ros.messages import EPISODE_EVENT, MessageError, decode
 STRING_TYPE = "std_msgs/msg/String"
 SCHEMA_TEXT: dict[str, bytes] = {STRING_TYPE: b"string data\n"}
 LIBRARY = "mtd_ros.bag"
+RUN_METADATA = "mtd_run"
+"""MCAP metadata record a recorder of an mtd-launch run writes: run_id, and the messages of other runs it left out"""
 RELIABLE_QOS = (
     "- history: keep_last\n  depth: 1000\n  reliability: reliable\n  durability: volatile\n"
     "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
@@ -171,10 +173,15 @@ class McapFileWriter:
     def size(self) -> int:
         return self._file.tell() + self._open_bytes
 
-    def close(self) -> None:
-        """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer."""
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Write the last chunk, ``metadata`` records, the summary (schemas, channels, statistics, indexes)
+        and the footer."""
         if self.closed:
             return
+        if metadata:
+            self.flush()
+        for name, data in (metadata or {}).items():
+            self._writer.add_metadata(name, data)
         self._writer.finish()
         self._file.close()
         self.closed = True
@@ -229,12 +236,13 @@ class BagWriter:
         if self._current is not None:
             self._current.tick()
 
-    def close(self) -> None:
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Finish the last file (with ``metadata``: MCAP metadata records, name -> string map) and metadata.yaml."""
         if self.closed:
             return
         if self._current is None:
             self._file_for(0)
-        self._current.close()
+        self._current.close(metadata)
         write_metadata(self.folder, self.files, self._types)
         self.closed = True
 
@@ -380,6 +388,17 @@ def episode_events(path: str | os.PathLike) -> list[dict]:
         except (MessageError, BagError):
             continue
     return events
+
+
+def metadata(path: str | os.PathLike, name: str) -> dict[str, str]:
+    """The MCAP metadata records called ``name`` in every file of a bag, merged."""
+    out: dict[str, str] = {}
+    for file in bag_files(path):
+        with open(file, "rb") as stream:
+            for record in _open_reader(file, stream).iter_metadata():
+                if record.name == name:
+                    out.update(record.metadata)
+    return out
 
 
 def topic_names(path: str | os.PathLike) -> list[str]:

@@ -29,18 +29,27 @@ def policy_names(deployable: bool = False) -> str:
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults after each option's help, descriptions as written, and ``%(policies)s`` in a help text
-    replaced by the registered policy names (read only when help is shown: the registry imports torch)."""
+    """Defaults after each option's help, descriptions as written, and ``%(policies)s`` (``%(deployable)s``:
+    those a node can host) replaced by the registered policy names, read only when help is shown (the
+    registry imports torch)."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default is None or action.default is False:  # nothing worth showing
+        if action.default is None or action.default is False or action.default == []:  # nothing worth showing
             return action.help
         return super()._get_help_string(action)
 
     def _expand_help(self, action: argparse.Action) -> str:
-        if action.help and "%(policies)s" in action.help:
-            action.help = action.help.replace("%(policies)s", policy_names())
+        for key, deployable in (("%(policies)s", False), ("%(deployable)s", True)):
+            if action.help and key in action.help:
+                action.help = action.help.replace(key, policy_names(deployable))
         return super()._expand_help(action)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """A usage error is one line saying what to fix (exit 2), not the usage block and then the error."""
+
+    def error(self, message: str) -> None:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def scenario_from_args(overrides: list[str] | None) -> "ScenarioConfig":
@@ -92,7 +101,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mtd", description=plain(__doc__), formatter_class=HelpFormatter)
+    parser = OneLineParser(prog="mtd", description=plain(__doc__), formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     ev = sub.add_parser("evaluate", help="run policies in-process and print per-task outcome rates",

@@ -154,10 +154,11 @@ class Observation:
         )
 
 
-def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: float) -> dict:
+def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: float, run_id: str | None = None) -> dict:
+    """``run_id``: the run of the observation answered, if it named one."""
     from mtd_ros.tasks import ACTIONS
 
-    return {
+    doc = {
         "schema": ACTION,
         "episode": int(episode),
         "step": int(step),
@@ -166,6 +167,9 @@ def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: fl
         "policy": policy,
         "latency_ms": max(0.0, float(latency_ms)),
     }
+    if run_id:
+        doc["run_id"] = run_id
+    return doc
 
 
 def episode_event_doc(event: str, episode: int, task: str, seed: int, **end: Any) -> dict:

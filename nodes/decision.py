@@ -17,9 +17,12 @@ import time
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     OBSERVATION_TOPIC,
+    RUN_ID_HELP,
+    Param,
     StackNode,
     StartupError,
-    describe,
+    declare,
+    help_text,
     reliable_qos,
     run,
 )
@@ -34,21 +37,49 @@ from mtd_ros.messages import (
     decode,
     encode,
 )
-from mtd_ros.policies import PolicyError, make_policy
+from mtd_ros.params import UsageError
+from mtd_ros.policies import PolicyError, check_params, known_policies, make_policy, needs_simulator
 from mtd_ros.tasks import check_action
+
+
+def parameters() -> list[Param]:
+    """The decision node's ROS parameters (declared by the node, listed by ``--help``)."""
+    names = ", ".join(n for n in known_policies() if not needs_simulator(n))
+    return [
+        Param("policy", "constant", f"policy from the registry, as name[:key=value,...]: {names}"),
+        Param("policy_params", "{}", "JSON object of further keyword arguments for the policy"),
+        Param("qos_depth", 100, "depth of the reliable topic queues"),
+        Param("wait_action_subscribers", 0, "take observations only once this many subscribers (simulator, "
+                                            "recorders) get the actions, so that none of them misses the first ones"),
+        Param("run_id", "", RUN_ID_HELP),
+    ]
+
+
+def policy_spec(spec_text: str, params_json: str) -> tuple[str, dict]:
+    """The policy name and keyword arguments, checked as far as possible without building the policy.
+
+    A known name that a node can host, parameters that its factory takes: mtd-launch
+    calls this before it starts a node (building an expert loads torch models).
+    """
+    try:
+        spec = PolicySpec.parse(spec_text)
+        extra = json.loads(params_json or "{}")
+    except (ValueError, json.JSONDecodeError) as exc:
+        raise UsageError(f"bad policy parameters: {exc}") from None
+    if not isinstance(extra, dict):
+        raise UsageError(f"policy_params must be a JSON object, got {params_json!r}")
+    params = {**spec.params, **extra}
+    if needs_simulator(spec.name):
+        make_policy(spec.name, **params)  # raises the registry's explanation
+    check_params(spec.name, params)
+    return spec.name, params
 
 
 def build_policy(spec_text: str, params_json: str):
     """``name[:key=value,...]`` plus a JSON object of further keyword arguments."""
     try:
-        spec = PolicySpec.parse(spec_text)
-        extra = json.loads(params_json or "{}")
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise StartupError(f"bad policy parameters: {exc}") from None
-    if not isinstance(extra, dict):
-        raise StartupError(f"policy_params must be a JSON object, got {params_json!r}")
-    try:
-        return make_policy(spec.name, **{**spec.params, **extra})
+        name, params = policy_spec(spec_text, params_json)
+        return make_policy(name, **params)
     except (PolicyError, ValueError, OSError) as exc:  # a bad name or parameter, a missing checkpoint
         raise StartupError(str(exc)) from None
 
@@ -56,17 +87,11 @@ def build_policy(spec_text: str, params_json: str):
 class DecisionNode(StackNode):
     def __init__(self) -> None:
         super().__init__("decision")
-        spec = self.declare_parameter(
-            "policy", "constant",
-            describe("policy from the registry, as name[:key=value,...] (constant, random, rule, expert, gpt)"),
-        ).value
-        params = self.declare_parameter(
-            "policy_params", "{}", describe("JSON object of keyword arguments for the policy")
-        ).value
-        depth = self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value
-        self.wait_listeners = self.declare_parameter("wait_action_subscribers", 0, describe(
-            "take observations only once this many subscribers (simulator, recorders) get the actions, "
-            "so that none of them misses the first ones")).value
+        p = declare(self, parameters())
+        spec, params, depth = p["policy"], p["policy_params"], p["qos_depth"]
+        self.wait_listeners = p["wait_action_subscribers"]
+        self.run_id = p["run_id"]
+        self.foreign = 0
         self.policy = build_policy(spec, params)
         self.episode: int | None = None
         self.last_step = -1
@@ -82,7 +107,7 @@ class DecisionNode(StackNode):
             self.subscribe()
 
     def open_gate(self) -> None:
-        if self.gate is not None and self.action_pub.get_subscription_count() >= self.wait_listeners:
+        if self.gate is not None and self.matched(self.action_pub, self.wait_listeners):
             self.destroy_timer(self.gate)
             self.gate = None
             self.get_logger().info(f"{self.wait_listeners} action subscribers connected, taking observations")
@@ -98,9 +123,15 @@ class DecisionNode(StackNode):
     def on_observation(self, msg: String) -> None:
         start = time.perf_counter()
         try:
-            obs = Observation.from_doc(decode(msg.data, OBSERVATION))
+            doc = decode(msg.data, OBSERVATION)
+            obs = Observation.from_doc(doc)
         except MessageError as exc:
             self.drop(str(exc))
+            return
+        if self.run_id and doc.get("run_id") != self.run_id:
+            if not self.foreign:
+                self.get_logger().warning(f"ignoring observations of another run ({doc.get('run_id') or 'no run_id'})")
+            self.foreign += 1
             return
         if obs.done:
             return
@@ -113,17 +144,18 @@ class DecisionNode(StackNode):
             self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}")
             return
         latency_ms = (time.perf_counter() - start) * 1000.0
-        doc = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms)
-        self.action_pub.publish(String(data=encode(doc)))
+        answer = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms, doc.get("run_id"))
+        self.action_pub.publish(String(data=encode(answer)))
         self.answered += 1
 
     def on_shutdown(self, executor) -> None:
         self.wait_acked([self.action_pub], timeout=2.0)
-        self.get_logger().info(f"answered {self.answered} observations, dropped {self.dropped}")
+        foreign = f", ignored {self.foreign} of other runs" if self.foreign else ""
+        self.get_logger().info(f"answered {self.answered} observations, dropped {self.dropped}{foreign}")
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(DecisionNode, args, name="decision")
+    return run(DecisionNode, args, name="decision", help=lambda: help_text("mtd-decide", __doc__, parameters()))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,14 @@ Parameters, lowest precedence first: the profile's defaults (drive: policy rule,
 options given on the command line, as ``ros2 launch`` users expect. Only options
 given explicitly are passed as ``-p`` overrides, so what the simulator ran is
 known from the bag, not from these arguments.
+
+Every value is checked before any node starts (a bad policy, episode count,
+seed or scenario override ends here, exit 2, one line, no bag folder). Each run
+has an identity, ``run_id``: its nodes are named ``simulator_<run_id>``,
+``decision_<run_id>``, ``recorder_<run_id>``, every message they publish carries
+it, and they ignore (and count) messages of other runs on the same topics, so
+two launches on one ROS domain do not spoil each other. The table says when such
+messages were seen.
 """
 
 from __future__ import annotations
@@ -29,10 +37,16 @@ import sys
 import tempfile
 import threading
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from mtd_ros.cli import HelpFormatter, OneLineParser, plain
+from mtd_ros.params import UsageError
 from mtd_ros.tasks import TASKS
+
+ROLES = ("simulator", "decision", "recorder")
 
 
 @dataclass(frozen=True)
@@ -52,20 +66,22 @@ PROFILES = {
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="mtd-launch", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="mtd-launch", description=plain(__doc__), formatter_class=HelpFormatter)
     parser.add_argument("profile", choices=sorted(PROFILES),
                         help="; ".join(f"{k}: {p.help}" for k, p in sorted(PROFILES.items())))
-    parser.add_argument("--policy", help="policy spec name[:key=value,...] (drive: rule, collect: expert)")
+    parser.add_argument("--policy", help="policy spec name[:key=value,...] (default drive: rule, collect: expert); "
+                                         "policies: %(deployable)s")
     parser.add_argument("--policy-params", help="JSON object of further policy arguments")
     parser.add_argument("--tasks", nargs="+", choices=TASKS, help="tasks to drive (default: all)")
     parser.add_argument("--episodes", type=int, help="episodes per task (drive: 3, collect: 50)")
     parser.add_argument("--seed", type=int, help="episode i of every task uses seed + i (default 0)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="default lockstep")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="stepping (default lockstep)")
     parser.add_argument("--action-timeout", type=float, help="lockstep: seconds before decision_timeout (default 10)")
-    parser.add_argument("--traffic-density", type=float, help="chance per step that a car enters")
-    parser.add_argument("--duration", type=float, help="episode length before a timeout [s]")
-    parser.add_argument("--policy-frequency", type=int, help="decisions per second")
-    parser.add_argument("--scenario", nargs="+", default=[], metavar="KEY=VALUE", help="more ScenarioConfig overrides")
+    parser.add_argument("--traffic-density", type=float, help="chance per step that a car enters (default 0.6)")
+    parser.add_argument("--duration", type=float, help="episode length before a timeout [s] (default 40)")
+    parser.add_argument("--policy-frequency", type=int, help="decisions per second (default 1)")
+    parser.add_argument("--scenario", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="more ScenarioConfig overrides, e.g. spawn_distance=50.0")
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
@@ -92,13 +108,15 @@ def ros_value(value: object) -> str:
 
 
 def node_command(module: str, params: dict[str, object], namespace: str = "", params_file: str | None = None,
-                 defaults: dict[str, object] | None = None, workdir: Path | None = None) -> list[str]:
+                 defaults: dict[str, object] | None = None, workdir: Path | None = None,
+                 node_name: str | None = None) -> list[str]:
     """The node's command line: ``defaults``, then the params file, then ``params``, the last value winning.
 
     rcl applies parameter entries in the order their node names first appear: every
     ``-p`` goes to ``/**``, so a ``-p`` after a params file loses to the file's own
     entry for the node. With a file, ``params`` therefore go into a second file in
-    ``workdir``, under the node's full name, after the user's.
+    ``workdir``, under the node's full name, after the user's. ``node_name`` renames
+    the node (``-r __node:=``); the params file must then use that name.
     """
     def flags(values: dict[str, object]) -> list[str]:
         return [arg for key, value in values.items() for arg in ("-p", f"{key}:={ros_value(value)}")]
@@ -106,12 +124,14 @@ def node_command(module: str, params: dict[str, object], namespace: str = "", pa
     cmd = [sys.executable, "-u", "-m", f"mtd_ros_nodes.{module}", "--ros-args"]
     if namespace:
         cmd += ["-r", f"__ns:={namespace}"]
+    if node_name and node_name != module:
+        cmd += ["-r", f"__node:={node_name}"]
     cmd += flags(defaults or {})
     if not params_file:
         return cmd + flags(params)
     cmd += ["--params-file", params_file]
     if params:
-        full_name = "/".join(("", *filter(None, namespace.split("/")), module))
+        full_name = "/".join(("", *filter(None, namespace.split("/")), node_name or module))
         lines = [f"{full_name}:", "  ros__parameters:", *(f"    {k}: {ros_value(v)}" for k, v in params.items())]
         path = (workdir or Path(tempfile.mkdtemp(prefix="mtd_launch_"))) / f"{module}_overrides.yaml"
         path.write_text("\n".join(lines) + "\n")
@@ -131,9 +151,9 @@ class NodeProcess:
 
     def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
                  params_file: str | None = None, defaults: dict[str, object] | None = None,
-                 workdir: Path | None = None) -> None:
+                 workdir: Path | None = None, node_name: str | None = None) -> None:
         self.name = name
-        cmd = node_command(module, params, namespace, params_file, defaults, workdir)
+        cmd = node_command(module, params, namespace, params_file, defaults, workdir, node_name)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True, text=True, bufsize=1)
@@ -179,47 +199,123 @@ def policy_label(bag: Path) -> str:
 
 def outcome_table(bag: Path, label: str | None = None) -> str:
     """Per-task outcomes of the episodes that ended in the bag; ``label`` defaults to the recorded policy."""
-    from mtd_ros.bag import episode_events
+    from mtd_ros.bag import RUN_METADATA, episode_events, metadata
     from mtd_ros.evaluation import EpisodeResult, format_table, summarise
 
     label = label or policy_label(bag)
     results = [EpisodeResult(e["episode"], e["task"], e["seed"], e["outcome"], e["return"], e["length"])
                for e in episode_events(bag) if e["event"] == "end"]
-    if not results:
-        return "no episode ended"
-    return format_table({label: summarise(results)})
+    table = format_table({label: summarise(results)}) if results else "no episode ended"
+    run = metadata(bag, RUN_METADATA)
+    foreign = int(run.get("foreign_messages", 0))
+    if foreign:
+        topics = ", ".join(f"{k.split(' ', 1)[1]}: {v}" for k, v in sorted(run.items()) if k.startswith("foreign /"))
+        table += (f"\nforeign messages: {foreign} from other runs on this ROS domain were seen and ignored "
+                  f"({topics}); this run {run.get('run_id')} used only its own")
+    return table
+
+
+def read_params_file(path: str, names: dict[str, str], workdir: Path) -> tuple[str, dict[str, dict[str, Any]]]:
+    """The user's params file with its node keys renamed to this run's node names, and each role's values.
+
+    A key whose last part is a role (``simulator``, ``/car1/decision``) is renamed
+    to ``names[role]``; ``/**`` applies to every role, a role's own entry wins.
+    """
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise UsageError(f"--params-file {path}: cannot read it as YAML ({type(exc).__name__}: {exc})".split("\n")[0])
+    if not isinstance(doc, dict) or not all(isinstance(v, dict) for v in doc.values()):
+        raise UsageError(f"--params-file {path}: expected node names mapping to ros__parameters")
+    renamed, wildcard, own = {}, {}, {role: {} for role in names}
+    for key, entry in doc.items():
+        stem = str(key).rstrip("/")
+        base = stem.rsplit("/", 1)[-1]
+        params = entry.get("ros__parameters") or {}
+        if base in names:
+            renamed[stem[: len(stem) - len(base)] + names[base]] = entry
+            own[base].update(params)
+        else:
+            renamed[key] = entry
+            if key == "/**":
+                wildcard.update(params)
+    out = workdir / "params.yaml"
+    out.write_text(yaml.safe_dump(renamed, sort_keys=False))
+    return str(out), {role: {**wildcard, **own[role]} for role in names}
+
+
+def effective(table: list, *layers: dict[str, Any], role: str) -> dict[str, Any]:
+    """A node's parameter values: its declared defaults under ``layers`` (later wins), types checked."""
+    values = {p.name: p.default for p in table}
+    for layer in layers:
+        for key, value in layer.items():
+            if key not in values:
+                continue
+            want = type(values[key])
+            ok = isinstance(value, want) and not (want is int and isinstance(value, bool)) or (
+                want is float and isinstance(value, int) and not isinstance(value, bool))
+            if not ok:
+                kind = next(p.type_name for p in table if p.name == key)
+                raise UsageError(f"{role} parameter {key}: expected {kind}, got {value!r}")
+            values[key] = value
+    return values
+
+
+def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params: dict[str, Any],
+          file_values: dict[str, dict[str, Any]]) -> None:
+    """Everything that can be checked before a node starts; ``UsageError`` (or ``ValueError``) says what to fix."""
+    from mtd_ros_nodes import decision, simulator
+
+    profile = PROFILES[args.profile]
+    sim = effective(simulator.parameters(), {"episodes": profile.episodes}, file_values["simulator"], sim_params,
+                    role="simulator")
+    simulator.settings(sim)
+    dec = effective(decision.parameters(), {"policy": profile.policy}, file_values["decision"], decision_params,
+                    role="decision")
+    decision.policy_spec(dec["policy"], dec["policy_params"])
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     stamp = time.strftime("%Y%m%d_%H%M%S")
-    if args.no_record:
-        bag = None
-    else:
-        bag = Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"
-        if bag.exists() and any(bag.iterdir()):
-            print(f"mtd-launch: bag folder {bag} exists and is not empty", file=sys.stderr)
-            return 2
-    temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter overrides, the bag of --no-record
-    bag = bag or temp / "bag"
+    run_id = uuid.uuid4().hex[:8]
+    names = {role: f"{role}_{run_id}" for role in ROLES}
     profile = PROFILES[args.profile]
     sim_params = {**given(args, "tasks", "episodes", "seed", "mode", "action_timeout", "traffic_density",
-                          "duration", "policy_frequency"), "wait_recorders": 1}
+                          "duration", "policy_frequency"), "wait_recorders": 1, "run_id": run_id}
     if profile.lockstep_only:
         sim_params["mode"] = "lockstep"
     if args.scenario:
         sim_params["scenario"] = args.scenario
-    recorder_params: dict[str, object] = {"output": str(bag)}
+    decision_params = {**given(args, "policy", "policy_params"), "run_id": run_id,
+                       "wait_action_subscribers": 2}  # the simulator and the recorder
+    temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter files, the bag of --no-record
+    try:
+        bag = None if args.no_record else Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"
+        if bag is not None and bag.exists() and (not bag.is_dir() or any(bag.iterdir())):
+            raise UsageError(f"bag folder {bag} exists and is not empty: choose another --bag-dir")
+        params_file, file_values = (read_params_file(args.params_file, names, temp) if args.params_file
+                                    else (None, {role: {} for role in ROLES}))
+        check(args, sim_params, decision_params, file_values)
+    except ValueError as exc:  # UsageError, PolicyError and the scenario's own checks
+        shutil.rmtree(temp, ignore_errors=True)
+        print(f"mtd-launch: {exc}", file=sys.stderr)
+        return 2
+    bag = bag or temp / "bag"
+    recorder_params: dict[str, object] = {"output": str(bag), "run_id": run_id}
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    ns, pf = args.namespace, args.params_file
-    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf, workdir=temp)
-    decision_params = {**given(args, "policy", "policy_params"),
-                       "wait_action_subscribers": 2}  # the simulator and the recorder
-    decision = NodeProcess("decision", "decision", decision_params, ns, pf, {"policy": profile.policy}, temp)
-    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf, {"episodes": profile.episodes}, temp)
+    ns, pf = args.namespace, params_file
+    print(f"[launch] run {run_id}: nodes {', '.join(names.values())}", flush=True)
+    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf, workdir=temp, node_name=names["recorder"])
+    decision = NodeProcess("decision", "decision", decision_params, ns, pf, {"policy": profile.policy}, temp,
+                           names["decision"])
+    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf, {"episodes": profile.episodes}, temp,
+                            names["simulator"])
     failed_early = None
     while simulator.poll() is None and not stop.is_set():
         for node in (decision, recorder):

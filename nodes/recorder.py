@@ -12,8 +12,10 @@ All topics are recorded as ``std_msgs/msg/String``, the type of every stack topi
 
 from __future__ import annotations
 
+import json
 import sys
 import time
+from collections import Counter
 from functools import partial
 from pathlib import Path
 
@@ -21,16 +23,41 @@ from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    RUN_ID_HELP,
+    Param,
     StackNode,
     StartupError,
-    describe,
+    declare,
+    help_text,
     reliable_qos,
     run,
 )
-from rcl_interfaces.msg import ParameterType
 from std_msgs.msg import String
 
-from mtd_ros.bag import BagError, BagWriter, WriterOptions
+from mtd_ros.bag import RUN_METADATA, BagError, BagWriter, WriterOptions, string_from_cdr
+
+PARAMETERS = [
+    Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC],
+          "topics to record (relative names follow the namespace)", str),
+    Param("output", "", "bag folder to create; empty: runs/bag_<date>_<time>"),
+    Param("chunk_size", 1 << 20, "close a chunk once it holds this many bytes"),
+    Param("max_chunk_duration", 1.0, "close a chunk once it has been open this many seconds"),
+    Param("split_size", 0, "start a new file at this many bytes (0: never)"),
+    Param("split_duration", 0.0, "start a new file after this many seconds (0: never)"),
+    Param("compression", "zstd", "chunk compression: zstd, lz4 or none"),
+    Param("qos_depth", 1000, "depth of the reliable subscription queues"),
+    Param("run_id", "", RUN_ID_HELP + "; the bag keeps only this run's messages and counts the others "
+                                     f"in its '{RUN_METADATA}' metadata record"),
+]
+
+
+def run_of(data: bytes) -> str | None:
+    """The run_id a serialised stack message names (None: none, or not a stack message at all)."""
+    try:
+        doc = json.loads(string_from_cdr(data))
+    except (BagError, ValueError):
+        return None
+    return doc.get("run_id") if isinstance(doc, dict) else None
 
 
 def default_bag_folder() -> Path:
@@ -40,24 +67,15 @@ def default_bag_folder() -> Path:
 class RecorderNode(StackNode):
     def __init__(self) -> None:
         super().__init__("recorder")
-        topics = self.declare_parameter("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC], describe(
-            "topics to record (relative names follow the namespace)",
-            type=ParameterType.PARAMETER_STRING_ARRAY)).value
-        output = self.declare_parameter("output", "", describe(
-            "bag folder to create; empty: runs/bag_<date>_<time>")).value
-        options = WriterOptions(
-            chunk_size=self.declare_parameter("chunk_size", 1 << 20, describe(
-                "close a chunk once it holds this many bytes")).value,
-            max_chunk_duration=self.declare_parameter("max_chunk_duration", 1.0, describe(
-                "close a chunk once it has been open this many seconds")).value,
-            split_size=self.declare_parameter("split_size", 0, describe(
-                "start a new file at this many bytes (0: never)")).value,
-            split_duration=self.declare_parameter("split_duration", 0.0, describe(
-                "start a new file after this many seconds (0: never)")).value,
-            compression=self.declare_parameter("compression", "zstd", describe(
-                "chunk compression: zstd, lz4 or none")).value,
-        )
-        depth = self.declare_parameter("qos_depth", 1000, describe("depth of the reliable subscription queues")).value
+        p = declare(self, PARAMETERS)
+        topics, output, depth = p["topics"], p["output"], p["qos_depth"]
+        try:
+            options = WriterOptions(**{k: p[k] for k in ("chunk_size", "max_chunk_duration", "split_size",
+                                                         "split_duration", "compression")})
+        except BagError as exc:
+            raise StartupError(str(exc)) from None
+        self.run_id = p["run_id"]
+        self.foreign: Counter = Counter()
         folder = Path(output) if output else default_bag_folder()
         try:
             self.writer = BagWriter(folder, options)
@@ -76,6 +94,11 @@ class RecorderNode(StackNode):
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
+        if self.run_id and run_of(data) != self.run_id:
+            if not self.foreign:
+                self.get_logger().warning(f"not recording messages of other runs (first on {topic})")
+            self.foreign[topic] += 1
+            return
         log_time = info.get("received_timestamp") or time.time_ns()
         self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
         self.count += 1
@@ -84,13 +107,16 @@ class RecorderNode(StackNode):
     def on_shutdown(self, executor) -> None:
         """Take what is still queued (until 0.3 s pass without a message), then finish the bag."""
         self.drain(executor, lambda: self.last_message)
-        self.writer.close()
+        run = {"run_id": self.run_id, "foreign_messages": str(sum(self.foreign.values())),
+               **{f"foreign {topic}": str(n) for topic, n in sorted(self.foreign.items())}}
+        self.writer.close({RUN_METADATA: run} if self.run_id else None)
         files = ", ".join(f.path.name for f in self.writer.files)
-        self.get_logger().info(f"wrote {self.count} messages to {self.folder} ({files})")
+        foreign = f"; left out {sum(self.foreign.values())} of other runs" if self.foreign else ""
+        self.get_logger().info(f"wrote {self.count} messages to {self.folder} ({files}){foreign}")
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(RecorderNode, args, name="recorder")
+    return run(RecorderNode, args, name="recorder", help=lambda: help_text("mtd-record", __doc__, PARAMETERS))
 
 
 if __name__ == "__main__":

@@ -8,17 +8,21 @@ from __future__ import annotations
 
 import signal
 import sys
+import textwrap
 import threading
 import time
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
 OBSERVATION_TOPIC = "mtd/observation"
 ACTION_TOPIC = "mtd/action"
@@ -36,8 +40,61 @@ def reliable_qos(depth: int = 100) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
-def describe(text: str, **kwargs) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, **kwargs)
+RUN_ID_HELP = ("identity of the run this node belongs to (mtd-launch sets it; its nodes are named "
+               "<role>_<run_id>): messages of other runs are ignored and counted; empty: take every message")
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared ROS parameter: the node declares it and ``--help`` lists it from the same entry."""
+
+    name: str
+    default: Any
+    description: str
+    array_of: type | None = None
+    """element type of a list parameter (its default may be empty)"""
+
+    @property
+    def type_name(self) -> str:
+        names = {bool: "bool", int: "integer", float: "double", str: "string"}
+        if isinstance(self.default, list):
+            return f"{names[self.array_of or str]} array"
+        return names[type(self.default)]
+
+    def descriptor(self) -> ParameterDescriptor:
+        arrays = {str: ParameterType.PARAMETER_STRING_ARRAY, float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+                  int: ParameterType.PARAMETER_INTEGER_ARRAY}
+        if self.array_of is None:
+            return ParameterDescriptor(description=self.description)
+        return ParameterDescriptor(description=self.description, type=arrays[self.array_of])
+
+
+def declare(node: Node, params: list[Param]) -> dict[str, Any]:
+    """Declare every parameter of the table; their values (defaults, params files, ``-p``) by name."""
+    return {p.name: node.declare_parameter(p.name, p.default, p.descriptor()).value for p in params}
+
+
+def help_text(prog: str, doc: str, params: list[Param]) -> str:
+    """``--help`` of a node: what it does, then every ROS parameter with its type, default and description."""
+    from mtd_ros.cli import plain
+
+    def shown(value: Any) -> str:
+        if isinstance(value, list):
+            return "[" + ", ".join(map(shown, value)) + "]"
+        return ("true" if value else "false") if isinstance(value, bool) else repr(value) if value == "" else str(value)
+
+    lines = [f"usage: {prog} [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r FROM:=TO ...]]",
+             "", plain(doc), "", "ROS parameters (--ros-args -p NAME:=VALUE, or a --params-file):"]
+    for p in params:
+        lines.append(f"  {p.name} ({p.type_name}, default: {shown(p.default)})")
+        lines += textwrap.wrap(p.description, 100, initial_indent=" " * 6, subsequent_indent=" " * 6)
+    lines += ["", "Namespaces and remapping work as for any ROS 2 node: -r __ns:=/car1, -r mtd/action:=/other."]
+    return "\n".join(lines)
+
+
+def wants_help(args: list[str]) -> bool:
+    """``-h``/``--help`` anywhere after the program name, ``--ros-args --help`` included (rcl refuses it)."""
+    return any(a in ("-h", "--help") for a in args[1:])
 
 
 class StackNode(Node):
@@ -45,6 +102,30 @@ class StackNode(Node):
 
     finished: bool = False
     exit_code: int = 0
+    run_id: str = ""
+
+    def in_run(self, node_name: str, namespace: str) -> bool:
+        """Whether a node of the graph belongs to this node's run (mtd-launch names them ``<role>_<run_id>``)."""
+        return not self.run_id or (node_name.endswith(f"_{self.run_id}") and namespace == self.get_namespace())
+
+    def matched(self, endpoint: Publisher | Subscription, needed: int) -> bool:
+        """``endpoint`` of this node is matched with ``needed`` peers (publishers: subscribers; and back).
+
+        Without a run identity any peers count. With one, ``needed`` of them must be
+        nodes of this run, and every endpoint the graph shows must be matched, ours
+        among them: the graph alone would not say that a first message gets through.
+        """
+        is_pub = isinstance(endpoint, Publisher)
+        count = endpoint.get_subscription_count() if is_pub else endpoint.get_publisher_count()
+        if not self.run_id:
+            return count >= needed
+        infos = (self.get_subscriptions_info_by_topic if is_pub else self.get_publishers_info_by_topic)(
+            endpoint.topic_name)
+        return sum(self.in_run(i.node_name, i.node_namespace) for i in infos) >= needed and count >= len(infos)
+
+    def run_subscribers(self, topic: str) -> int:
+        """Subscriptions to ``topic`` (resolved name) of this run's nodes, this one's included."""
+        return sum(self.in_run(i.node_name, i.node_namespace) for i in self.get_subscriptions_info_by_topic(topic))
 
     def on_shutdown(self, executor: SingleThreadedExecutor) -> None:
         """Called once after the loop ends (finished or signalled), before the node is destroyed."""
@@ -67,14 +148,19 @@ class StackNode(Node):
                 self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged in {timeout:.0f} s")
 
 
-def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name: str = "mtd") -> int:
+def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name: str = "mtd",
+        help: Callable[[], str] | None = None) -> int:
     """Init rclpy, spin the node until it is finished or SIGINT/SIGTERM arrives, shut down.
 
     rclpy's own signal handlers would shut the context down at once; ours only ask
     the loop to stop, so the node can still drain its queues (the recorder does)
-    before it is destroyed. Returns the process exit status.
+    before it is destroyed. With ``-h``/``--help`` it prints ``help()`` and starts
+    nothing. Returns the process exit status.
     """
     args = sys.argv if args is None else args
+    if help is not None and wants_help(args):
+        print(help())
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

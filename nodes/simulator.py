@@ -15,18 +15,21 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Any
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    RUN_ID_HELP,
+    Param,
     StackNode,
     StartupError,
-    describe,
+    declare,
+    help_text,
     reliable_qos,
     run,
 )
-from rcl_interfaces.msg import ParameterType
 from std_msgs.msg import String
 
 from mtd_ros.env import ScenarioConfig
@@ -38,71 +41,77 @@ from mtd_ros.messages import (
     encode,
     episode_event_doc,
 )
-from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.params import UsageError, parse_assignments
+from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan
 from mtd_ros.tasks import TASKS
 
 SLOW_DOWN = 0
 MODES = ("lockstep", "realtime")
 
 
-def _value(text: str) -> int | float | str:
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
+def parameters() -> list[Param]:
+    """The simulator's ROS parameters (declared by the node, listed by ``--help``, checked by mtd-launch)."""
+    d = ScenarioConfig()
+    return [
+        Param("tasks", list(TASKS), "tasks to drive, cycled: left, straight, right", str),
+        Param("episodes", 1, "episodes per task; exit 0 after them"),
+        Param("seed", 0, "episode i of every task uses seed + i"),
+        Param("mode", "lockstep", "lockstep (step on the action answering each observation) or realtime "
+                                  "(step at policy_frequency on the wall clock)"),
+        Param("action_timeout", 10.0, "lockstep: seconds to wait for an action before the episode ends as "
+                                      "decision_timeout"),
+        Param("traffic_density", d.spawn_probability, "chance per decision step that a human-driven car enters "
+                                                      "(ScenarioConfig.spawn_probability)"),
+        Param("duration", float(d.duration), "episode length before a timeout [s]"),
+        Param("policy_frequency", d.policy_frequency, "decisions per second; realtime mode steps at this rate"),
+        Param("reward_weights", [d.w_c, d.w_e, d.w_a],
+              "w_c, w_e, w_a: weights of the collision, efficiency and arrival rewards", float),
+        Param("scenario", [""], "further ScenarioConfig overrides as key=value (spawn_distance=50.0, "
+                                "clear_ego_lane=false, ...)", str),
+        Param("wait_decision", True, "wait for a decision node to be connected before the first observation"),
+        Param("wait_recorders", 0, "recorders that must be subscribed to every topic before the first observation"),
+        Param("wait_timeout", 60.0, "seconds to wait for those peers before giving up (exit 1)"),
+        Param("qos_depth", 100, "depth of the reliable topic queues"),
+        Param("run_id", "", RUN_ID_HELP),
+    ]
+
+
+def settings(p: dict[str, Any]) -> tuple[ScenarioConfig, list[EpisodeSpec]]:
+    """The scenario and the episode plan that parameter values ask for.
+
+    Raises ``ValueError`` (``UsageError`` for a type) naming the parameter to fix;
+    mtd-launch calls it before it starts any node.
+    """
+    if p["mode"] not in MODES:
+        raise UsageError(f"mode must be one of {', '.join(MODES)}, got {p['mode']!r}")
+    if not p["action_timeout"] > 0:
+        raise UsageError(f"action_timeout must be a positive number of seconds, got {p['action_timeout']!r}")
+    if len(p["reward_weights"]) != 3:
+        raise UsageError(f"reward_weights takes 3 numbers (w_c, w_e, w_a), got {list(p['reward_weights'])}")
+    if not p["tasks"]:
+        raise UsageError("tasks is empty: give at least one of left, straight, right")
+    if p["episodes"] < 1:
+        raise UsageError(f"episodes must be at least 1 per task, got {p['episodes']}")
+    if p["seed"] < 0:
+        raise UsageError(f"seed must be a non-negative integer, got {p['seed']}")
+    overrides = {"spawn_probability": p["traffic_density"], "duration": p["duration"],
+                 "policy_frequency": p["policy_frequency"]}
+    overrides.update(zip(("w_c", "w_e", "w_a"), p["reward_weights"]))
+    overrides.update(parse_assignments(filter(None, p["scenario"]), "scenario"))
+    config = ScenarioConfig().replace(**overrides)
+    return config, episode_plan(list(p["tasks"]), int(p["episodes"]), int(p["seed"]))
 
 
 class SimulatorNode(StackNode):
     def __init__(self) -> None:
         super().__init__("simulator")
-        defaults = ScenarioConfig()
-        p = {
-            "tasks": self.declare_parameter("tasks", list(TASKS), describe(
-                "tasks to drive, cycled: left, straight, right", type=ParameterType.PARAMETER_STRING_ARRAY)).value,
-            "episodes": self.declare_parameter("episodes", 1, describe("episodes per task; exit 0 after them")).value,
-            "seed": self.declare_parameter("seed", 0, describe("episode i of every task uses seed + i")).value,
-            "mode": self.declare_parameter("mode", "lockstep", describe("lockstep or realtime")).value,
-            "action_timeout": self.declare_parameter("action_timeout", 10.0, describe(
-                "lockstep: seconds to wait for an action before the episode ends as decision_timeout")).value,
-            "traffic_density": self.declare_parameter("traffic_density", defaults.spawn_probability, describe(
-                "chance per decision step that a human-driven car enters (ScenarioConfig.spawn_probability)")).value,
-            "duration": self.declare_parameter("duration", float(defaults.duration), describe(
-                "episode length before a timeout [s]")).value,
-            "policy_frequency": self.declare_parameter("policy_frequency", defaults.policy_frequency, describe(
-                "decisions per second; realtime mode steps at this rate")).value,
-            "reward_weights": self.declare_parameter(
-                "reward_weights", [defaults.w_c, defaults.w_e, defaults.w_a],
-                describe("w_c, w_e, w_a: weights of the collision, efficiency and arrival rewards")).value,
-            "scenario": self.declare_parameter("scenario", [""], describe(
-                "further ScenarioConfig overrides as key=value (reward weights, spawn distance, ...)",
-                type=ParameterType.PARAMETER_STRING_ARRAY)).value,
-            "wait_decision": self.declare_parameter("wait_decision", True, describe(
-                "wait for a decision node to be connected before the first observation")).value,
-            "wait_recorders": self.declare_parameter("wait_recorders", 0, describe(
-                "recorders that must be subscribed to every topic before the first observation")).value,
-            "wait_timeout": self.declare_parameter("wait_timeout", 60.0, describe(
-                "seconds to wait for those peers before giving up (exit 1)")).value,
-            "depth": self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value,
-        }
-        if p["mode"] not in MODES:
-            raise StartupError(f"mode must be one of {', '.join(MODES)}, got {p['mode']!r}")
-        overrides = {"spawn_probability": float(p["traffic_density"]), "duration": float(p["duration"]),
-                     "policy_frequency": int(p["policy_frequency"])}
-        if len(p["reward_weights"]) != 3:
-            raise StartupError(f"reward_weights takes 3 numbers (w_c, w_e, w_a), got {list(p['reward_weights'])}")
-        overrides.update(zip(("w_c", "w_e", "w_a"), map(float, p["reward_weights"])))
-        for item in filter(None, p["scenario"]):
-            key, sep, value = item.partition("=")
-            if not sep:
-                raise StartupError(f"scenario overrides are key=value, got {item!r}")
-            overrides[key] = _value(value)
+        p = declare(self, parameters())
         try:
-            self.config = ScenarioConfig().replace(**overrides)
-            self.plan = episode_plan(list(p["tasks"]), int(p["episodes"]), int(p["seed"]))
-        except (TypeError, ValueError) as exc:
+            self.config, self.plan = settings(p)
+        except ValueError as exc:
             raise StartupError(str(exc)) from None
+        self.run_id = p["run_id"]
+        self.foreign = 0
         self.mode = p["mode"]
         self.action_timeout = float(p["action_timeout"])
         self.wait_decision = bool(p["wait_decision"])
@@ -110,7 +119,7 @@ class SimulatorNode(StackNode):
         self.wait_deadline = time.monotonic() + float(p["wait_timeout"])
         self.sim = Simulation(self.config)
 
-        qos = reliable_qos(p["depth"])
+        qos = reliable_qos(p["qos_depth"])
         self.obs_pub = self.create_publisher(String, OBSERVATION_TOPIC, qos)
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, qos)
         self.action_sub = self.create_subscription(String, ACTION_TOPIC, self.on_action, qos)
@@ -133,10 +142,10 @@ class SimulatorNode(StackNode):
     def peers_ready(self) -> bool:
         recorders = self.wait_recorders
         decision = 1 if self.wait_decision else 0
-        return (self.obs_pub.get_subscription_count() >= decision + recorders
-                and self.episode_pub.get_subscription_count() >= recorders
-                and self.action_sub.get_publisher_count() >= decision
-                and self.count_subscribers(self.action_topic) >= 1 + recorders)
+        return (self.matched(self.obs_pub, decision + recorders)
+                and self.matched(self.episode_pub, recorders)
+                and self.matched(self.action_sub, decision)
+                and self.run_subscribers(self.action_topic) >= 1 + recorders)
 
     def on_poll(self) -> None:
         if self.finished:
@@ -167,21 +176,23 @@ class SimulatorNode(StackNode):
         if self.next_index >= len(self.plan):
             self.obs = None
             self.wait_acked([self.obs_pub, self.episode_pub])
-            self.get_logger().info(f"done: {len(self.plan)} episodes")
+            foreign = f"; ignored {self.foreign} actions of other runs" if self.foreign else ""
+            self.get_logger().info(f"done: {len(self.plan)} episodes{foreign}")
             self.finished = True
             return
         spec = self.plan[self.next_index]
         self.next_index += 1
         self.fallbacks = 0
         self.pending = None
-        self.episode_pub.publish(String(data=encode(episode_event_doc("start", spec.episode, spec.task, spec.seed))))
+        self.episode_pub.publish(String(data=encode(self.stamped(
+            episode_event_doc("start", spec.episode, spec.task, spec.seed)))))
         self.publish(self.sim.start(spec.episode, spec.task, spec.seed))
         if self.mode == "realtime" and self.clock_timer is None:
             self.clock_timer = self.create_timer(1.0 / self.config.policy_frequency, self.on_clock)
 
     def publish(self, obs: Observation) -> None:
         self.obs = obs
-        self.obs_pub.publish(String(data=encode(obs.to_doc())))
+        self.obs_pub.publish(String(data=encode(self.stamped(obs.to_doc()))))
         self.sent_at = time.monotonic()
         if obs.done:
             self.end_episode(str(obs.outcome))
@@ -191,12 +202,15 @@ class SimulatorNode(StackNode):
         end = {"outcome": outcome, "return": float(self.sim.ret), "length": int(self.sim.step_index),
                "fallbacks": self.fallbacks}
         doc = episode_event_doc("end", spec.episode, spec.task, spec.seed, **end)
-        self.episode_pub.publish(String(data=encode(doc)))
+        self.episode_pub.publish(String(data=encode(self.stamped(doc))))
         extra = f", {self.fallbacks} fallbacks" if self.mode == "realtime" else ""
         self.get_logger().info(f"episode {spec.episode} ({spec.task}, seed {spec.seed}): {outcome}, "
                                f"return {self.sim.ret:.2f}, {self.sim.step_index} steps{extra}")
         self.obs = None
         self.start_next()
+
+    def stamped(self, doc: dict) -> dict:
+        return {**doc, "run_id": self.run_id} if self.run_id else doc
 
     def step(self, action: int) -> None:
         self.publish(self.sim.step(action))
@@ -208,6 +222,12 @@ class SimulatorNode(StackNode):
             doc = decode(msg.data, ACTION)
         except MessageError as exc:
             self.get_logger().warning(f"dropped action: {exc}")
+            return
+        if self.run_id and doc.get("run_id") != self.run_id:
+            if not self.foreign:
+                self.get_logger().warning(f"ignoring actions of another run ({doc.get('run_id') or 'no run_id'}) "
+                                          f"on {self.action_topic}")
+            self.foreign += 1
             return
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):
@@ -232,7 +252,7 @@ class SimulatorNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(SimulatorNode, args, name="simulator")
+    return run(SimulatorNode, args, name="simulator", help=lambda: help_text("mtd-sim", __doc__, parameters()))
 
 
 if __name__ == "__main__":

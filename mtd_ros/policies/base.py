@@ -8,6 +8,7 @@ A policy may keep any per-episode state between ``reset`` calls.
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable, Protocol, runtime_checkable
 
 from mtd_ros.messages import Observation
@@ -64,9 +65,7 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
     ``simulator`` is the in-process env; only policies registered with
     ``needs_simulator`` take it, and they refuse to be built without it.
     """
-    _load_builtin()
-    if name not in _REGISTRY:
-        raise PolicyError(f"unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}")
+    factory = _factory(name)
     if name in _NEEDS_SIMULATOR:
         if simulator is None:
             raise PolicyError(
@@ -75,9 +74,30 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
             )
         params["simulator"] = simulator
     try:
-        return _REGISTRY[name](**params)
+        return factory(**params)
     except TypeError as exc:
         raise PolicyError(f"policy {name!r}: bad parameters {sorted(params)}: {exc}") from None
+
+
+def check_params(name: str, params: dict[str, Any]) -> None:
+    """A registered policy whose factory takes these keywords, checked without building it (their values are
+    the factory's to check)."""
+    try:
+        inspect.signature(_factory(name)).bind_partial(**params)
+    except TypeError as exc:
+        raise PolicyError(f"policy {name!r}: {exc}; it takes {_takes(name)}") from None
+
+
+def _takes(name: str) -> str:
+    names = [p for p in inspect.signature(_REGISTRY[name]).parameters if p != "simulator"]
+    return ", ".join(names) or "no parameters"
+
+
+def _factory(name: str) -> Callable[..., Policy]:
+    _load_builtin()
+    if name not in _REGISTRY:
+        raise PolicyError(f"unknown policy {name!r}; known policies: {', '.join(sorted(_REGISTRY))}")
+    return _REGISTRY[name]
 
 
 def _load_builtin() -> None:
