@@ -31,6 +31,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from mtd_ros.messages import EPISODE_EVENT, MessageError, decode
+from mtd_ros.tasks import TASKS
 
 STRING_TYPE = "std_msgs/msg/String"
 SCHEMA_TEXT: dict[str, bytes] = {STRING_TYPE: b"string data\n"}
@@ -352,14 +353,29 @@ def _relative_file_paths(text: str) -> list[str]:
     return names
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_magic(path: Path, stream: BinaryIO) -> None:
+    """Refuse a file that is empty or is no MCAP file at all (``recover`` cannot help those)."""
+    head = stream.read(len(MAGIC))
+    stream.seek(0)
+    if not head:
+        raise BagError(f"{path} is empty (0 bytes): no recording was written to it")
+    if head != MAGIC[: len(head)] or len(head) < len(MAGIC):
+        raise BagError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
+
+
 def _open_reader(path: Path, stream: BinaryIO):
+    _check_magic(path, stream)
     try:
         reader = make_reader(stream)
         if reader.get_summary() is None:
             raise BagError(f"{path} has no summary: it was not closed (try `mtd bag recover {path}`)")
         return reader
     except (McapError, struct.error, EOFError) as exc:
-        raise BagError(f"{path} is not a complete MCAP file ({exc}); try `mtd bag recover {path}`") from None
+        raise BagError(f"{path} is not a complete MCAP file ({exc or type(exc).__name__}); "
+                       f"try `mtd bag recover {path}`") from None
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -489,7 +505,7 @@ def format_info(bag: BagInfo) -> str:
         lines.append("Topic information:")
     total = sum(sum(c.values()) for c in bag.episodes.values())
     lines.append(f"Episodes:          {total}")
-    for task in sorted(bag.episodes):
+    for task in sorted(bag.episodes, key=lambda t: (TASKS.index(t) if t in TASKS else len(TASKS), t)):
         outcomes = ", ".join(f"{o}: {n}" for o, n in sorted(bag.episodes[task].items()))
         lines.append(f"                   {task:<9}{sum(bag.episodes[task].values()):>4}  ({outcomes})")
     return "\n".join(lines)
@@ -531,6 +547,10 @@ def recover(source: str | os.PathLike, output: str | os.PathLike,
     source, output = Path(source), Path(output)
     if source.resolve() == output.resolve():
         raise BagError("recover writes a new file; give an output path other than the source")
+    if not source.is_file():
+        raise BagError(f"no file at {source}")
+    with open(source, "rb") as stream:
+        _check_magic(source, stream)
     report = RecoverReport(source, output)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}

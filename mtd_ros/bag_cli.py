@@ -14,7 +14,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(bag.format_info(bag.info(args.bag)))
     except bag.BagError as exc:
         print(f"mtd bag info: {exc}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 
@@ -23,12 +23,12 @@ def cmd_recover(args: argparse.Namespace) -> int:
     output = Path(args.output) if args.output else source.with_name(source.stem + "_recovered.mcap")
     if output.exists() and not args.force:
         print(f"mtd bag recover: {output} exists (use --force to overwrite)", file=sys.stderr)
-        return 1
+        return 2
     try:
         report = bag.recover(source, output)
     except (bag.BagError, OSError) as exc:
         print(f"mtd bag recover: {exc}", file=sys.stderr)
-        return 1
+        return 2
     if report.complete:
         state = "complete source, nothing lost"
     else:

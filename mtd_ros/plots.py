@@ -38,7 +38,7 @@ def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Pa
         ax.set_title(task)
         ax.set_ylim(0, 100)
     axes[0][0].set_ylabel("% of episodes")
-    axes[0][-1].legend(loc="upper right", fontsize=8)
+    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)  # outside: bars reach 100 %
     return save_figure(fig, path, title)
 
 
@@ -49,6 +49,6 @@ def save_figure(fig: plt.Figure, path: str | Path, title: str = "") -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # keeps legends placed outside the axes
     plt.close(fig)
     return path

@@ -19,26 +19,27 @@ import threading
 import time
 
 import rclpy
-from mtd_ros_nodes.ros_common import reliable_qos
+from mtd_ros_nodes.ros_common import reliable_qos, wants_help
 from rclpy.duration import Duration
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names
+from mtd_ros.cli import HelpFormatter, OneLineParser, plain
 from mtd_ros.replay import parse_remaps, schedule
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="mtd-play", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="mtd-play", description=plain(__doc__), formatter_class=HelpFormatter)
     parser.add_argument("bag", help="a bag folder or one .mcap file")
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (2: twice as fast)")
     loop = parser.add_mutually_exclusive_group()
     loop.add_argument("--loop", action="store_true", help="play the bag again and again until interrupted")
-    loop.add_argument("--loops", type=int, default=1, metavar="N", help="play the bag N times (default 1)")
+    loop.add_argument("--loops", type=int, default=1, metavar="N", help="play the bag N times")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     parser.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="publish topic FROM on TO")
     parser.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
-                        help="start once every played topic has N subscribers (default 0: at once)")
+                        help="start once every played topic has N subscribers (0: at once)")
     parser.add_argument("--wait-timeout", type=float, default=60.0, help="seconds to wait for them (then exit 1)")
     parser.add_argument("--qos-depth", type=int, default=1000, help="depth of the reliable publisher queues")
     args = parser.parse_args(argv)
@@ -102,6 +103,8 @@ class Player:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    if wants_help(argv[:1] + argv[split:]):  # rcl does not know --help
+        parse_args(["--help"])
     args = parse_args(argv[1:split])  # FROM:=TO of --remap must not reach rcl as a legacy remap rule
     rclpy.init(args=argv[:1] + argv[split:], signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()

@@ -92,6 +92,6 @@ def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, poin
         ax.set_title(f"({letter}) {task}")
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=len(algos))  # below: off the lines
     axes[0][0].set_ylabel(f"mean episode {'return' if key == 'return' else 'success'} (last {window} episodes)")
     return save_figure(fig, out, title)
