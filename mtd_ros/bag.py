@@ -362,7 +362,7 @@ def _check_magic(path: Path, stream: BinaryIO) -> None:
     stream.seek(0)
     if not head:
         raise BagError(f"{path} is empty (0 bytes): no recording was written to it")
-    if head != MAGIC[: len(head)] or len(head) < len(MAGIC):
+    if head != MAGIC[: len(head)]:  # a shorter prefix of it is a recording killed at once
         raise BagError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
 
 

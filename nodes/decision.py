@@ -91,7 +91,6 @@ class DecisionNode(StackNode):
         spec, params, depth = p["policy"], p["policy_params"], p["qos_depth"]
         self.wait_listeners = p["wait_action_subscribers"]
         self.run_id = p["run_id"]
-        self.foreign = 0
         self.policy = build_policy(spec, params)
         self.episode: int | None = None
         self.last_step = -1
@@ -128,10 +127,7 @@ class DecisionNode(StackNode):
         except MessageError as exc:
             self.drop(str(exc))
             return
-        if self.run_id and doc.get("run_id") != self.run_id:
-            if not self.foreign:
-                self.get_logger().warning(f"ignoring observations of another run ({doc.get('run_id') or 'no run_id'})")
-            self.foreign += 1
+        if self.is_foreign(doc.get("run_id"), "observations"):
             return
         if obs.done:
             return

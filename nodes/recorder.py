@@ -75,7 +75,7 @@ class RecorderNode(StackNode):
         except BagError as exc:
             raise StartupError(str(exc)) from None
         self.run_id = p["run_id"]
-        self.foreign: Counter = Counter()
+        self.foreign_by_topic: Counter = Counter()
         folder = Path(output) if output else default_bag_folder()
         try:
             self.writer = BagWriter(folder, options)
@@ -94,10 +94,8 @@ class RecorderNode(StackNode):
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
-        if self.run_id and run_of(data) != self.run_id:
-            if not self.foreign:
-                self.get_logger().warning(f"not recording messages of other runs (first on {topic})")
-            self.foreign[topic] += 1
+        if self.is_foreign(run_of(data), f"messages on {topic} (not recorded)"):
+            self.foreign_by_topic[topic] += 1
             return
         log_time = info.get("received_timestamp") or time.time_ns()
         self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
@@ -107,11 +105,11 @@ class RecorderNode(StackNode):
     def on_shutdown(self, executor) -> None:
         """Take what is still queued (until 0.3 s pass without a message), then finish the bag."""
         self.drain(executor, lambda: self.last_message)
-        run = {"run_id": self.run_id, "foreign_messages": str(sum(self.foreign.values())),
-               **{f"foreign {topic}": str(n) for topic, n in sorted(self.foreign.items())}}
+        run = {"run_id": self.run_id, "foreign_messages": str(self.foreign),
+               **{f"foreign {topic}": str(n) for topic, n in sorted(self.foreign_by_topic.items())}}
         self.writer.close({RUN_METADATA: run} if self.run_id else None)
         files = ", ".join(f.path.name for f in self.writer.files)
-        foreign = f"; left out {sum(self.foreign.values())} of other runs" if self.foreign else ""
+        foreign = f"; left out {self.foreign} of other runs" if self.foreign else ""
         self.get_logger().info(f"wrote {self.count} messages to {self.folder} ({files}){foreign}")
 
 

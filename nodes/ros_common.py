@@ -103,6 +103,17 @@ class StackNode(Node):
     finished: bool = False
     exit_code: int = 0
     run_id: str = ""
+    foreign: int = 0
+    """messages of other runs ignored"""
+
+    def is_foreign(self, run_id: str | None, what: str) -> bool:
+        """A message of another run, when this node has a run identity: counted, the first one logged."""
+        if not self.run_id or run_id == self.run_id:
+            return False
+        if not self.foreign:
+            self.get_logger().warning(f"ignoring {what} of another run ({run_id or 'no run_id'})")
+        self.foreign += 1
+        return True
 
     def in_run(self, node_name: str, namespace: str) -> bool:
         """Whether a node of the graph belongs to this node's run (mtd-launch names them ``<role>_<run_id>``)."""

@@ -111,7 +111,6 @@ class SimulatorNode(StackNode):
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         self.run_id = p["run_id"]
-        self.foreign = 0
         self.mode = p["mode"]
         self.action_timeout = float(p["action_timeout"])
         self.wait_decision = bool(p["wait_decision"])
@@ -223,11 +222,7 @@ class SimulatorNode(StackNode):
         except MessageError as exc:
             self.get_logger().warning(f"dropped action: {exc}")
             return
-        if self.run_id and doc.get("run_id") != self.run_id:
-            if not self.foreign:
-                self.get_logger().warning(f"ignoring actions of another run ({doc.get('run_id') or 'no run_id'}) "
-                                          f"on {self.action_topic}")
-            self.foreign += 1
+        if self.is_foreign(doc.get("run_id"), f"actions on {self.action_topic}"):
             return
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):

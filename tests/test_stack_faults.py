@@ -163,12 +163,14 @@ def test_realtime_counts_fallbacks_for_missing_and_late_actions(tmp_path):
         probe.close()
 
 
-def test_launcher_fails_when_the_decision_node_refuses_its_policy(tmp_path):
-    """The oracle reads simulator state: the decision node refuses it, and the launch fails fast."""
+def test_the_decision_node_and_the_launcher_refuse_the_oracle(tmp_path):
+    """The oracle reads simulator state: the decision node refuses it (exit 2), and mtd-launch before any node starts."""
+    node = subprocess.run([sys.executable, "-m", "mtd_ros_nodes.decision", "--ros-args", "-p", "policy:=oracle"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert node.returncode == 2 and "not deployable" in node.stdout + node.stderr
     cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "oracle", "--tasks", "left",
            "--episodes", "1", "--no-record"]
     run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert run.returncode != 0
-    assert "not deployable" in run.stdout
-    assert "[launch] decision exited with 2 before the simulator finished" in run.stdout
+    assert run.returncode == 2 and run.stdout == ""
+    assert "not deployable" in run.stderr
     assert not (tmp_path / "runs").exists()
