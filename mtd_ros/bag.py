@@ -31,10 +31,13 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from mtd_ros.messages import EPISODE_EVENT, MessageError, decode
+from mtd_ros.tasks import TASKS
 
 STRING_TYPE = "std_msgs/msg/String"
 SCHEMA_TEXT: dict[str, bytes] = {STRING_TYPE: b"string data\n"}
 LIBRARY = "mtd_ros.bag"
+RUN_METADATA = "mtd_run"
+"""MCAP metadata record a recorder of an mtd-launch run writes: run_id, and the messages of other runs it left out"""
 RELIABLE_QOS = (
     "- history: keep_last\n  depth: 1000\n  reliability: reliable\n  durability: volatile\n"
     "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
@@ -171,10 +174,15 @@ class McapFileWriter:
     def size(self) -> int:
         return self._file.tell() + self._open_bytes
 
-    def close(self) -> None:
-        """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer."""
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Write the last chunk, ``metadata`` records, the summary (schemas, channels, statistics, indexes)
+        and the footer."""
         if self.closed:
             return
+        if metadata:
+            self.flush()
+        for name, data in (metadata or {}).items():
+            self._writer.add_metadata(name, data)
         self._writer.finish()
         self._file.close()
         self.closed = True
@@ -229,12 +237,13 @@ class BagWriter:
         if self._current is not None:
             self._current.tick()
 
-    def close(self) -> None:
+    def close(self, metadata: dict[str, dict[str, str]] | None = None) -> None:
+        """Finish the last file (with ``metadata``: MCAP metadata records, name -> string map) and metadata.yaml."""
         if self.closed:
             return
         if self._current is None:
             self._file_for(0)
-        self._current.close()
+        self._current.close(metadata)
         write_metadata(self.folder, self.files, self._types)
         self.closed = True
 
@@ -344,14 +353,29 @@ def _relative_file_paths(text: str) -> list[str]:
     return names
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_magic(path: Path, stream: BinaryIO) -> None:
+    """Refuse a file that is empty or is no MCAP file at all (``recover`` cannot help those)."""
+    head = stream.read(len(MAGIC))
+    stream.seek(0)
+    if not head:
+        raise BagError(f"{path} is empty (0 bytes): no recording was written to it")
+    if head != MAGIC[: len(head)]:  # a shorter prefix of it is a recording killed at once
+        raise BagError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes)")
+
+
 def _open_reader(path: Path, stream: BinaryIO):
+    _check_magic(path, stream)
     try:
         reader = make_reader(stream)
         if reader.get_summary() is None:
             raise BagError(f"{path} has no summary: it was not closed (try `mtd bag recover {path}`)")
         return reader
     except (McapError, struct.error, EOFError) as exc:
-        raise BagError(f"{path} is not a complete MCAP file ({exc}); try `mtd bag recover {path}`") from None
+        raise BagError(f"{path} is not a complete MCAP file ({exc or type(exc).__name__}); "
+                       f"try `mtd bag recover {path}`") from None
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -380,6 +404,17 @@ def episode_events(path: str | os.PathLike) -> list[dict]:
         except (MessageError, BagError):
             continue
     return events
+
+
+def metadata(path: str | os.PathLike, name: str) -> dict[str, str]:
+    """The MCAP metadata records called ``name`` in every file of a bag, merged."""
+    out: dict[str, str] = {}
+    for file in bag_files(path):
+        with open(file, "rb") as stream:
+            for record in _open_reader(file, stream).iter_metadata():
+                if record.name == name:
+                    out.update(record.metadata)
+    return out
 
 
 def topic_names(path: str | os.PathLike) -> list[str]:
@@ -470,7 +505,7 @@ def format_info(bag: BagInfo) -> str:
         lines.append("Topic information:")
     total = sum(sum(c.values()) for c in bag.episodes.values())
     lines.append(f"Episodes:          {total}")
-    for task in sorted(bag.episodes):
+    for task in sorted(bag.episodes, key=lambda t: (TASKS.index(t) if t in TASKS else len(TASKS), t)):
         outcomes = ", ".join(f"{o}: {n}" for o, n in sorted(bag.episodes[task].items()))
         lines.append(f"                   {task:<9}{sum(bag.episodes[task].values()):>4}  ({outcomes})")
     return "\n".join(lines)
@@ -512,6 +547,10 @@ def recover(source: str | os.PathLike, output: str | os.PathLike,
     source, output = Path(source), Path(output)
     if source.resolve() == output.resolve():
         raise BagError("recover writes a new file; give an output path other than the source")
+    if not source.is_file():
+        raise BagError(f"no file at {source}")
+    with open(source, "rb") as stream:
+        _check_magic(source, stream)
     report = RecoverReport(source, output)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}

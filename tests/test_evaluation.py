@@ -3,7 +3,7 @@ import json
 import pytest
 
 from mtd_ros.cli import main
-from mtd_ros.evaluation import PolicySpec, evaluate, summarise, wilson_interval
+from mtd_ros.evaluation import PolicySpec, evaluate, wilson_interval
 from mtd_ros.simulation import episode_plan
 
 

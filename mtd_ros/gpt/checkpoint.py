@@ -14,7 +14,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import torch
 
 from mtd_ros.env import FEATURES
 from mtd_ros.features import NORM_FEATURES, NORMALISATION

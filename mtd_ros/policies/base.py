@@ -21,6 +21,7 @@ registered is registered under the entry point's name).
 
 from __future__ import annotations
 
+import inspect
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -109,7 +110,7 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
     ``simulator`` is the in-process env; only policies registered with
     ``needs_simulator`` take it, and they refuse to be built without it.
     """
-    _ensure_loaded(name)
+    factory = _factory(name)
     if name in _NEEDS_SIMULATOR:
         if simulator is None:
             raise PolicyError(
@@ -118,6 +119,25 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
             )
         params["simulator"] = simulator
     try:
-        return _REGISTRY[name](**params)
+        return factory(**params)
     except TypeError as exc:
         raise PolicyError(f"policy {name!r}: bad parameters {sorted(params)}: {exc}") from None
+
+
+def check_params(name: str, params: dict[str, Any]) -> None:
+    """A registered policy whose factory takes these keywords, checked without building it (their values are
+    the factory's to check)."""
+    try:
+        inspect.signature(_factory(name)).bind_partial(**params)
+    except TypeError as exc:
+        raise PolicyError(f"policy {name!r}: {exc}; it takes {_takes(name)}") from None
+
+
+def _takes(name: str) -> str:
+    names = [p for p in inspect.signature(_REGISTRY[name]).parameters if p != "simulator"]
+    return ", ".join(names) or "no parameters"
+
+
+def _factory(name: str) -> Callable[..., Policy]:
+    _ensure_loaded(name)
+    return _REGISTRY[name]
