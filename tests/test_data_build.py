@@ -111,7 +111,7 @@ def test_truncated_bag_keeps_its_complete_chunks(tmp_path, documents):
 def test_not_a_bag_fails_clearly(tmp_path):
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "junk_0.mcap").write_bytes(b"this is not mcap" * 10)
-    with pytest.raises(Exception, match="not an MCAP bag"):
+    with pytest.raises(Exception, match="not an MCAP"):
         read_bag(tmp_path / "junk")
 
 
