@@ -26,7 +26,9 @@ def publish_range(probe: Probe, pub, start: int, stop: int) -> None:
 
 
 def complete_messages(path, tmp_path) -> list[str]:
-    """Messages in the complete chunks of a (possibly still open) file."""
+    """Messages in the complete chunks of a (possibly still open, or not yet created) file."""
+    if not path.exists() or path.stat().st_size < 8:  # the recorder opens its file with the first message
+        return []
     out = tmp_path / "probe_recover.mcap"
     bag.recover(path, out)
     texts = [m.text() for m in bag.read_messages(out)]
