@@ -5,7 +5,9 @@ A bag is a rosbag2-style folder: ``<name>/<name>_0.mcap``, ``<name>_1.mcap``, ..
 Every function that reads also takes a single ``.mcap`` file.
 
 Each file uses the ``ros2`` profile, one ``ros2msg`` schema per message type and
-``cdr`` channels, so ROS 2 bag tools read it. Messages go into chunks that are
+``cdr`` channels, so ROS 2 bag tools read it. A topic may instead be declared with
+another encoding (``BagWriter.add_topic``), e.g. the Foxglove scene: ``json``
+messages with a ``jsonschema`` schema, which ROS tools list and skip. Messages go into chunks that are
 closed (written and flushed to the OS) when they reach ``chunk_size`` bytes or
 have been open ``max_chunk_duration`` seconds, so a killed writer loses at most
 the open chunk. Such a file has no summary or footer; ``recover`` rewrites every
@@ -94,6 +96,18 @@ class WriterOptions:
             raise BagError("split_size and split_duration must be >= 0 (0 disables splitting)")
 
 
+@dataclass(frozen=True)
+class TopicType:
+    """How a topic's messages are stored: the ROS default, or e.g. Foxglove JSON."""
+
+    name: str = STRING_TYPE
+    qos: str = RELIABLE_QOS
+    message_encoding: str = "cdr"
+    schema_encoding: str = "ros2msg"
+    schema_text: bytes | None = None
+    """None: the known text of ``name`` (``SCHEMA_TEXT``), else empty"""
+
+
 @dataclass
 class FileStats:
     path: Path
@@ -126,19 +140,21 @@ class McapFileWriter:
         self.stats = FileStats(self.path)
         self.closed = False
 
-    def _channel(self, topic: str, type_name: str, qos: str, schema_text: bytes | None) -> int:
+    def _channel(self, topic: str, kind: TopicType) -> int:
         if topic not in self._channels:
-            if type_name not in self._schemas:
-                text = SCHEMA_TEXT.get(type_name, b"") if schema_text is None else schema_text
-                self._schemas[type_name] = self._writer.register_schema(type_name, "ros2msg", text)
+            if kind.name not in self._schemas:
+                text = SCHEMA_TEXT.get(kind.name, b"") if kind.schema_text is None else kind.schema_text
+                self._schemas[kind.name] = self._writer.register_schema(kind.name, kind.schema_encoding, text)
             self._channels[topic] = self._writer.register_channel(
-                topic, "cdr", self._schemas[type_name], {"offered_qos_profiles": qos}
+                topic, kind.message_encoding, self._schemas[kind.name], {"offered_qos_profiles": kind.qos}
             )
         return self._channels[topic]
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None,
-              type_name: str = STRING_TYPE, qos: str = RELIABLE_QOS, schema_text: bytes | None = None) -> None:
-        channel = self._channel(topic, type_name, qos, schema_text)
+              type_name: str = STRING_TYPE, qos: str = RELIABLE_QOS, schema_text: bytes | None = None,
+              kind: TopicType | None = None) -> None:
+        """Add one message; ``kind`` (if given) overrides ``type_name``, ``qos`` and ``schema_text``."""
+        channel = self._channel(topic, kind or TopicType(type_name, qos, schema_text=schema_text))
         self._sequence[channel] += 1
         self._writer.add_message(channel, int(log_time), bytes(data),
                                  int(log_time if publish_time is None else publish_time),
@@ -191,7 +207,7 @@ class BagWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.options = options
         self._clock = clock
-        self._types: dict[str, tuple[str, str]] = {}
+        self._types: dict[str, TopicType] = {}
         self.files: list[FileStats] = []
         self._current: McapFileWriter | None = None
         self.closed = False
@@ -200,8 +216,10 @@ class BagWriter:
     def message_count(self) -> int:
         return sum(f.message_count for f in self.files)
 
-    def add_topic(self, topic: str, type_name: str = STRING_TYPE, qos: str = RELIABLE_QOS) -> None:
-        self._types[topic] = (type_name, qos)
+    def add_topic(self, topic: str, type_name: str = STRING_TYPE, qos: str = RELIABLE_QOS,
+                  kind: TopicType | None = None) -> None:
+        """Declare a topic (listed in ``metadata.yaml`` even without messages); ``kind`` for non-ROS encodings."""
+        self._types[topic] = kind or TopicType(type_name, qos)
 
     def _file_for(self, log_time: int) -> McapFileWriter:
         current = self._current
@@ -222,8 +240,7 @@ class BagWriter:
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
         if self.closed:
             raise BagError("the bag is closed")
-        type_name, qos = self._types.get(topic, (STRING_TYPE, RELIABLE_QOS))
-        self._file_for(log_time).write(topic, data, log_time, publish_time, type_name, qos)
+        self._file_for(log_time).write(topic, data, log_time, publish_time, kind=self._types.get(topic, TopicType()))
 
     def tick(self) -> None:
         if self._current is not None:
@@ -245,7 +262,7 @@ class BagWriter:
         self.close()
 
 
-def write_metadata(folder: Path, files: list[FileStats], types: dict[str, tuple[str, str]] | None = None) -> None:
+def write_metadata(folder: Path, files: list[FileStats], types: dict[str, TopicType] | None = None) -> None:
     """rosbag2's ``metadata.yaml`` for a bag folder."""
     types = types or {}
     counts: Counter = Counter()
@@ -267,13 +284,13 @@ def write_metadata(folder: Path, files: list[FileStats], types: dict[str, tuple[
         "  topics_with_message_count:",
     ]
     for topic in topics:
-        type_name, qos = types.get(topic, (STRING_TYPE, RELIABLE_QOS))
+        kind = types.get(topic, TopicType())
         lines += [
             "    - topic_metadata:",
             f"        name: {topic}",
-            f"        type: {type_name}",
-            "        serialization_format: cdr",
-            f"        offered_qos_profiles: {json.dumps(qos)}",
+            f"        type: {kind.name}",
+            f"        serialization_format: {kind.message_encoding}",
+            f"        offered_qos_profiles: {json.dumps(kind.qos)}",
             '        type_description_hash: ""',
             f"      message_count: {counts[topic]}",
         ]
@@ -303,10 +320,11 @@ class BagMessage:
     log_time: int
     publish_time: int
     data: bytes
+    encoding: str = "cdr"
 
     def text(self) -> str:
-        """The JSON text of a ``std_msgs/msg/String`` message."""
-        return string_from_cdr(self.data)
+        """The JSON text of a ``std_msgs/msg/String`` message (or of a ``json``-encoded one)."""
+        return self.data.decode("utf-8") if self.encoding == "json" else string_from_cdr(self.data)
 
 
 def bag_files(path: str | os.PathLike) -> list[Path]:
@@ -363,7 +381,7 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None) 
             try:
                 for schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
                     yield BagMessage(channel.topic, schema.name if schema else "", message.log_time,
-                                     message.publish_time, message.data)
+                                     message.publish_time, message.data, channel.message_encoding)
             except (McapError, struct.error, EOFError, zlib.error) as exc:
                 raise BagError(f"{file}: {exc}; try `mtd bag recover {file}`") from None
 
@@ -382,12 +400,14 @@ def episode_events(path: str | os.PathLike) -> list[dict]:
     return events
 
 
-def topic_names(path: str | os.PathLike) -> list[str]:
+def topic_names(path: str | os.PathLike, encoding: str | None = None) -> list[str]:
+    """The bag's topics; with ``encoding`` (e.g. ``cdr``: the ROS topics) only those stored so."""
     names: set[str] = set()
     for file in bag_files(path):
         with open(file, "rb") as stream:
             summary = _open_reader(file, stream).get_summary()
-            names.update(c.topic for c in summary.channels.values())
+            names.update(c.topic for c in summary.channels.values()
+                         if encoding is None or c.message_encoding == encoding)
     return sorted(names)
 
 
@@ -525,10 +545,10 @@ def recover(source: str | os.PathLike, output: str | os.PathLike,
         elif isinstance(record, Message) and record.channel_id in channels:
             channel = channels[record.channel_id]
             schema = schemas.get(channel.schema_id)
-            writer.write(channel.topic, record.data, record.log_time, record.publish_time,
-                         schema.name if schema else STRING_TYPE,
-                         channel.metadata.get("offered_qos_profiles", RELIABLE_QOS),
-                         schema.data if schema else None)
+            kind = TopicType(schema.name if schema else STRING_TYPE,
+                             channel.metadata.get("offered_qos_profiles", RELIABLE_QOS), channel.message_encoding,
+                             schema.encoding if schema else "ros2msg", schema.data if schema else None)
+            writer.write(channel.topic, record.data, record.log_time, record.publish_time, kind=kind)
             report.messages += 1
 
     with open(source, "rb") as stream:
