@@ -1,0 +1,67 @@
+"""Small, deterministic bags recorded in-process: ``Simulation`` + a policy + ``BagWriter``.
+
+The bag has the recorder's layout and topics (``/mtd/observation``, ``/mtd/action``,
+``/mtd/episode``), optionally a teacher topic and a shadow decision node's actions,
+with log times 1 s apart per step as a lockstep run at 1 Hz would give.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from mtd_ros import bag
+from mtd_ros.messages import action_doc, encode, episode_event_doc
+from mtd_ros.simulation import Simulation, episode_plan
+
+T0 = 1_700_000_000 * 10**9
+
+
+def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, policy: str = "rule",
+           teacher: bool = False, shadow: str | None = None, scene: bool = False) -> Path:
+    """Drive the plan with ``policy`` and write what the recorder would; returns the bag folder."""
+    from mtd_ros.foxglove import SceneRecorder
+
+    from mtd_ros.evaluation import PolicySpec
+
+    sim = Simulation()
+    driver = PolicySpec.parse(policy).build(sim)
+    other = PolicySpec.parse(shadow).build(sim) if shadow else None
+    clock = {"step": 0, "offset": 0}
+    with bag.BagWriter(folder) as writer:
+        scenes = SceneRecorder(writer) if scene else None
+
+        def put(topic: str, doc: dict) -> None:
+            t = T0 + clock["step"] * 10**9 + clock["offset"]
+            clock["offset"] += 1000
+            data = bag.cdr_string(encode(doc) if "schema" in doc else json.dumps(doc))
+            writer.write(topic, data, t)
+            if scenes is not None and topic == "/mtd/observation":
+                scenes.observe(data, t)
+
+        for spec in episode_plan(list(tasks), episodes, seed):
+            put("/mtd/episode", episode_event_doc("start", spec.episode, spec.task, spec.seed))
+            driver.reset(spec.task, spec.seed)
+            if other:
+                other.reset(spec.task, spec.seed)
+            obs = sim.start(spec.episode, spec.task, spec.seed)
+            while True:
+                put("/mtd/observation", obs.to_doc())
+                if obs.done:
+                    break
+                action = driver.act(obs)
+                put("/mtd/action", action_doc(obs.episode, obs.step, action, policy, 0.1))
+                if teacher:
+                    put("/mtd/teacher", {"episode": obs.episode, "step": obs.step, "action": (action + 1) % 3})
+                if other:
+                    put(f"/shadow/{shadow.split(':')[0]}/mtd/action", action_doc(obs.episode, obs.step, other.act(obs), shadow, 0.1))
+                clock["step"], clock["offset"] = clock["step"] + 1, 0
+                obs = sim.step(action)
+            put("/mtd/episode", episode_event_doc("end", spec.episode, spec.task, spec.seed, outcome=sim.outcome,
+                                                  **{"return": sim.ret, "length": sim.step_index}))
+            clock["step"] += 1
+    return folder
+def _json(doc: dict) -> str:
+    import json
+
+    return json.dumps(doc)
