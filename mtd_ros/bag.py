@@ -333,7 +333,7 @@ def bag_files(path: str | os.PathLike) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise BagError(f"no bag at {path}")
+        raise BagError(f"no bag at {path} (give a bag folder, as mtd-record and mtd-launch write, or one .mcap file)")
     meta = path / "metadata.yaml"
     if meta.exists():
         names = _relative_file_paths(meta.read_text())

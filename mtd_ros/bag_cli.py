@@ -1,4 +1,4 @@
-"""``mtd bag info`` and ``mtd bag recover``: look into a bag, salvage a killed one."""
+"""``mtd bag info / recover / scene`` and ``mtd render``: look into a bag, salvage a killed one, draw it."""
 
 from __future__ import annotations
 
@@ -38,6 +38,38 @@ def cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scene(args: argparse.Namespace) -> int:
+    from mtd_ros.foxglove import add_scene
+
+    try:
+        written = add_scene(args.bag, args.output, args.topic)
+    except (bag.BagError, OSError) as exc:
+        print(f"mtd bag scene: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.output} with {written} Foxglove scene messages; open it in Foxglove's 3D panel")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from mtd_ros.recorded import EpisodeNotFound, load_episode
+    from mtd_ros.render import RenderError, check_output, render
+
+    try:
+        check_output(args.output, args.fps, args.width)
+        episode = load_episode(args.bag, args.episode, args.topic)
+        path = render(episode, args.output, fps=args.fps, frames=args.frames, width=args.width)
+    except (EpisodeNotFound, RenderError) as exc:
+        print(f"mtd render: {exc}", file=sys.stderr)
+        return 2
+    except (bag.BagError, OSError) as exc:
+        print(f"mtd render: {exc}", file=sys.stderr)
+        return 1
+    shown = "key frames" if path.suffix.lower() == ".png" else "frames"
+    print(f"wrote {path}: episode {episode.episode} ({episode.task}, seed {episode.seed}, "
+          f"{episode.outcome or 'unfinished'}), {len(episode.observations)} steps as {shown}")
+    return 0
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Add ``bag info`` and ``bag recover`` to the ``mtd`` command line."""
     parser = subparsers.add_parser("bag", help="inspect or recover MCAP bags")
@@ -50,6 +82,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     recover.add_argument("-o", "--output", help="the new .mcap file (default: <source>_recovered.mcap)")
     recover.add_argument("--force", action="store_true", help="overwrite the output if it exists")
     recover.set_defaults(func=cmd_recover)
+    scene = sub.add_parser("scene", help="copy a bag and add a Foxglove 3D scene topic (foxglove.SceneUpdate)")
+    scene.add_argument("bag", help="a bag folder or one .mcap file")
+    scene.add_argument("-o", "--output", required=True, help="the new bag folder")
+    scene.add_argument("--topic", help="observation topic, if the bag has several")
+    scene.set_defaults(func=cmd_scene)
+
+    render = subparsers.add_parser(
+        "render", help="draw one recorded episode top-down: .gif, .mp4 (needs ffmpeg) or a .png strip",
+        description="Draw an episode of a bag from its recorded observations alone: lanes, every vehicle, "
+                    "the ego (red) and its route, the action and speed of each step, teacher and shadow actions.")
+    render.add_argument("bag", help="a bag folder or one .mcap file")
+    render.add_argument("--episode", type=int, required=True, help="episode id (`mtd bag info BAG` lists them)")
+    render.add_argument("-o", "--output", required=True, help="file to write: .gif, .mp4 or .png (key frames)")
+    render.add_argument("--fps", type=float, default=2.0, help="frames per second of a .gif / .mp4 (default 2)")
+    render.add_argument("--frames", type=int, default=5, help="key frames in a .png strip (default 5)")
+    render.add_argument("--width", type=int, default=480, help="width of one frame in pixels (default 480)")
+    render.add_argument("--topic", help="observation topic, if the bag has several (e.g. /car1/mtd/observation)")
+    render.set_defaults(func=cmd_render)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _subcommand_hooks() -> list:
     """Subcommands that live in their own modules register here."""
     hooks = []
-    for module in ("mtd_ros.bag_cli", "mtd_ros.data.cli", "mtd_ros.experts.cli"):
+    for module in ("mtd_ros.bag_cli", "mtd_ros.data.cli", "mtd_ros.experts.cli", "mtd_ros.plot_cli"):
         try:
             mod = __import__(module, fromlist=["add_parser"])
         except ModuleNotFoundError as exc:

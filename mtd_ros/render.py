@@ -179,9 +179,6 @@ def _write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
 
 def _write_mp4(frames: list[np.ndarray], path: Path, fps: float) -> None:
     exe = ffmpeg_executable()
-    if exe is None:
-        raise RenderError("writing .mp4 needs ffmpeg: `pip install imageio-ffmpeg` (or put ffmpeg on PATH), "
-                          "or write a .gif instead")
     h, w, _ = frames[0].shape
     cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
            "-r", f"{fps:g}", "-i", "-", "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", str(path)]
@@ -190,16 +187,25 @@ def _write_mp4(frames: list[np.ndarray], path: Path, fps: float) -> None:
         raise RenderError(f"ffmpeg failed ({done.stderr.decode(errors='replace').strip()}); try a .gif")
 
 
-def render(episode: RecordedEpisode, path: str | Path, fps: float = 2.0, frames: int = 5,
-           width: int = 480) -> Path:
-    """Write ``episode`` to ``path``: every step as a frame (.gif, .mp4) or ``frames`` key frames side by side (.png)."""
+def check_output(path: str | Path, fps: float = 2.0, width: int = 480) -> Path:
+    """``path`` if it names a format this module writes and the options make sense, else ``RenderError``."""
     path = Path(path)
     if path.suffix.lower() not in FORMATS:
         raise RenderError(f"cannot write {path.name}: the output must end in {', '.join(FORMATS)}")
+    if path.suffix.lower() == ".mp4" and ffmpeg_executable() is None:
+        raise RenderError("writing .mp4 needs ffmpeg: `pip install imageio-ffmpeg` (or put ffmpeg on PATH), "
+                          "or write a .gif instead")
     if fps <= 0:
         raise RenderError("--fps must be positive")
     if width < 200:
         raise RenderError("--width must be at least 200 pixels")
+    return path
+
+
+def render(episode: RecordedEpisode, path: str | Path, fps: float = 2.0, frames: int = 5,
+           width: int = 480) -> Path:
+    """Write ``episode`` to ``path``: every step as a frame (.gif, .mp4) or ``frames`` key frames side by side (.png)."""
+    path = check_output(path, fps, width)
     renderer = EpisodeRenderer(episode, width)
     path.parent.mkdir(parents=True, exist_ok=True)
     suffix = path.suffix.lower()

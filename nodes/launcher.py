@@ -70,6 +70,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--scenario", nargs="+", default=[], metavar="KEY=VALUE", help="more ScenarioConfig overrides")
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
+    parser.add_argument("--scene", action="store_true", help="add a Foxglove 3D scene topic to the bag (/mtd/scene)")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
     parser.add_argument("--params-file", help="ROS parameters YAML handed to every node (keys: simulator, decision, "
                         "recorder); it overrides the profile's defaults, options given here override it")
@@ -192,6 +193,16 @@ def outcome_table(bag: Path, label: str | None = None) -> str:
     return format_table({label: summarise(results)})
 
 
+def render_hint(bag: Path) -> str:
+    """The one command that draws the bag's first ended episode."""
+    from mtd_ros.bag import episode_events
+
+    ended = [e["episode"] for e in episode_events(bag) if e["event"] == "end"]
+    if not ended:
+        return f"no episode ended; `mtd render {bag} --episode N -o episode.gif` draws a recorded one"
+    return f"see it: mtd render {bag} --episode {ended[0]} -o episode{ended[0]}.gif"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     stamp = time.strftime("%Y%m%d_%H%M%S")
@@ -211,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         sim_params["mode"] = "lockstep"
     if args.scenario:
         sim_params["scenario"] = args.scenario
-    recorder_params: dict[str, object] = {"output": str(bag)}
+    recorder_params: dict[str, object] = {"output": str(bag), **({"scene": True} if args.scene else {})}
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -239,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
             print(outcome_table(bag, args.policy))  # None: the policy named in the bag
             if not args.no_record:
                 print(f"bag: {bag}   (mtd bag info {bag})")
+                print(render_hint(bag))
         elif bag.exists():
             print(f"mtd-launch: the bag {bag} was not finished; `mtd bag recover` salvages its complete chunks",
                   file=sys.stderr)

@@ -8,6 +8,9 @@ close at ``chunk_size`` bytes or after ``max_chunk_duration`` s, so a SIGKILL
 loses at most the open chunk (``mtd bag recover`` salvages the rest);
 SIGINT/SIGTERM drain the queues and finish every file with its summary and index.
 All topics are recorded as ``std_msgs/msg/String``, the type of every stack topic.
+With ``scene:=true`` the bag also gets a Foxglove 3D scene topic (``scene_topic``,
+default ``mtd/scene``): one ``foxglove.SceneUpdate`` per observation, made by
+``mtd_ros.foxglove.SceneRecorder``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from rcl_interfaces.msg import ParameterType
 from std_msgs.msg import String
 
 from mtd_ros.bag import BagError, BagWriter, WriterOptions
+from mtd_ros.foxglove import SceneRecorder
 
 
 def default_bag_folder() -> Path:
@@ -76,12 +80,20 @@ class RecorderNode(StackNode):
             self.writer.add_topic(name)
             qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
             self.subs.append(self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True))
+        self.scene, self.scene_source = None, self.resolve_topic_name(OBSERVATION_TOPIC)
+        if self.declare_parameter("scene", False, describe(
+                "also write a Foxglove 3D scene (foxglove.SceneUpdate, JSON) of every observation")).value:
+            scene_topic = self.declare_parameter("scene_topic", "mtd/scene", describe(
+                "topic of the Foxglove scene in the bag (relative names follow the namespace)")).value
+            self.scene = SceneRecorder(self.writer, self.resolve_topic_name(scene_topic))
         self.create_timer(0.1, self.writer.tick)
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         log_time = info.get("received_timestamp") or time.time_ns()
         self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
+        if self.scene is not None and topic == self.scene_source:
+            self.scene.observe(data, log_time)
         self.count += 1
         self.last_message = time.monotonic()
 

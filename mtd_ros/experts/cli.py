@@ -1,4 +1,4 @@
-"""``mtd train-expert`` and ``mtd plot curves`` (hooked into ``mtd`` by ``mtd_ros.cli``)."""
+"""``mtd train-expert`` and ``mtd collect-demos`` (hooked into ``mtd`` by ``mtd_ros.cli``; the curves plot is ``mtd plot curves``, ``mtd_ros.plot_cli``)."""
 
 from __future__ import annotations
 
@@ -58,30 +58,6 @@ def cmd_collect_demos(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_plot_curves(args: argparse.Namespace) -> int:
-    from mtd_ros.experts.curves import plot_curves
-
-    try:
-        path = plot_curves(args.runs, args.output, window=args.window, key=args.metric, max_steps=args.max_steps,
-                           title=args.title)
-    except ValueError as exc:
-        print(f"mtd plot curves: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
-
-
-def _plot_subparsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
-    """The ``plot`` command's own subcommands, shared with any other module that adds plots."""
-    plot = sub.choices.get("plot")
-    if plot is None:
-        plot = sub.add_parser("plot", help="draw figures (PNG)")
-    for action in plot._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action
-    return plot.add_subparsers(dest="plot_command", required=True)
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     tr = sub.add_parser("train-expert", help="train one single-task RL expert (Stable-Baselines3)",
                         description="Train PPO-Attention (the paper's expert), PPO-MLP or DQN on one task; "
@@ -118,12 +94,3 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     demos.add_argument("--quiet", action="store_true", help="no progress bar")
     demos.set_defaults(func=cmd_collect_demos)
 
-    curves = _plot_subparsers(sub).add_parser(
-        "curves", help="training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)")
-    curves.add_argument("runs", nargs="+", help="run directories, or folders to search for them")
-    curves.add_argument("-o", "--output", required=True, help="PNG to write")
-    curves.add_argument("--window", type=int, default=50, help="episodes in the moving average")
-    curves.add_argument("--metric", choices=("return", "success"), default="return")
-    curves.add_argument("--max-steps", type=int, help="cut every curve at this many env steps (a common budget)")
-    curves.add_argument("--title", default="")
-    curves.set_defaults(func=cmd_plot_curves)

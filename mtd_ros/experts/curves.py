@@ -63,13 +63,13 @@ def find_runs(paths: list[str | Path]) -> list[Path]:
 def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, points: int = 100,
                 key: str = "return", max_steps: int | None = None, title: str = "") -> Path:
     """Draw every run found under ``paths`` into ``out`` (PNG); ``max_steps`` cuts the x axis (a common budget)."""
-    from mtd_ros.plots import plt, save_figure
+    from mtd_ros.plots import legend_outside, plt, save_figure
 
     runs = [read_run(d) for d in find_runs(paths)]
     if not runs:
         raise ValueError(f"no training runs (run.json + curve.csv) under {', '.join(map(str, paths))}")
     tasks = [t for t in TASKS if any(r["task"] == t for r in runs)]
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4.4), squeeze=False, layout="constrained")
     for ax, task, letter in zip(axes[0], tasks, "abc"):
         task_runs = [r for r in runs if r["task"] == task]
         horizon = max(int(r["env_step"].max(initial=0)) for r in task_runs) or 1
@@ -91,7 +91,6 @@ def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, poin
                 ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2)
         ax.set_title(f"({letter}) {task}")
         ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+    legend_outside(fig, axes[0])
     axes[0][0].set_ylabel(f"mean episode {'return' if key == 'return' else 'success'} (last {window} episodes)")
     return save_figure(fig, out, title)
