@@ -78,7 +78,7 @@ def plot_training(paths: list[str | Path], out: str | Path, window: int = 20, ti
     if not logs:
         raise ValueError(f"no {LOG_NAME} at or under {', '.join(map(str, paths))} (give GPT run directories)")
     runs = [(_label(log), read_log(log)) for log in logs]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4), layout="constrained")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4), sharex=True, layout="constrained")
     panels = (("loss", "training loss (cross-entropy)"), ("action_error", "action error (fraction wrong)"))
     for ax, (column, ylabel) in zip(axes, panels):
         drawn = False
@@ -103,10 +103,10 @@ def plot_training(paths: list[str | Path], out: str | Path, window: int = 20, ti
                 ax.plot(step, value * scale, color=PALETTE[i % len(PALETTE)], ls=TASK_STYLES[task], marker="o",
                         ms=3)  # the run's colour is named in the loss panel's legend entries
                 drawn = True
-    for task in TASKS:  # one legend entry per line style, in grey
-        ax.plot([], [], color="grey", ls=TASK_STYLES[task], label=f"success: {task}")
     if drawn:
-        ax.set_ylim(-2, 102)
+        for task in TASKS:  # one legend entry per line style, in grey
+            ax.plot([], [], color="grey", ls=TASK_STYLES[task], label=f"success: {task}")
+    ax.set_ylim(-2, 102)
     _finish(ax, "success rate (%)", drawn, "success_<task>")
     legend_outside(fig, axes, ncol=min(len(runs) + 3, 6))
     return save_figure(fig, out, title)

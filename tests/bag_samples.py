@@ -50,11 +50,12 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
                 if obs.done:
                     break
                 action = driver.act(obs)
-                put("/mtd/action", action_doc(obs.episode, obs.step, action, policy, 0.1))
+                put("/mtd/action", action_doc(obs.episode, obs.step, action, getattr(driver, "name", policy), 0.1))
                 if teacher:
                     put("/mtd/teacher", {"episode": obs.episode, "step": obs.step, "action": (action + 1) % 3})
                 if other:
-                    put(f"/shadow/{shadow.split(':')[0]}/mtd/action", action_doc(obs.episode, obs.step, other.act(obs), shadow, 0.1))
+                    put(f"/shadow/{shadow.split(':')[0]}/mtd/action", action_doc(obs.episode, obs.step, other.act(obs),
+                                                                               getattr(other, "name", shadow), 0.1))
                 clock["step"], clock["offset"] = clock["step"] + 1, 0
                 obs = sim.step(action)
             put("/mtd/episode", episode_event_doc("end", spec.episode, spec.task, spec.seed, outcome=sim.outcome,

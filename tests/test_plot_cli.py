@@ -1,0 +1,61 @@
+"""`mtd plot outcomes | curves | training`: each writes a non-empty PNG from the committed sample data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mtd_ros.cli import main
+from mtd_ros.plot_cli import read_summaries
+from mtd_ros.training_curves import read_log
+
+DATA = Path(__file__).parent / "data" / "plots"
+
+
+def assert_png(path: Path) -> None:
+    image = np.asarray(Image.open(path).convert("RGB"))
+    assert image.shape[0] > 300 and image.shape[1] > 600
+    assert (image < 200).any(axis=2).mean() > 0.01  # something is drawn, not a blank canvas
+
+
+@pytest.mark.parametrize("argv", [
+    ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")],
+    ["curves", str(DATA / "experts"), "--window", "10"],
+    ["training", str(DATA / "gpt")],
+    ["training", str(DATA / "gpt" / "600K")],  # no success columns: that panel says so
+])
+def test_every_plot_command_writes_a_png(argv, tmp_path, capsys):
+    out = tmp_path / "figure.png"
+    assert main(["plot", *argv, "-o", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    assert_png(out)
+
+
+def test_outcomes_merge_files_and_keep_repeated_labels_apart():
+    rule = str(DATA / "outcomes" / "rule.json")
+    assert list(read_summaries([rule, str(DATA / "outcomes" / "baselines.json")])) == [
+        "rule", "constant:action=2", "oracle"]
+    assert list(read_summaries([rule, rule])) == ["rule", "rule (rule)"]
+
+
+def test_training_log_tolerates_missing_and_empty_cells():
+    columns = read_log(DATA / "gpt" / "1.2M" / "log.csv")
+    assert set(columns) == {"loss", "action_error", "success_left", "success_straight", "success_right"}
+    steps, values = columns["success_left"]
+    assert len(steps) == 10 and steps[0] == 500 and values.max() <= 1  # only the rows that evaluated
+    assert "success_left" not in read_log(DATA / "gpt" / "600K" / "log.csv")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["outcomes", "README.md"], "cannot read it as JSON"),
+    (["outcomes", str(DATA / "experts" / "ppo-attention-left" / "run.json")], "mtd evaluate --json"),
+    (["curves", "nowhere"], "no training runs"),
+    (["training", "nowhere"], "give GPT run directories"),
+    (["training", str(DATA / "outcomes" / "rule.json")], "not a training log"),
+])
+def test_plot_errors_say_what_to_do(argv, message, tmp_path, capsys):
+    assert main(["plot", *argv, "-o", str(tmp_path / "x.png")]) == 2
+    assert message in capsys.readouterr().err
