@@ -56,7 +56,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 class Player:
     def __init__(self, node, args: argparse.Namespace, stop: threading.Event) -> None:
         self.node, self.args, self.stop = node, args, stop
-        available = topic_names(args.bag)
+        available = topic_names(args.bag, encoding="cdr")  # the ROS topics: a Foxglove scene is not played
         wanted = args.topics or available
         missing = sorted(set(wanted) - set(available))
         if missing:
