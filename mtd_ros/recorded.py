@@ -61,6 +61,8 @@ class RecordedEpisode:
     """step -> the driving node's action document answering that step"""
     teacher: dict[int, int] = field(default_factory=dict)
     """step -> the teacher's action index"""
+    teacher_name: str = ""
+    """the teacher's policy, where its documents name it (``Teacher.teacher``)"""
     shadows: dict[str, dict[int, int]] = field(default_factory=dict)
     """shadow label (its policy name, else its topic) -> step -> action index"""
     end: dict | None = None
@@ -79,6 +81,12 @@ class RecordedEpisode:
         if self.end and self.end.get("outcome"):
             return self.end["outcome"]
         return self.observations[-1].get("outcome")
+
+    def executed(self, index: int) -> int | None:
+        """The action the car executed after observation ``index``, as the next observation records it."""
+        if index + 1 < len(self.observations):
+            return action_index(self.observations[index + 1].get("executed"))
+        return None
 
     @property
     def policy(self) -> str | None:
@@ -160,6 +168,7 @@ def load_episode(path: str | os.PathLike, episode: int, observation_topic: str |
             result.actions.setdefault(step, doc)
         elif topic in teacher_topics:
             result.teacher.setdefault(step, action_index(doc["action"]))
+            result.teacher_name = result.teacher_name or str(doc.get("teacher") or "")
         else:
             shadow_policy.setdefault(topic, str(doc.get("policy") or topic))
             by_topic.setdefault(topic, {}).setdefault(step, action_index(doc["action"]))

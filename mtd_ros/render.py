@@ -104,15 +104,21 @@ class EpisodeRenderer:
         ego = next((v for v in vehicles(doc) if v.ego), None)
         action = ep.actions.get(step)
         chosen = None if action is None else int(action["action"])
+        executed = ep.executed(index)
         policy = ep.policy or "policy"
+        if chosen is None and executed is not None:  # no decision recorded: what the car did
+            chosen, policy = executed, "executed"
+        note = ""
+        if executed is not None and executed != chosen:  # realtime: the decision came late, the fallback ran
+            note = f"  (executed {action_label(executed)})"
         lines = [
             f"episode {ep.episode} | {ep.task} | seed {ep.seed} | step {step} | t = {doc.get('stamp', 0.0):.1f} s",
             f"{policy}: {action_label(chosen):<10} speed {ego.speed if ego else float('nan'):4.1f} m/s"
-            f"  reward {doc.get('reward', 0.0):+.2f}",
+            f"  reward {doc.get('reward', 0.0):+.2f}{note}",
         ]
         others = []
         if ep.teacher:
-            others.append(("teacher", ep.teacher.get(step)))
+            others.append((f"teacher {ep.teacher_name}".strip(), ep.teacher.get(step)))
         others += [(f"shadow {label}", steps.get(step)) for label, steps in ep.shadows.items()]
         width = max((len(name) for name, _ in others), default=0)
         for name, a in others:

@@ -14,13 +14,15 @@ from PIL import Image
 from mtd_ros import bag
 from mtd_ros.foxglove import SCENE_TOPIC
 from mtd_ros.foxglove_schema import scene_update_schema
+from mtd_ros.recorded import load_episode
+from mtd_ros.render import EpisodeRenderer
 from stack_helpers import TIMEOUT
 
 
 def test_drive_records_a_scene_and_prints_a_render_command_that_works(tmp_path):
     folder = tmp_path / "bag"
     cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "rule", "--tasks", "right",
-           "--episodes", "1", "--seed", "2", "--scene", "--bag-dir", str(folder)]
+           "--episodes", "1", "--seed", "2", "--teacher", "constant:action=1", "--scene", "--bag-dir", str(folder)]
     run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=4 * TIMEOUT)
     assert run.returncode == 0, run.stdout + run.stderr
     hint = next(line for line in run.stdout.splitlines() if line.startswith("see it: "))
@@ -39,3 +41,7 @@ def test_drive_records_a_scene_and_prints_a_render_command_that_works(tmp_path):
     assert render.returncode == 0, render.stderr
     gif = Image.open(tmp_path / args[args.index("-o") + 1])
     assert gif.n_frames == len(observations)
+    episode = load_episode(folder, int(args[args.index("--episode") + 1]))
+    assert len(episode.teacher) == len(episode.actions) == len(observations) - 1  # the simulator's teacher labels
+    assert episode.teacher_name and set(episode.teacher.values()) == {1}
+    assert f"teacher {episode.teacher_name}: cruise" in EpisodeRenderer(episode).caption(0)
