@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Callable
 
 
 def read_summaries(paths: list[str]) -> dict[str, dict]:
@@ -29,41 +30,36 @@ def read_summaries(paths: list[str]) -> dict[str, dict]:
     return summaries
 
 
-def cmd_outcomes(args: argparse.Namespace) -> int:
-    from mtd_ros.plots import outcome_bars
-
+def _write(command: str, draw: Callable[[], Path], errors: tuple[type[Exception], ...] = (ValueError,)) -> int:
+    """Draw, print what was written; a user's mistake is one line saying what to do, exit 2."""
     try:
-        path = outcome_bars(read_summaries(args.results), args.output, title=args.title)
-    except (ValueError, KeyError) as exc:
-        print(f"mtd plot outcomes: {exc}", file=sys.stderr)
+        path = draw()
+    except errors as exc:
+        print(f"mtd plot {command}: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
     return 0
+
+
+def cmd_outcomes(args: argparse.Namespace) -> int:
+    from mtd_ros.plots import outcome_bars
+
+    return _write("outcomes", lambda: outcome_bars(read_summaries(args.results), args.output, title=args.title),
+                  (ValueError, KeyError))
 
 
 def cmd_curves(args: argparse.Namespace) -> int:
     from mtd_ros.experts.curves import plot_curves
 
-    try:
-        path = plot_curves(args.runs, args.output, window=args.window, key=args.metric, max_steps=args.max_steps,
-                           title=args.title)
-    except ValueError as exc:
-        print(f"mtd plot curves: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
+    return _write("curves", lambda: plot_curves(args.runs, args.output, window=args.window, key=args.metric,
+                                                max_steps=args.max_steps, title=args.title))
 
 
 def cmd_training(args: argparse.Namespace) -> int:
     from mtd_ros.training_curves import plot_training
 
-    try:
-        path = plot_training(args.runs, args.output, window=args.window, title=args.title)
-    except (ValueError, OSError) as exc:
-        print(f"mtd plot training: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {path}")
-    return 0
+    return _write("training", lambda: plot_training(args.runs, args.output, window=args.window, title=args.title),
+                  (ValueError, OSError))
 
 
 def plot_subparsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
