@@ -8,6 +8,9 @@ close at ``chunk_size`` bytes or after ``max_chunk_duration`` s, so a SIGKILL
 loses at most the open chunk (``mtd bag recover`` salvages the rest);
 SIGINT/SIGTERM drain the queues and finish every file with its summary and index.
 All topics are recorded as ``std_msgs/msg/String``, the type of every stack topic.
+With ``scene:=true`` the bag also gets a Foxglove 3D scene topic (``scene_topic``,
+default ``mtd/scene``): one ``foxglove.SceneUpdate`` per observation, made by
+``mtd_ros.foxglove.SceneRecorder``.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from mtd_ros_nodes.ros_common import (
 from std_msgs.msg import String
 
 from mtd_ros.bag import RUN_METADATA, BagError, BagWriter, WriterOptions, string_from_cdr
+from mtd_ros.foxglove import SceneRecorder
 
 PARAMETERS = [
     Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC, POLICY_TOPIC],
@@ -49,6 +53,8 @@ PARAMETERS = [
     Param("split_duration", 0.0, "start a new file after this many seconds (0: never)"),
     Param("compression", "zstd", "chunk compression: zstd, lz4 or none"),
     Param("qos_depth", 1000, "depth of the reliable subscription queues"),
+    Param("scene", False, "also write a Foxglove 3D scene (foxglove.SceneUpdate, JSON) of every observation"),
+    Param("scene_topic", "mtd/scene", "topic of the Foxglove scene in the bag (relative names follow the namespace)"),
     Param("run_id", "", RUN_ID_HELP + "; the bag keeps only this run's messages and counts the others "
                                      f"in its '{RUN_METADATA}' metadata record"),
 ]
@@ -93,6 +99,9 @@ class RecorderNode(StackNode):
             self.writer.add_topic(name)
             qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
             self.subs.append(self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True))
+        self.scene, self.scene_source = None, self.resolve_topic_name(OBSERVATION_TOPIC)
+        if p["scene"]:
+            self.scene = SceneRecorder(self.writer, self.resolve_topic_name(p["scene_topic"]))
         self.create_timer(0.1, self.writer.tick)
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
@@ -102,6 +111,8 @@ class RecorderNode(StackNode):
             return
         log_time = info.get("received_timestamp") or time.time_ns()
         self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
+        if self.scene is not None and topic == self.scene_source:
+            self.scene.observe(data, log_time)
         self.count += 1
         self.last_message = time.monotonic()
 
