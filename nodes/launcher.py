@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -40,7 +41,9 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
+
+from tqdm import tqdm
 
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
 from mtd_ros.params import UsageError
@@ -88,6 +91,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
     parser.add_argument("--scene", action="store_true", help="add a Foxglove 3D scene topic to the bag (/mtd/scene)")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
+    parser.add_argument("--pairs", type=int, default=1,
+                        help="simulator/decision(/recorder) sets side by side, one per core: set i runs in namespace "
+                             "<namespace>/pair<i>, records to <bag-dir>/pair<i> and drives its own share of the "
+                             "episodes (contiguous seed ranges: together they are the seeds one set would run)")
     parser.add_argument("--params-file", help="ROS parameters YAML handed to every node (keys: simulator, decision, "
                         "recorder); it overrides the profile's defaults, options given here override it")
     args = parser.parse_args(argv)
@@ -96,6 +103,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"{args.profile} runs in lockstep only")
     if args.no_record and args.profile == "collect":
         parser.error("collect always records")
+    if args.pairs < 1:
+        parser.error(f"--pairs must be at least 1, got {args.pairs}")
     return args
 
 
@@ -154,8 +163,10 @@ class NodeProcess:
 
     def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
                  params_file: str | None = None, defaults: dict[str, object] | None = None,
-                 workdir: Path | None = None, node_name: str | None = None) -> None:
+                 workdir: Path | None = None, node_name: str | None = None,
+                 on_line: Callable[[str], bool] | None = None) -> None:
         self.name = name
+        self.on_line = on_line
         cmd = node_command(module, params, namespace, params_file, defaults, workdir, node_name)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
@@ -166,8 +177,10 @@ class NodeProcess:
     def _forward(self) -> None:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
+            if self.on_line is not None and not self.on_line(line):
+                continue
             with self.lock:
-                print(f"[{self.name}] {line.rstrip()}", flush=True)
+                tqdm.write(f"[{self.name}] {line.rstrip()}")
 
     def poll(self) -> int | None:
         return self.proc.poll()
@@ -200,21 +213,24 @@ def policy_label(bag: Path) -> str:
     return "policy"
 
 
-def outcome_table(bag: Path, label: str | None = None) -> str:
-    """Per-task outcomes of the episodes that ended in the bag; ``label`` defaults to the recorded policy."""
+def outcome_table(bags: Path | list[Path], label: str | None = None) -> str:
+    """Per-task outcomes of the episodes that ended in the bag(s); ``label`` defaults to the recorded policy."""
     from mtd_ros.bag import RUN_METADATA, episode_events, metadata
     from mtd_ros.evaluation import EpisodeResult, format_table, summarise
 
-    label = label or policy_label(bag)
+    bags = [bags] if isinstance(bags, Path) else bags
+    label = label or policy_label(bags[0])
     results = [EpisodeResult(e["episode"], e["task"], e["seed"], e["outcome"], e["return"], e["length"])
-               for e in episode_events(bag) if e["event"] == "end"]
+               for bag in bags for e in episode_events(bag) if e["event"] == "end"]
     table = format_table({label: summarise(results)}) if results else "no episode ended"
-    run = metadata(bag, RUN_METADATA)
-    foreign = int(run.get("foreign_messages", 0))
-    if foreign:
-        topics = ", ".join(f"{k.split(' ', 1)[1]}: {v}" for k, v in sorted(run.items()) if k.startswith("foreign /"))
-        table += (f"\nforeign messages: {foreign} from other runs on this ROS domain were seen and ignored "
-                  f"({topics}); this run {run.get('run_id')} used only its own")
+    for bag in bags:
+        run = metadata(bag, RUN_METADATA)
+        foreign = int(run.get("foreign_messages", 0))
+        if foreign:
+            topics = ", ".join(f"{k.split(' ', 1)[1]}: {v}" for k, v in sorted(run.items())
+                               if k.startswith("foreign /"))
+            table += (f"\nforeign messages: {foreign} from other runs on this ROS domain were seen and ignored "
+                      f"({topics}); this run {run.get('run_id')} used only its own")
     return table
 
 
@@ -267,8 +283,11 @@ def effective(table: list, *layers: dict[str, Any], role: str) -> dict[str, Any]
 
 
 def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params: dict[str, Any],
-          file_values: dict[str, dict[str, Any]]) -> None:
-    """Everything that can be checked before a node starts; ``UsageError`` (or ``ValueError``) says what to fix."""
+          file_values: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Everything that can be checked before a node starts; ``UsageError`` (or ``ValueError``) says what to fix.
+
+    Returns the simulator's effective parameters (what it will run).
+    """
     from mtd_ros_nodes import decision, simulator
 
     profile = PROFILES[args.profile]
@@ -278,6 +297,22 @@ def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params:
     dec = effective(decision.parameters(), {"policy": profile.policy}, file_values["decision"], decision_params,
                     role="decision")
     decision.policy_spec(dec["policy"], dec["policy_params"])
+    return sim
+
+
+def split_episodes(episodes: int, seed: int, pairs: int) -> list[tuple[int, int]]:
+    """(episodes per task, first seed) of each pair: contiguous seed ranges that together are ``seed..``."""
+    base, extra = divmod(episodes, pairs)
+    out, first = [], seed
+    for i in range(pairs):
+        n = base + (i < extra)
+        if n:
+            out.append((n, first))
+        first += n
+    return out
+
+
+EPISODE_LINE = re.compile(r"\]: episode \d+ \(\w+, seed \d+\): (arrived|crashed|timeout|decision_timeout)")
 
 
 def render_hint(bag: Path) -> str:
@@ -288,6 +323,16 @@ def render_hint(bag: Path) -> str:
     if not ended:
         return f"no episode ended; `mtd render {bag} --episode N -o episode.gif` draws a recorded one"
     return f"see it: mtd render {bag} --episode {ended[0]} -o episode{ended[0]}.gif"
+
+
+@dataclass
+class Pair:
+    """One simulator / decision / recorder set of a launch."""
+
+    simulator: NodeProcess
+    decision: NodeProcess
+    recorder: NodeProcess
+    bag: Path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,46 +356,77 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"bag folder {bag} exists and is not empty: choose another --bag-dir")
         params_file, file_values = (read_params_file(args.params_file, names, temp) if args.params_file
                                     else (None, {role: {} for role in ROLES}))
-        check(args, sim_params, decision_params, file_values)
+        sim = check(args, sim_params, decision_params, file_values)
     except ValueError as exc:  # UsageError, PolicyError and the scenario's own checks
         shutil.rmtree(temp, ignore_errors=True)
         print(f"mtd-launch: {exc}", file=sys.stderr)
         return 2
     bag = bag or temp / "bag"
-    recorder_params: dict[str, object] = {"output": str(bag), "run_id": run_id,
-                                          **({"scene": True} if args.scene else {})}
+    shares = split_episodes(sim["episodes"], sim["seed"], args.pairs)
+    total = sum(n for n, _ in shares) * len(sim["tasks"])
+    bar = (tqdm(total=total, unit="ep", desc=f"{args.profile}, {len(shares)} pair(s)", smoothing=0.1)
+           if args.profile == "collect" or len(shares) > 1 else None)
+
+    def simulator_line(line: str) -> bool:
+        """Count finished episodes on the bar (instead of printing each one)."""
+        if bar is not None and EPISODE_LINE.search(line):
+            with NodeProcess.lock:
+                bar.update()
+            return False
+        return True
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    ns, pf = args.namespace, params_file
-    print(f"[launch] run {run_id}: nodes {', '.join(names.values())}", flush=True)
-    recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf, workdir=temp, node_name=names["recorder"])
-    decision = NodeProcess("decision", "decision", decision_params, ns, pf, {"policy": profile.policy}, temp,
-                           names["decision"])
-    simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf, {"episodes": profile.episodes}, temp,
-                            names["simulator"])
+    print(f"[launch] run {run_id}: nodes {', '.join(names.values())}"
+          + (f", {len(shares)} pairs in namespaces {args.namespace.rstrip('/')}/pair<i>" if len(shares) > 1 else ""),
+          flush=True)
+    pairs: list[Pair] = []
+    for i, (episodes, seed) in enumerate(shares):
+        one = len(shares) == 1
+        ns = args.namespace if one else f"{args.namespace.rstrip('/')}/pair{i}"
+        tag = "" if one else f"{i}"
+        work = temp / f"pair{i}"
+        work.mkdir()
+        pair_bag = bag if one else bag / f"pair{i}"
+        recorder_params = {"output": str(pair_bag), "run_id": run_id, **({"scene": True} if args.scene else {})}
+        pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
+        recorder = NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
+                               node_name=names["recorder"])
+        decision = NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
+                               {"policy": profile.policy}, work, names["decision"])
+        simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
+                                {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
+        pairs.append(Pair(simulator, decision, recorder, pair_bag))
     failed_early = None
-    while simulator.poll() is None and not stop.is_set():
-        for node in (decision, recorder):
-            if node.poll() is not None:
-                failed_early = node
+    while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
+        for p in pairs:
+            for node in (p.decision, p.recorder):
+                if node.poll() is not None and p.simulator.poll() is None:
+                    failed_early = node
         if failed_early:
             print(f"[launch] {failed_early.name} exited with {failed_early.poll()} before the simulator finished",
                   flush=True)
             break
         time.sleep(0.1)
-    codes = {"simulator": simulator.stop(30.0), "decision": decision.stop(15.0), "recorder": recorder.stop(30.0)}
+    codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs}
+    codes.update({p.decision.name: p.decision.stop(15.0) for p in pairs})
+    codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs})
+    if bar is not None:
+        bar.close()
     failed = {name: code for name, code in codes.items() if code != 0}
     try:
-        if (bag / "metadata.yaml").exists():
-            print(outcome_table(bag, args.policy))  # None: the policy named in the bag
+        done = [p.bag for p in pairs if (p.bag / "metadata.yaml").exists()]
+        if done:
+            print(outcome_table(done, args.policy))  # None: the policy named in the bag
             if not args.no_record:
-                print(f"bag: {bag}   (mtd bag info {bag})")
-                print(render_hint(bag))
-        elif bag.exists():
-            print(f"mtd-launch: the bag {bag} was not finished; `mtd bag recover` salvages its complete chunks",
-                  file=sys.stderr)
+                for b in done:
+                    print(f"bag: {b}   (mtd bag info {b})")
+                print(render_hint(done[0]))
+        for p in pairs:
+            if p.bag not in done and p.bag.exists():
+                print(f"mtd-launch: the bag {p.bag} was not finished; `mtd bag recover` salvages its complete "
+                      "chunks", file=sys.stderr)
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     if failed or failed_early or stop.is_set():
