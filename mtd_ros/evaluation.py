@@ -46,9 +46,10 @@ class PolicySpec:
         return self.name + "".join(f":{k}={v}" for k, v in sorted(self.params.items()))
 
     def build(self, sim: Simulation) -> Policy:
+        """The policy for episodes of ``sim``: it gets the scenario they run under (and the env, if it needs it)."""
         if needs_simulator(self.name):
-            return make_policy(self.name, simulator=sim, **self.params)
-        return make_policy(self.name, **self.params)
+            return make_policy(self.name, simulator=sim, scenario=sim.config, **self.params)
+        return make_policy(self.name, scenario=sim.config, **self.params)
 
 
 def parse_assignments(items: Iterable[str] | None, what: str) -> dict[str, Any]:

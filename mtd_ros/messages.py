@@ -4,12 +4,21 @@ The schemas in ``msgs_json/`` are the single source of truth for the wire format
 Every document names its schema and version (``"schema": "mtd_ros/Observation/1"``);
 ``decode`` refuses unknown schemas or versions, non-finite numbers, and matrices
 whose shape does not match their feature names, with a message that names the field.
+
+What a node takes from a topic may come from anyone on the DDS domain, so
+``decode`` bounds it before parsing: at most ``MAX_DOCUMENT_SIZE`` characters and
+``MAX_DEPTH`` levels of nesting (a cheap pre-scan; deeply nested JSON would
+otherwise exhaust the parser's recursion), then at most ``MAX_ROWS`` matrix rows
+and ``MAX_FEATURES`` features before the schema is checked. Every refusal is a
+``MessageError`` whose ``kind`` says which check refused it, for counting.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
@@ -23,9 +32,54 @@ ACTION = "mtd_ros/Action/1"
 EPISODE_EVENT = "mtd_ros/EpisodeEvent/1"
 SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT)
 
+MAX_DOCUMENT_SIZE = 64 * 1024
+"""characters (bytes, for bytes) of one document; an observation of 10 vehicles is ~1.2 KB"""
+MAX_DEPTH = 8
+"""levels of nesting of arrays and objects; the schemas need 3 (document, matrix, row)"""
+MAX_ROWS = 256
+"""rows of an observation matrix (vehicles)"""
+MAX_FEATURES = 64
+"""columns of an observation matrix"""
+_MAX_REASON = 300
+"""characters of a refusal's text: a field's value is quoted in it, and may be huge"""
+
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+
 
 class MessageError(ValueError):
-    """A document that is not valid for its schema; the text says which field and why."""
+    """A document that is not valid for its schema; the text says which field and why.
+
+    ``kind`` names the check that refused it: ``size``, ``depth``, ``json``,
+    ``non_finite``, ``schema``, ``limit`` (rows, features) or ``shape``.
+    """
+
+    def __init__(self, message: str, kind: str = "schema") -> None:
+        if len(message) > _MAX_REASON:
+            message = message[:_MAX_REASON] + f"... ({len(message)} characters)"
+        super().__init__(message)
+        self.kind = kind
+
+
+def _too_deep(text: str | bytes, limit: int) -> bool:
+    """Whether ``text`` nests arrays / objects deeper than ``limit``, scanned without parsing it.
+
+    Brackets inside strings do not count. A document with few brackets is passed at
+    once; otherwise the brackets alone are kept and the innermost pairs removed
+    ``limit`` times: whatever pair remains was nested deeper (C-level regex and
+    ``str.replace`` passes, a few microseconds for an observation).
+    """
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", errors="replace")
+    if text.count("[") + text.count("{") <= limit:
+        return False
+    brackets = _NOT_BRACKET.sub("", _STRING.sub("", text) if '"' in text else text)
+    for _ in range(limit):
+        shorter = brackets.replace("[]", "").replace("{}", "")
+        if len(shorter) == len(brackets):
+            return False  # no pair left: balanced within the limit, or malformed (the parser says how)
+        brackets = shorter
+    return "[]" in brackets or "{}" in brackets
 
 
 @lru_cache(maxsize=None)
@@ -50,12 +104,12 @@ def _where(error: jsonschema.ValidationError) -> str:
 
 
 def _reject_constant(name: str) -> float:
-    raise MessageError(f"non-finite number {name} is not allowed (JSON has no NaN or Infinity)")
+    raise MessageError(f"non-finite number {name} is not allowed (JSON has no NaN or Infinity)", "non_finite")
 
 
 def _check_finite(value: Any, path: str = "") -> None:
     if isinstance(value, float) and not math.isfinite(value):
-        raise MessageError(f"{path or '(document)'}: non-finite number {value} is not allowed")
+        raise MessageError(f"{path or '(document)'}: non-finite number {value} is not allowed", "non_finite")
     if isinstance(value, dict):
         for k, v in value.items():
             _check_finite(v, f"{path}.{k}" if path else k)
@@ -74,8 +128,15 @@ def validate(doc: Any, expected: str | None = None) -> dict:
         raise MessageError(f"schema: unknown schema or version {schema_id!r}; known: {known}")
     if expected is not None and schema_id != expected:
         raise MessageError(f"schema: expected {expected!r}, got {schema_id!r}")
+    if schema_id == OBSERVATION:
+        for key, limit in (("matrix", MAX_ROWS), ("features", MAX_FEATURES)):
+            value = doc.get(key)
+            if isinstance(value, list) and len(value) > limit:
+                raise MessageError(f"{key}: {len(value)} entries, at most {limit} are accepted", "limit")
     _check_finite(doc)
-    errors = sorted(_validator(schema_id).iter_errors(doc), key=lambda e: list(e.absolute_path))
+    # the first few errors suffice (a huge wrong array has one per item); sorted, the report is stable
+    errors = sorted(itertools.islice(_validator(schema_id).iter_errors(doc), 16),
+                    key=lambda e: [(isinstance(p, str), p) for p in e.absolute_path])
     if errors:
         e = errors[0]
         raise MessageError(f"{_where(e)}: {e.message}")
@@ -83,7 +144,7 @@ def validate(doc: Any, expected: str | None = None) -> dict:
         width = len(doc["features"])
         for i, row in enumerate(doc["matrix"]):
             if len(row) != width:
-                raise MessageError(f"matrix[{i}]: has {len(row)} values but there are {width} features")
+                raise MessageError(f"matrix[{i}]: has {len(row)} values but there are {width} features", "shape")
     return doc
 
 
@@ -94,13 +155,20 @@ def encode(doc: dict) -> str:
 
 
 def decode(text: str | bytes, expected: str | None = None) -> dict:
-    """Parse and validate a document; raise ``MessageError`` saying what is wrong."""
+    """Parse and validate a document; raise ``MessageError`` saying what is wrong.
+
+    The size and nesting bounds are checked before the text is parsed.
+    """
+    if len(text) > MAX_DOCUMENT_SIZE:
+        raise MessageError(f"document of {len(text)} characters, at most {MAX_DOCUMENT_SIZE} are accepted", "size")
+    if _too_deep(text, MAX_DEPTH):
+        raise MessageError(f"nested deeper than {MAX_DEPTH} levels", "depth")
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except MessageError:
         raise
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise MessageError(f"not valid JSON: {exc}") from None
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, an int of > 4300 digits
+        raise MessageError(f"not valid JSON: {exc}", "json") from None
     return validate(doc, expected)
 
 

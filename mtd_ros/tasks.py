@@ -11,6 +11,8 @@ from __future__ import annotations
 TASKS: tuple[str, ...] = ("left", "straight", "right")
 DESTINATIONS: dict[str, str] = {"left": "o1", "straight": "o2", "right": "o3"}
 ACTIONS: tuple[str, ...] = ("slow_down", "cruise", "speed_up")
+"""the action names, by index: the one definition of the actions (the wire format's enum follows it)"""
+SLOW_DOWN, CRUISE, SPEED_UP = (ACTIONS.index(name) for name in ("slow_down", "cruise", "speed_up"))
 OUTCOMES: tuple[str, ...] = ("arrived", "crashed", "timeout", "decision_timeout")
 
 

@@ -3,9 +3,17 @@
     mtd-decide --ros-args -p policy:=random:seed=3
     mtd-decide --ros-args -p policy:=constant -p policy_params:='"{\\"action\\": 1}"'
 
-Observations that are not valid (bad JSON, schema violation, NaN, wrong shape,
-unknown task) or that the policy rejects are logged with the reason and dropped.
-Observations with ``done`` need no decision and get none.
+Observations that are not valid (too large or too deeply nested, bad JSON, schema
+violation, NaN, wrong shape, unknown task, other features than the env's), that
+repeat or skip steps of the episode being driven, or that the policy rejects are
+logged with the reason, counted by kind, and dropped. Observations with ``done``
+need no decision and get none. An observation of another episode starts that
+episode (a new run, a replayed bag, a node that joined late): the simulator is
+the one that knows which (episode, step) it waits for, and ignores the rest.
+
+``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
+them), so that a policy that models the ego (the rule) sees the same max speed and
+decision period as the simulator.
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import Counter
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -23,9 +32,11 @@ from mtd_ros_nodes.ros_common import (
     reliable_qos,
     run,
 )
+from rcl_interfaces.msg import ParameterType
 from std_msgs.msg import String
 
-from mtd_ros.evaluation import PolicySpec
+from mtd_ros.env import FEATURES, ScenarioConfig
+from mtd_ros.evaluation import PolicySpec, parse_assignments
 from mtd_ros.messages import (
     OBSERVATION,
     MessageError,
@@ -38,8 +49,8 @@ from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.tasks import check_action
 
 
-def build_policy(spec_text: str, params_json: str):
-    """``name[:key=value,...]`` plus a JSON object of further keyword arguments."""
+def build_policy(spec_text: str, params_json: str, scenario: list[str] | None = None):
+    """``name[:key=value,...]`` plus a JSON object of further keyword arguments, for ``scenario`` overrides."""
     try:
         spec = PolicySpec.parse(spec_text)
         extra = json.loads(params_json or "{}")
@@ -48,7 +59,11 @@ def build_policy(spec_text: str, params_json: str):
     if not isinstance(extra, dict):
         raise StartupError(f"policy_params must be a JSON object, got {params_json!r}")
     try:
-        return make_policy(spec.name, **{**spec.params, **extra})
+        config = ScenarioConfig().replace(**parse_assignments(filter(None, scenario or []), "scenario"))
+    except (TypeError, ValueError) as exc:
+        raise StartupError(f"bad scenario: {exc}") from None
+    try:
+        return make_policy(spec.name, scenario=config, **{**spec.params, **extra})
     except (PolicyError, ValueError, OSError) as exc:  # a bad name or parameter, a missing checkpoint
         raise StartupError(str(exc)) from None
 
@@ -63,15 +78,18 @@ class DecisionNode(StackNode):
         params = self.declare_parameter(
             "policy_params", "{}", describe("JSON object of keyword arguments for the policy")
         ).value
+        scenario = self.declare_parameter("scenario", [""], describe(
+            "the simulator's ScenarioConfig overrides as key=value (max_speed, policy_frequency, ...)",
+            type=ParameterType.PARAMETER_STRING_ARRAY)).value
         depth = self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value
         self.wait_listeners = self.declare_parameter("wait_action_subscribers", 0, describe(
             "take observations only once this many subscribers (simulator, recorders) get the actions, "
             "so that none of them misses the first ones")).value
-        self.policy = build_policy(spec, params)
+        self.policy = build_policy(spec, params, list(scenario))
         self.episode: int | None = None
         self.last_step = -1
         self.answered = 0
-        self.dropped = 0
+        self.dropped: Counter = Counter()
         self.depth = depth
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
         observations = self.resolve_topic_name(OBSERVATION_TOPIC)
@@ -91,8 +109,8 @@ class DecisionNode(StackNode):
     def subscribe(self) -> None:
         self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
 
-    def drop(self, reason: str) -> None:
-        self.dropped += 1
+    def drop(self, reason: str, kind: str) -> None:
+        self.dropped[kind] += 1
         self.get_logger().warning(f"dropped observation: {reason}")
 
     def on_observation(self, msg: String) -> None:
@@ -100,17 +118,26 @@ class DecisionNode(StackNode):
         try:
             obs = Observation.from_doc(decode(msg.data, OBSERVATION))
         except MessageError as exc:
-            self.drop(str(exc))
+            self.drop(str(exc), exc.kind)
+            return
+        if obs.features != FEATURES:
+            self.drop(f"features {list(obs.features)}, the policies read {list(FEATURES)}", "features")
             return
         if obs.done:
             return
-        if obs.episode != self.episode or obs.step <= self.last_step:
+        new_episode = obs.episode != self.episode or obs.step == 0
+        if not new_episode and obs.step != self.last_step + 1:
+            self.drop(f"episode {obs.episode} step {obs.step} is out of sequence (the last was step "
+                      f"{self.last_step})", "sequence")
+            return
+        if new_episode:
             self.policy.reset(obs.task, obs.seed)
         self.episode, self.last_step = obs.episode, obs.step
         try:
             action = check_action(int(self.policy.act(obs)))
         except (ValueError, TypeError, KeyError, IndexError) as exc:
-            self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}")
+            self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}",
+                      "policy")
             return
         latency_ms = (time.perf_counter() - start) * 1000.0
         doc = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms)
@@ -119,7 +146,9 @@ class DecisionNode(StackNode):
 
     def on_shutdown(self, executor) -> None:
         self.wait_acked([self.action_pub], timeout=2.0)
-        self.get_logger().info(f"answered {self.answered} observations, dropped {self.dropped}")
+        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.items()))
+        self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.values())}"
+                               + (f" ({kinds})" if kinds else ""))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -39,9 +39,8 @@ from mtd_ros.messages import (
     episode_event_doc,
 )
 from mtd_ros.simulation import Simulation, episode_plan
-from mtd_ros.tasks import TASKS
+from mtd_ros.tasks import SLOW_DOWN, TASKS
 
-SLOW_DOWN = 0
 MODES = ("lockstep", "realtime")
 
 

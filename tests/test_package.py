@@ -32,10 +32,24 @@ def test_library_never_imports_rclpy():
 def test_nodes_keep_dds_on_loopback_unless_the_user_chose():
     import os
 
-    code = "import os, mtd_ros_nodes.decision; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"
-    env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
-    assert out.strip() == "LOCALHOST"
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
-    assert out.strip() == "SUBNET"
+    from mtd_ros_nodes import PROFILE_VARIABLES, loopback_profile
+
+    code = ("import os, mtd_ros_nodes; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], "
+            "os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'), os.environ.get('FASTDDS_DEFAULT_PROFILES_FILE'))")
+    clean = {k: v for k, v in os.environ.items()
+             if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION", *PROFILE_VARIABLES)}
+
+    def env_of(**extra: str) -> list[str]:
+        env = {**clean, **extra}
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                              env=env).stdout.split()
+
+    profile = loopback_profile()
+    assert os.path.isfile(profile)
+    # by default (or LOCALHOST): the shipped loopback profile, and rmw_fastrtps leaves its locators alone
+    assert env_of() == ["SYSTEM_DEFAULT", profile, profile]
+    assert env_of(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST") == ["SYSTEM_DEFAULT", profile, profile]
+    # the user's choices stand: a wider range, their own profile, another RMW
+    assert env_of(ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET") == ["SUBNET", "None", "None"]
+    assert env_of(FASTRTPS_DEFAULT_PROFILES_FILE="/my.xml") == ["LOCALHOST", "/my.xml", "None"]
+    assert env_of(RMW_IMPLEMENTATION="rmw_cyclonedds_cpp") == ["LOCALHOST", "None", "None"]

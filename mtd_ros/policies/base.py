@@ -28,13 +28,17 @@ class PolicyError(ValueError):
 
 _REGISTRY: dict[str, Callable[..., Policy]] = {}
 _NEEDS_SIMULATOR: set[str] = set()
+_TAKES_SCENARIO: set[str] = set()
 
 
-def register(name: str, *, needs_simulator: bool = False) -> Callable:
+def register(name: str, *, needs_simulator: bool = False, takes_scenario: bool = False) -> Callable:
     """Class decorator: make a policy buildable by ``make_policy(name, ...)``.
 
     ``needs_simulator`` marks a policy that reads simulator state (the oracle): it
     can only be built in-process, where the evaluator hands it the env.
+    ``takes_scenario`` marks one whose model of the ego depends on the scenario
+    (max speed, frame time, decision period): it gets a ``scenario`` keyword, the
+    ``ScenarioConfig`` the episodes run under.
     """
 
     def decorate(factory: Callable[..., Policy]) -> Callable[..., Policy]:
@@ -43,6 +47,8 @@ def register(name: str, *, needs_simulator: bool = False) -> Callable:
         _REGISTRY[name] = factory
         if needs_simulator:
             _NEEDS_SIMULATOR.add(name)
+        if takes_scenario:
+            _TAKES_SCENARIO.add(name)
         return factory
 
     return decorate
@@ -58,11 +64,14 @@ def needs_simulator(name: str) -> bool:
     return name in _NEEDS_SIMULATOR
 
 
-def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
+def make_policy(name: str, *, simulator: Any = None, scenario: Any = None, **params: Any) -> Policy:
     """Build a registered policy.
 
     ``simulator`` is the in-process env; only policies registered with
     ``needs_simulator`` take it, and they refuse to be built without it.
+    ``scenario`` (a ``ScenarioConfig``) goes to the policies registered with
+    ``takes_scenario`` and is ignored by the others; without it they assume the
+    default scenario.
     """
     _load_builtin()
     if name not in _REGISTRY:
@@ -74,6 +83,8 @@ def make_policy(name: str, *, simulator: Any = None, **params: Any) -> Policy:
                 "it runs only in-process (mtd evaluate), never in a decision node"
             )
         params["simulator"] = simulator
+    if name in _TAKES_SCENARIO and scenario is not None:
+        params["scenario"] = scenario
     try:
         return _REGISTRY[name](**params)
     except TypeError as exc:

@@ -34,8 +34,7 @@ import numpy as np
 from mtd_ros.env import ego_route
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import register
-
-SPEED_UP, CRUISE, SLOW_DOWN = 2, 1, 0
+from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
 
 @dataclass

@@ -23,24 +23,31 @@ map knowledge: the ego's route for the task (``mtd_ros.env.ego_route``). Each st
    conflict-free profile (speed up; cruise, then speed up; slow down, then speed
    up), or speeds up to clear the junction when none is.
 4. a lead car caps the action at the fastest one that keeps a stopping gap.
+
+The ego's kinematics (its speed limit, the frame time of the env's integration and
+the decision period) come from the ``ScenarioConfig`` the policy is built with
+(``make_policy("rule", scenario=config)``; the evaluator and the decision node pass
+the one they run), so ``--scenario max_speed=...`` changes the rule's predictions too.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from mtd_ros.env import FEATURES, ego_route
+from mtd_ros.env import ACCELERATIONS, FEATURES, ScenarioConfig, ego_route
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import register
+from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
-SLOW_DOWN, CRUISE, SPEED_UP = 0, 1, 2
 EGO_LENGTH = 5.0
+ACC = ACCELERATIONS["FASTER"]
+"""the acceleration of speed up (slow down is its negative) [m/s^2]"""
 
 _P, _X, _Y, _VX, _VY, _H = (FEATURES.index(f) for f in ("presence", "x", "y", "vx", "vy", "heading"))
 
 
 def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float, dt: float,
-                vmax: float = 12.0, period: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                vmax: float, period: float) -> tuple[np.ndarray, np.ndarray]:
     """Times and route positions of the ego holding ``first`` for one period, then ``then``."""
     t = np.arange(0.0, horizon + 1e-9, dt)
     s = np.empty_like(t)
@@ -53,12 +60,12 @@ def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float,
     return t, s
 
 
-def braking_distance(v: float, dt: float = 1.0 / 15) -> float:
-    """Distance to a stop at -1 m/s^2 from ``v`` on the env's integration (s += v dt, then v -= dt)."""
-    return v * v / 2.0 + v * dt / 2.0
+def braking_distance(v: float, dt: float, acc: float = ACC) -> float:
+    """Distance to a stop at ``-acc`` from ``v`` on the env's integration (s += v dt, then v -= acc dt)."""
+    return v * v / (2.0 * acc) + v * dt / 2.0
 
 
-@register("rule")
+@register("rule", takes_scenario=True)
 class RulePolicy:
     """Gap acceptance with constant-velocity prediction; see the module docstring."""
 
@@ -66,7 +73,12 @@ class RulePolicy:
 
     def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
-                 approach_speed: float = 5.0, commit_time: float = 3.0) -> None:
+                 approach_speed: float = 5.0, commit_time: float = 3.0,
+                 scenario: ScenarioConfig | None = None) -> None:
+        scenario = scenario or ScenarioConfig()
+        self.vmax = float(scenario.max_speed)
+        self.frame = 1.0 / scenario.simulation_frequency
+        self.period = 1.0 / scenario.policy_frequency
         self.approach_speed, self.commit_time = float(approach_speed), float(commit_time)
         self.jam_gap = float(jam_gap)
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
@@ -77,6 +89,8 @@ class RulePolicy:
         self.route = ego_route(task)
 
     def act(self, obs: Observation) -> int:
+        if tuple(obs.features) != FEATURES:
+            raise ValueError(f"the rule reads features {list(FEATURES)}, the observation has {list(obs.features)}")
         if self.route is None or self.route.task != obs.task:
             self.route = ego_route(obs.task)
         m = np.asarray(obs.matrix, dtype=float)
@@ -98,43 +112,51 @@ class RulePolicy:
         if lead is None:
             return SPEED_UP
         s_lead, v_lead = lead
-        for action, acc in ((SPEED_UP, 1.0), (CRUISE, 0.0)):
-            v1 = min(max(v0 + acc, 0.0), 12.0)
-            gap = (s_lead + v_lead) - (s0 + (v0 + v1) / 2) - EGO_LENGTH
+        period = self.period
+        for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
+            v1 = self._speed_after(v0, acc)
+            gap = (s_lead + v_lead * period) - (s0 + (v0 + v1) / 2 * period) - EGO_LENGTH
             if gap >= self.jam_gap + 0.5 * v1 + max(0.0, v1 * v1 / 2 - v_lead * v_lead / 12):
                 return action
         return SLOW_DOWN
+
+    def _speed_after(self, v0: float, acc: float) -> float:
+        """The ego's speed after holding ``acc`` for one decision period."""
+        return min(max(v0 + acc * self.period, 0.0), self.vmax)
+
+    def _profile(self, s0: float, v0: float, first: float, then: float) -> tuple[np.ndarray, np.ndarray]:
+        return ego_profile(s0, v0, first, then, self.horizon, self.dt, self.vmax, self.period)
 
     def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray) -> int:
         front = s0 + EGO_LENGTH / 2
         room = self.route.stop_line - self.stop_margin - front
 
         def free(first: float, then: float) -> bool:
-            t, s = ego_profile(s0, v0, first, then, self.horizon, self.dt)
+            t, s = self._profile(s0, v0, first, then)
             return not self._conflicts(t, s, points)
 
         def stops_after(acc: float) -> bool:
-            v1 = min(max(v0 + acc, 0.0), 12.0)
-            return room - (v0 + v1) / 2 >= braking_distance(v1)
+            v1 = self._speed_after(v0, acc)
+            return room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
 
-        go_free = free(1.0, 1.0)
-        if room >= braking_distance(v0):  # it can still stop before the line
+        go_free = free(ACC, ACC)
+        if room >= braking_distance(v0, self.frame):  # it can still stop before the line
             if go_free:
-                t, s = ego_profile(s0, v0, 1.0, 1.0, self.horizon, self.dt)
+                t, s = self._profile(s0, v0, ACC, ACC)
                 reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
                 soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
-                if soon or stops_after(1.0):
+                if soon or stops_after(ACC):
                     return SPEED_UP  # accept the gap: close enough to trust the prediction
             # approach as fast as keeps it able to stop, to be near the line when a gap comes
             cap = np.inf if go_free else self.approach_speed
-            for action, acc in ((SPEED_UP, 1.0), (CRUISE, 0.0)):
-                if min(v0 + acc, 12.0) <= cap and stops_after(acc):
+            for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
+                if min(v0 + acc * self.period, self.vmax) <= cap and stops_after(acc):
                     return action
             return SLOW_DOWN
         if go_free:
             return SPEED_UP
-        for action, first in ((SPEED_UP, 1.0), (CRUISE, 0.0), (SLOW_DOWN, -1.0)):
-            if free(first, 1.0):
+        for action, first in ((SPEED_UP, ACC), (CRUISE, 0.0), (SLOW_DOWN, -ACC)):
+            if free(first, ACC):
                 return action
         return SPEED_UP
 
