@@ -10,10 +10,25 @@ closed (written and flushed to the OS) when they reach ``chunk_size`` bytes or
 have been open ``max_chunk_duration`` seconds, so a killed writer loses at most
 the open chunk. Such a file has no summary or footer; ``recover`` rewrites every
 complete chunk of it into a new, finished file.
+
+A full disk (or any failed write) loses only the chunk being written: the file is
+cut back to its last complete chunk and finished there, its summary written into
+room the writer reserved at the start (``WriterOptions.reserve``), so the bag is
+valid and indexed; the write raises ``BagWriteError``.
+
+Reading treats a bag as untrusted input: declared record, chunk and
+decompressed sizes are checked against the file and ``MAX_CHUNK_SIZE`` before
+anything is allocated, and chunks are decompressed by a bounded stream (a zstd
+frame's header can claim gigabytes from a few kilobytes), so a crafted file
+fails with a ``BagError`` in bounded memory.
 """
 
 from __future__ import annotations
 
+import copy
+import errno
+import heapq
+import io
 import json
 import os
 import struct
@@ -24,8 +39,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterable, Iterator
 
+import lz4.frame
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -50,9 +69,64 @@ _MESSAGE_OVERHEAD = 31
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
+MAX_CHUNK_SIZE = 64 << 20
+"""bytes of one chunk, compressed or not, that a reader accepts (the recorder's are ~1 MiB)"""
+MAX_RECORD_SIZE = MAX_CHUNK_SIZE + (1 << 20)
+"""bytes of one record (a chunk and its header, a summary section) that a reader reads at once"""
+
 
 class BagError(ValueError):
     """A bag that cannot be read, written or recovered as asked; the text says why."""
+
+
+class BagWriteError(BagError):
+    """Writing failed (a full disk, a quota): the file was finished at its last complete chunk."""
+
+
+class _CommitFile:
+    """The MCAP writer's output: bytes are staged in memory and handed to the OS on ``flush``.
+
+    A chunk is therefore written whole or not at all: when the OS refuses part of it
+    (ENOSPC, EDQUOT, EIO) the file is cut back to the end of the last write that
+    succeeded, so what is on disk always ends at a record boundary.
+    """
+
+    def __init__(self, path: Path, opener: Callable[[Path], BinaryIO] | None = None) -> None:
+        self.raw = opener(path) if opener else open(path, "wb", buffering=0)
+        self.committed = 0
+        self._staged = bytearray()
+
+    def write(self, data: bytes) -> int:
+        self._staged += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.committed + len(self._staged)
+
+    def flush(self) -> None:
+        if not self._staged:
+            return
+        data = memoryview(bytes(self._staged))
+        written = 0
+        try:
+            while written < len(data):
+                n = self.raw.write(data[written:])
+                if not n:
+                    raise OSError(errno.EIO, "the file took no bytes")
+                written += n
+        except OSError:
+            self.raw.truncate(self.committed)
+            self.raw.seek(self.committed)
+            self._staged.clear()
+            raise
+        self.committed += written
+        self._staged.clear()
+
+    def discard(self) -> None:
+        self._staged.clear()
+
+    def close(self) -> None:
+        self.raw.close()
 
 
 def cdr_string(text: str) -> bytes:
@@ -84,12 +158,20 @@ class WriterOptions:
     """start a new file once it spans this many seconds of log time (0: never)"""
     compression: str = "zstd"
     """chunk compression: zstd, lz4 or none"""
+    reserve: int = 1 << 20
+    """bytes set aside on disk while a file is open (``<file>.reserve``), freed to finish the file
+    (summary, index, footer: ~100 bytes a chunk) if the disk fills up; 0: none"""
 
     def __post_init__(self) -> None:
         if self.compression not in _COMPRESSION:
             raise BagError(f"compression must be one of {', '.join(_COMPRESSION)}, got {self.compression!r}")
         if self.chunk_size <= 0 or self.max_chunk_duration <= 0:
             raise BagError("chunk_size and max_chunk_duration must be positive")
+        if self.chunk_size > MAX_CHUNK_SIZE // 2:
+            raise BagError(f"chunk_size must be at most {MAX_CHUNK_SIZE // 2} bytes (readers accept "
+                           f"{MAX_CHUNK_SIZE}-byte chunks)")
+        if self.reserve < 0:
+            raise BagError("reserve must be >= 0")
         if self.split_size < 0 or self.split_duration < 0:
             raise BagError("split_size and split_duration must be >= 0 (0 disables splitting)")
 
@@ -107,17 +189,25 @@ class McapFileWriter:
     """One chunked MCAP file in the rosbag2 layout, flushed to the OS chunk by chunk."""
 
     def __init__(self, path: str | os.PathLike, options: WriterOptions = WriterOptions(),
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 opener: Callable[[Path], BinaryIO] | None = None) -> None:
+        """``opener`` opens the file for writing (tests hand in one whose writes fail)."""
         self.path = Path(path)
         self.options = options
         self._clock = clock
-        self._file: BinaryIO = open(self.path, "wb")
+        self._reserve = self.path.with_name(self.path.name + ".reserve")
+        if options.reserve:
+            with open(self._reserve, "wb") as f:
+                f.write(bytes(options.reserve))  # really allocated (a sparse file would not help)
+        self._file = _CommitFile(self.path, opener)
         self._writer = Writer(
             self._file,
             chunk_size=1 << 62,  # chunks are closed here, by size and by age
             compression=_COMPRESSION[options.compression],
         )
         self._writer.start(profile="ros2", library=LIBRARY)
+        self.failure: str | None = None
+        """why writing stopped, once it has"""
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: Counter = Counter()
@@ -125,6 +215,8 @@ class McapFileWriter:
         self._open_since: float | None = None
         self.stats = FileStats(self.path)
         self.closed = False
+        self._saved = self._snapshot()
+        self._guarded(self._file.flush)
 
     def _channel(self, topic: str, type_name: str, qos: str, schema_text: bytes | None) -> int:
         if topic not in self._channels:
@@ -138,6 +230,8 @@ class McapFileWriter:
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None,
               type_name: str = STRING_TYPE, qos: str = RELIABLE_QOS, schema_text: bytes | None = None) -> None:
+        if self.failure is not None or self.closed:
+            raise BagWriteError(f"{self.path}: writing stopped: {self.failure or 'the file is closed'}")
         channel = self._channel(topic, type_name, qos, schema_text)
         self._sequence[channel] += 1
         self._writer.add_message(channel, int(log_time), bytes(data),
@@ -163,21 +257,68 @@ class McapFileWriter:
 
     def flush(self) -> None:
         """Write the open chunk and its message index, and hand them to the OS."""
-        self._writer.flush()
+        self._guarded(self._writer.flush)
+        self._saved = self._snapshot()
         self._open_bytes = 0
         self._open_since = None
+
+    def _snapshot(self) -> tuple:
+        """What the MCAP writer knows of the chunks on disk: restored if the next one fails.
+
+        (The ``mcap`` writer keeps its chunk indexes and statistics privately; it has no
+        API to take back a chunk that could not be written.)
+        """
+        w = self._writer
+        return (len(w._Writer__chunk_indices), copy.deepcopy(w._Writer__statistics), copy.deepcopy(self.stats))
+
+    def _guarded(self, action: Callable[[], None]) -> None:
+        if self.failure is not None:
+            raise BagWriteError(f"{self.path}: writing stopped: {self.failure}")
+        try:
+            action()
+        except OSError as exc:
+            self.failure = f"{exc.strerror or exc} (errno {exc.errno})"
+            chunks, statistics, stats = self._saved
+            del self._writer._Writer__chunk_indices[chunks:]
+            self._writer._Writer__statistics = statistics
+            self.stats.message_count, self.stats.start, self.stats.end = stats.message_count, stats.start, stats.end
+            self.stats.topic_counts = stats.topic_counts
+            self.close()
+            raise BagWriteError(f"{self.path}: cannot write: {self.failure}; the file ends at its last complete "
+                                f"chunk ({self.stats.message_count} messages) and is finished"
+                                + ("" if self.closed_cleanly else " without its summary (run `mtd bag recover`)")
+                                ) from None
 
     @property
     def size(self) -> int:
         return self._file.tell() + self._open_bytes
 
+    closed_cleanly = True
+    """False when even the summary could not be written after a failure"""
+
     def close(self) -> None:
-        """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer."""
+        """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer.
+
+        After a failed write only the summary and footer are written, into the room the
+        reserve file gives back.
+        """
         if self.closed:
             return
-        self._writer.finish()
-        self._file.close()
         self.closed = True
+        self._reserve.unlink(missing_ok=True)
+        try:
+            if self.failure is not None:
+                self._file.discard()
+                self._writer._Writer__chunk_builder.reset()  # the messages of the chunk that failed
+            self._writer.finish()
+            self._file.flush()
+        except OSError as exc:
+            self.closed_cleanly = False
+            if self.failure is None:
+                self.failure = f"{exc.strerror or exc} (errno {exc.errno})"
+                raise BagWriteError(f"{self.path}: cannot finish the file: {self.failure}") from None
+        finally:
+            self._file.close()
 
 
 class BagWriter:
@@ -344,28 +485,140 @@ def _relative_file_paths(text: str) -> list[str]:
     return names
 
 
+class _BoundedStream:
+    """A bag file as the mcap reader sees it: no read past the end of the file, none over
+    ``MAX_RECORD_SIZE`` at once, so that a declared length cannot make it allocate."""
+
+    def __init__(self, raw: BinaryIO, path: Path) -> None:
+        self._raw = raw
+        self.path = path
+        self.size = os.fstat(raw.fileno()).st_size
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def read(self, n: int | None = -1) -> bytes:
+        left = max(0, self.size - self._raw.tell())
+        n = left if n is None or n < 0 else min(n, left)
+        if n > MAX_RECORD_SIZE:
+            raise BagError(f"{self.path}: a record of {n} bytes, more than the {MAX_RECORD_SIZE} a reader accepts")
+        return self._raw.read(n)
+
+
 def _open_reader(path: Path, stream: BinaryIO):
     try:
         reader = make_reader(stream)
         if reader.get_summary() is None:
             raise BagError(f"{path} has no summary: it was not closed (try `mtd bag recover {path}`)")
         return reader
-    except (McapError, struct.error, EOFError) as exc:
+    except (McapError, struct.error, EOFError, ValueError, KeyError, OverflowError) as exc:
+        if isinstance(exc, BagError):
+            raise
         raise BagError(f"{path} is not a complete MCAP file ({exc}); try `mtd bag recover {path}`") from None
 
 
+def _decompress(data: bytes, compression: str, size: int) -> bytes:
+    """``data`` decompressed, reading at most ``size + 1`` bytes out of it (never what a header claims)."""
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data))
+        parts, got = [], 0
+        while got <= size:
+            part = reader.read(size + 1 - got)
+            if not part:
+                break
+            parts.append(part)
+            got += len(part)
+        return b"".join(parts)
+    if compression == "lz4":
+        return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+    raise BagError(f"unknown chunk compression {compression!r}")
+
+
+def chunk_records(chunk: Chunk, where: str = "bag") -> list:
+    """The records of a chunk, decompressed within its declared size (at most ``MAX_CHUNK_SIZE``)."""
+    if chunk.uncompressed_size > MAX_CHUNK_SIZE or len(chunk.data) > MAX_CHUNK_SIZE:
+        raise BagError(f"{where}: a chunk of {chunk.uncompressed_size} bytes, more than the {MAX_CHUNK_SIZE} "
+                       "a reader accepts")
+    try:
+        data = _decompress(chunk.data, chunk.compression, chunk.uncompressed_size)
+    except (zstandard.ZstdError, RuntimeError, ValueError) as exc:  # lz4 raises RuntimeError
+        if isinstance(exc, BagError):
+            raise
+        raise BagError(f"{where}: a chunk does not decompress ({exc})") from None
+    if len(data) != chunk.uncompressed_size:
+        raise BagError(f"{where}: a chunk decompresses to {'more' if len(data) > chunk.uncompressed_size else 'less'}"
+                       f" than the {chunk.uncompressed_size} bytes it declares")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise BagError(f"{where}: a chunk fails its CRC")
+    plain = Chunk(compression="", data=data, message_start_time=chunk.message_start_time,
+                  message_end_time=chunk.message_end_time, uncompressed_crc=0, uncompressed_size=len(data))
+    try:
+        return breakup_chunk(plain, validate_crc=False)
+    except (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError) as exc:
+        raise BagError(f"{where}: a chunk holds a broken record ({exc})") from None
+
+
+def _read_chunk(stream: _BoundedStream, index) -> Chunk:
+    """The chunk record an index entry points at, after checking the entry against the file."""
+    start, length = index.chunk_start_offset, index.chunk_length
+    if not 0 < start < stream.size or length < 9 or start + length > stream.size or length > MAX_RECORD_SIZE:
+        raise BagError(f"{stream.path}: a chunk index points outside the file (offset {start}, length {length})")
+    stream.seek(start)
+    head = stream.read(9)
+    opcode, size = struct.unpack("<BQ", head)
+    if opcode != Opcode.CHUNK or size != length - 9:
+        raise BagError(f"{stream.path}: no chunk record where the index says (offset {start})")
+    try:
+        return Chunk.read(ReadDataStream(io.BytesIO(stream.read(size))))
+    except (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError) as exc:
+        raise BagError(f"{stream.path}: a broken chunk record at offset {start} ({exc})") from None
+
+
+def _file_messages(file: Path, wanted: list[str] | None) -> Iterator[BagMessage]:
+    """One file's messages in log-time order, a chunk at a time (chunks loaded as their start time comes)."""
+    with open(file, "rb") as raw:
+        stream = _BoundedStream(raw, file)
+        summary = _open_reader(file, stream).get_summary()
+        channels = {cid: c for cid, c in summary.channels.items() if wanted is None or c.topic in wanted}
+        indexes = sorted(summary.chunk_indexes, key=lambda ci: (ci.message_start_time, ci.chunk_start_offset))
+        heap: list[tuple[int, int, Message]] = []
+        order = 0
+        i = 0
+        while i < len(indexes) or heap:
+            while i < len(indexes) and (not heap or indexes[i].message_start_time <= heap[0][0]):
+                for record in chunk_records(_read_chunk(stream, indexes[i]), str(file)):
+                    if isinstance(record, Message) and record.channel_id in channels:
+                        heapq.heappush(heap, (record.log_time, order, record))
+                        order += 1
+                i += 1
+            if heap:
+                _, _, message = heapq.heappop(heap)
+                channel = channels[message.channel_id]
+                schema = summary.schemas.get(channel.schema_id)
+                yield BagMessage(channel.topic, schema.name if schema else "", message.log_time,
+                                 message.publish_time, message.data)
+
+
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """Every message of a bag in log-time order (files in order), optionally only of ``topics``."""
+    """Every message of a bag in log-time order (files in order), optionally only of ``topics``.
+
+    The bag is read as untrusted: sizes are checked before they are allocated, chunks
+    decompress within their declared size; anything wrong is a ``BagError``.
+    """
     wanted = None if topics is None else list(topics)
     for file in bag_files(path):
-        with open(file, "rb") as stream:
-            reader = _open_reader(file, stream)
-            try:
-                for schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
-                    yield BagMessage(channel.topic, schema.name if schema else "", message.log_time,
-                                     message.publish_time, message.data)
-            except (McapError, struct.error, EOFError, zlib.error) as exc:
-                raise BagError(f"{file}: {exc}; try `mtd bag recover {file}`") from None
+        yield from _file_messages(file, wanted)
 
 
 def episode_events(path: str | os.PathLike) -> list[dict]:
@@ -385,8 +638,8 @@ def episode_events(path: str | os.PathLike) -> list[dict]:
 def topic_names(path: str | os.PathLike) -> list[str]:
     names: set[str] = set()
     for file in bag_files(path):
-        with open(file, "rb") as stream:
-            summary = _open_reader(file, stream).get_summary()
+        with open(file, "rb") as raw:
+            summary = _open_reader(file, _BoundedStream(raw, file)).get_summary()
             names.update(c.topic for c in summary.channels.values())
     return sorted(names)
 
@@ -424,8 +677,8 @@ def info(path: str | os.PathLike) -> BagInfo:
     topics: dict[str, TopicInfo] = {}
     start, end, count, chunks, compressions = None, 0, 0, 0, set()
     for file in files:
-        with open(file, "rb") as stream:
-            summary = _open_reader(file, stream).get_summary()
+        with open(file, "rb") as raw:
+            summary = _open_reader(file, _BoundedStream(raw, file)).get_summary()
         stats = summary.statistics
         if stats and stats.message_count:
             start = stats.message_start_time if start is None else min(start, stats.message_start_time)
@@ -531,13 +784,13 @@ def recover(source: str | os.PathLike, output: str | os.PathLike,
                          schema.data if schema else None)
             report.messages += 1
 
-    with open(source, "rb") as stream:
+    with open(source, "rb") as raw:
         try:
-            for record in StreamReader(stream, emit_chunks=True).records:
+            for record in StreamReader(_BoundedStream(raw, source), emit_chunks=True).records:
                 if isinstance(record, Chunk):
                     try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except Exception:  # a damaged chunk: zstd/lz4/CRC errors have no common base
+                        inner = chunk_records(record, str(source))
+                    except BagError:  # a damaged chunk: it does not decompress, or fails its CRC
                         report.bad_chunks += 1
                         continue
                     report.chunks += 1
@@ -547,7 +800,7 @@ def recover(source: str | os.PathLike, output: str | os.PathLike,
                     report.complete = True
                 else:
                     take(record)
-        except (McapError, struct.error, EOFError, ValueError) as exc:
+        except (McapError, struct.error, EOFError, ValueError, OverflowError) as exc:
             report.stopped_at = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     writer.close()
     return report

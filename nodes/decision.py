@@ -85,12 +85,16 @@ class DecisionNode(StackNode):
         self.wait_listeners = self.declare_parameter("wait_action_subscribers", 0, describe(
             "take observations only once this many subscribers (simulator, recorders) get the actions, "
             "so that none of them misses the first ones")).value
+        peer_timeout = self.declare_parameter("peer_timeout", 0.0, describe(
+            "exit 0 once the observation topic has had no publisher for this many seconds, after having had "
+            "one (the simulator is gone); 0: never, the launcher stops the node")).value
         self.policy = build_policy(spec, params, list(scenario))
         self.episode: int | None = None
         self.last_step = -1
         self.answered = 0
         self.dropped: Counter = Counter()
         self.depth = depth
+        self.peer_timeout = float(peer_timeout)
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
         observations = self.resolve_topic_name(OBSERVATION_TOPIC)
         self.get_logger().info(f"policy {self.policy.name}: observations on {observations}, "
@@ -107,7 +111,8 @@ class DecisionNode(StackNode):
             self.subscribe()
 
     def subscribe(self) -> None:
-        self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
+        sub = self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
+        self.finish_without_publishers([sub], self.peer_timeout, sub.topic_name)
 
     def drop(self, reason: str, kind: str) -> None:
         self.dropped[kind] += 1

@@ -12,6 +12,9 @@
   - Discovery: unicast on 127.0.0.1 to the well-known ports of the first 32
     participants of the domain (initial peers); no multicast, which is only
     created when no unicast metatraffic locator is given.
+  - Liveliness: a participant that has not announced itself for 4 s is gone
+    (1 s announcements), so a killed node's publishers disappear within
+    seconds (Fast DDS' default is 20 s).
   - Sizes: 4 MiB SHM segments and socket buffers, so that a burst of large
     (later rejected) messages does not overflow a reader's port and stall the
     reliable stream behind it (docs/reliability.md has the measurements).
@@ -44,6 +47,14 @@
           <transport_id>mtd_udp_loopback</transport_id>
         </userTransports>
         <builtin>
+          <discovery_config>
+            <leaseDuration>
+              <sec>4</sec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>1</sec>
+            </leaseAnnouncement>
+          </discovery_config>
           <initialPeersList>
             <locator>
               <udpv4>

@@ -60,6 +60,31 @@ class StackNode(Node):
             executor.spin_once(timeout_sec=0.05)
         executor.spin_once(timeout_sec=0.05)
 
+    def finish_without_publishers(self, subscriptions: list, grace: float, what: str) -> None:
+        """Finish (exit 0) once ``subscriptions`` have had no publisher for ``grace`` s, after having had one.
+
+        A killed simulator's publishers disappear when its DDS participant's lease runs
+        out (a few seconds with the loopback profile); the node then winds down the
+        usual way (``on_shutdown``: the recorder finishes its bag). ``grace`` <= 0: never.
+        """
+        if grace <= 0:
+            return
+        state = {"seen": False, "since": None}
+
+        def check() -> None:
+            if self.finished:
+                return
+            count = sum(sub.get_publisher_count() for sub in subscriptions)
+            if count:
+                state["seen"], state["since"] = True, None
+            elif state["seen"]:
+                state["since"] = state["since"] or time.monotonic()
+                if time.monotonic() - state["since"] >= grace:
+                    self.get_logger().warning(f"no publisher on {what} for {grace:g} s: finishing")
+                    self.finished = True
+
+        self.create_timer(0.1, check)
+
     def wait_acked(self, publishers: list, timeout: float = 5.0) -> None:
         """Wait until reliable subscribers have every message published (so none is lost at exit)."""
         for pub in publishers:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -120,6 +121,8 @@ class SimulatorNode(StackNode):
         self.sent_at = 0.0
         self.pending: int | None = None
         self.fallbacks = 0
+        self.rejected: Counter = Counter()
+        """actions not acted on, by kind: the decoder's (json, schema, size, ...) or ``stray``"""
         self.started = False
         self.poll = self.create_timer(0.02, self.on_poll)
         self.clock_timer = None
@@ -166,7 +169,9 @@ class SimulatorNode(StackNode):
         if self.next_index >= len(self.plan):
             self.obs = None
             self.wait_acked([self.obs_pub, self.episode_pub])
-            self.get_logger().info(f"done: {len(self.plan)} episodes")
+            kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.items()))
+            self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.values())} actions"
+                                   + (f" ({kinds})" if kinds else ""))
             self.finished = True
             return
         spec = self.plan[self.next_index]
@@ -206,10 +211,12 @@ class SimulatorNode(StackNode):
         try:
             doc = decode(msg.data, ACTION)
         except MessageError as exc:
+            self.rejected[exc.kind] += 1
             self.get_logger().warning(f"dropped action: {exc}")
             return
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):
+            self.rejected["stray"] += 1
             waiting = f"waiting for episode {obs.episode} step {obs.step}" if obs else "no step is waiting"
             self.get_logger().warning(f"ignored action for episode {doc['episode']} step {doc['step']}: {waiting}")
             return

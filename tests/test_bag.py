@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 
 import pytest
@@ -152,3 +153,63 @@ def test_recover_of_a_complete_file_keeps_everything(tmp_path):
     report = bag.recover(tmp_path / "ok" / "ok_0.mcap", tmp_path / "copy.mcap")
     assert report.complete and report.messages == 30 and not report.stopped_at
     assert len(list(bag.read_messages(tmp_path / "copy.mcap"))) == 30
+
+
+class FullDisk:
+    """A file that takes ``room`` bytes, then fails as a full disk does (part of a write, then ENOSPC);
+    deleting the writer's reserve file gives the room it held back."""
+
+    def __init__(self, path, room: int) -> None:
+        self.f = open(path, "wb", buffering=0)
+        self.reserve = path.with_name(path.name + ".reserve")
+        self.room = room
+
+    def write(self, data) -> int:
+        room = self.room + (0 if self.reserve.exists() else bag.WriterOptions().reserve)
+        if self.f.tell() >= room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.f.write(bytes(data[: room - self.f.tell()]))
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+
+def test_a_full_disk_leaves_a_valid_file_of_the_complete_chunks(tmp_path):
+    path = tmp_path / "full.mcap"
+    payloads = [bag.cdr_string(obs_text(i) + "x" * (i % 97)) for i in range(2000)]
+    writer = bag.McapFileWriter(path, bag.WriterOptions(chunk_size=8192, compression="none"),
+                                opener=lambda p: FullDisk(p, 150_000))
+    written = 0
+    with pytest.raises(bag.BagWriteError, match="No space left on device") as err:
+        for i, payload in enumerate(payloads):
+            writer.write("/mtd/observation", payload, i)
+            written += 1
+    assert "finished" in str(err.value) and writer.closed and writer.closed_cleanly
+    assert not (tmp_path / "full.mcap.reserve").exists()
+    got = list(bag.read_messages(path))  # a complete, indexed file: its summary was written
+    assert 0 < len(got) < written and [m.data for m in got] == payloads[: len(got)]
+    assert writer.stats.message_count == len(got)
+    with pytest.raises(bag.BagWriteError, match="writing stopped"):
+        writer.write("/mtd/observation", payloads[0], 0)
+
+
+def test_a_bag_folder_on_a_full_disk_is_finished_with_its_metadata(tmp_path):
+    folder = tmp_path / "bagdir"
+    writer = bag.BagWriter(folder, bag.WriterOptions(chunk_size=4096, compression="none"))
+    real = bag.McapFileWriter
+
+    def failing(path, options, clock):
+        return real(path, options, clock, opener=lambda p: FullDisk(p, 60_000))
+
+    bag.McapFileWriter = failing
+    try:
+        with pytest.raises(bag.BagWriteError):
+            for i in range(5000):
+                writer.write("/mtd/observation", bag.cdr_string(obs_text(i)), i)
+    finally:
+        bag.McapFileWriter = real
+    writer.close()
+    assert (folder / "metadata.yaml").exists()
+    texts = [m.text() for m in bag.read_messages(folder)]
+    assert texts and texts == [obs_text(i) for i in range(len(texts))]
+    assert f"message_count: {len(texts)}" in (folder / "metadata.yaml").read_text()
