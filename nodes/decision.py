@@ -5,11 +5,13 @@
 
 Observations that are not valid (too large or too deeply nested, bad JSON, schema
 violation, NaN, wrong shape, unknown task, other features than the env's), that
-repeat or skip steps of the episode being driven, or that the policy rejects are
-logged with the reason, counted by kind, and dropped. Observations with ``done``
-need no decision and get none. An observation of another episode starts that
-episode (a new run, a replayed bag, a node that joined late): the simulator is
-the one that knows which (episode, step) it waits for, and ignores the rest.
+repeat an (episode, step) already answered, or that the policy rejects are logged
+with the reason, counted by kind, and dropped. Observations with ``done`` need no
+decision and get none. Any other well-formed observation is answered, whatever its
+episode and step: only the simulator knows which (episode, step) it waits for, and
+it ignores the rest. (A filter here on "the current episode" could be steered by
+one stray document into dropping the real ones; remembering what was answered
+cannot. A replayed bag starts its episodes again at step 0, which forgets them.)
 
 ``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
 them), so that a policy that models the ego (the rule) sees the same max speed and
@@ -21,7 +23,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -47,6 +49,10 @@ from mtd_ros.messages import (
 )
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.tasks import check_action
+
+
+ANSWERED_EPISODES = 16
+MAX_STEPS = 10_000
 
 
 def build_policy(spec_text: str, params_json: str, scenario: list[str] | None = None):
@@ -81,7 +87,8 @@ class DecisionNode(StackNode):
         scenario = self.declare_parameter("scenario", [""], describe(
             "the simulator's ScenarioConfig overrides as key=value (max_speed, policy_frequency, ...)",
             type=ParameterType.PARAMETER_STRING_ARRAY)).value
-        depth = self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value
+        depth = self.declare_parameter("qos_depth", 1000, describe(
+            "depth of the reliable topic queues (a burst of junk must not push real messages out)")).value
         self.wait_listeners = self.declare_parameter("wait_action_subscribers", 0, describe(
             "take observations only once this many subscribers (simulator, recorders) get the actions, "
             "so that none of them misses the first ones")).value
@@ -91,6 +98,8 @@ class DecisionNode(StackNode):
         self.policy = build_policy(spec, params, list(scenario))
         self.episode: int | None = None
         self.last_step = -1
+        self.answered_steps: OrderedDict[int, set[int]] = OrderedDict()
+        """steps answered per recent episode (at most ANSWERED_EPISODES), to drop repeats"""
         self.answered = 0
         self.dropped: Counter = Counter()
         self.depth = depth
@@ -130,12 +139,19 @@ class DecisionNode(StackNode):
             return
         if obs.done:
             return
-        new_episode = obs.episode != self.episode or obs.step == 0
-        if not new_episode and obs.step != self.last_step + 1:
-            self.drop(f"episode {obs.episode} step {obs.step} is out of sequence (the last was step "
-                      f"{self.last_step})", "sequence")
+        steps = self.answered_steps.setdefault(obs.episode, set())
+        self.answered_steps.move_to_end(obs.episode)
+        if obs.step == 0:
+            steps.clear()  # the episode starts (again): a new run, or a bag replayed once more
+        elif obs.step in steps:
+            self.drop(f"episode {obs.episode} step {obs.step} was answered already", "repeat")
             return
-        if new_episode:
+        if len(steps) >= MAX_STEPS:
+            steps.clear()
+        steps.add(obs.step)
+        while len(self.answered_steps) > ANSWERED_EPISODES:
+            self.answered_steps.popitem(last=False)
+        if obs.episode != self.episode or obs.step <= self.last_step:
             self.policy.reset(obs.task, obs.seed)
         self.episode, self.last_step = obs.episode, obs.step
         try:

@@ -84,7 +84,8 @@ class SimulatorNode(StackNode):
                 "recorders that must be subscribed to every topic before the first observation")).value,
             "wait_timeout": self.declare_parameter("wait_timeout", 60.0, describe(
                 "seconds to wait for those peers before giving up (exit 1)")).value,
-            "depth": self.declare_parameter("qos_depth", 100, describe("depth of the reliable topic queues")).value,
+            "depth": self.declare_parameter("qos_depth", 1000, describe(
+            "depth of the reliable topic queues (a burst of junk must not push real messages out)")).value,
         }
         if p["mode"] not in MODES:
             raise StartupError(f"mode must be one of {', '.join(MODES)}, got {p['mode']!r}")
