@@ -7,7 +7,9 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
+from mtd_ros import bag
 from mtd_ros.env import FEATURES
 from mtd_ros.messages import Observation, action_doc, encode
 from stack_helpers import NodeRun, Probe
@@ -172,3 +174,86 @@ def test_launcher_fails_when_the_decision_node_refuses_its_policy(tmp_path):
     assert "not deployable" in run.stdout
     assert "[launch] decision exited with 2 before the simulator finished" in run.stdout
     assert not (tmp_path / "runs").exists()
+
+
+def test_realtime_keeps_stepping_with_fallbacks_when_the_decision_is_killed(tmp_path):
+    probe = Probe()
+    probe.subscribe("/mtd/action", "/mtd/episode")
+    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=2"})
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["left"], "episodes": 1, "mode": "realtime",
+                                               "policy_frequency": 5, "duration": 4.0, "wait_recorders": 0})
+    try:
+        probe.spin_until(lambda: len(probe.received["/mtd/action"]) >= 3, "three actions", procs=(sim, decision))
+        decision.kill()
+        assert sim.wait() == 0, sim.log()  # never a hang: the clock goes on without the decision
+        probe.spin_until(lambda: any(e["event"] == "end" for e in probe.docs("/mtd/episode")), "the end event")
+        (end,) = [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
+        answered = len(probe.received["/mtd/action"])
+        assert 0 < end["fallbacks"] and end["fallbacks"] + answered >= end["length"], (end, answered)
+    finally:
+        decision.kill()
+        sim.kill()
+        probe.close()
+
+
+def test_a_killed_simulator_lets_decision_and_recorder_finish_cleanly(tmp_path):
+    """With peer_timeout (opt-in; the launcher stops the nodes itself) both notice the
+    simulator's publishers are gone, finish and exit 0: the bag is complete and indexed."""
+    recorder = NodeRun.node("recorder", tmp_path, {"output": str(tmp_path / "bag"), "peer_timeout": 1.0})
+    decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=1", "peer_timeout": 1.0,
+                                                   "wait_action_subscribers": 2})
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["left"], "episodes": 20, "seed": 0, "wait_recorders": 1})
+    probe = Probe()
+    probe.subscribe("/mtd/observation")
+    try:
+        probe.spin_until(lambda: len(probe.received["/mtd/observation"]) >= 5, "the stack driving",
+                         procs=(sim, decision, recorder))
+        sim.kill()
+        assert decision.wait() == 0, decision.log()
+        assert recorder.wait() == 0, recorder.log()
+        assert "no publisher on /mtd/observation for 1 s: finishing" in decision.log()
+        texts = [m.text() for m in bag.read_messages(tmp_path / "bag")]  # finished: summary and index
+        assert (tmp_path / "bag" / "metadata.yaml").exists()
+        assert sum('"schema":"mtd_ros/Observation/1"' in t for t in texts) >= 5
+    finally:
+        for node in (sim, decision, recorder):
+            node.kill()
+        probe.close()
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 3 MiB tmpfs (needs root: the test is skipped where mounting is not allowed)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mount)], capture_output=True)
+    if result.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {result.stderr.decode().strip()}")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def test_a_full_disk_stops_the_recorder_with_a_clear_error_and_a_valid_bag(tmp_path, tiny_disk):
+    probe = Probe()
+    pub = probe.publisher("/mtd/observation")
+    recorder = NodeRun.node("recorder", tmp_path, {"output": str(tiny_disk / "bag"), "compression": "none",
+                                                    "chunk_size": 64 * 1024})
+    try:
+        probe.spin_until(lambda: pub.get_subscription_count() >= 1, "the recorder", procs=(recorder,))
+        rng = np.random.default_rng(0)
+        sent = []
+        for i in range(400):  # ~8 MB of incompressible text for a 3 MiB disk
+            text = json.dumps({"i": i, "noise": rng.bytes(10_000).hex()})
+            sent.append(text)
+            probe.publish(pub, text)
+            if recorder.proc.poll() is not None:
+                break
+        assert recorder.wait() == 1, recorder.log()
+        log = recorder.log()
+        assert "recording stopped" in log and "No space left on device" in log
+        texts = [m.text() for m in bag.read_messages(tiny_disk / "bag")]  # valid, indexed, with metadata.yaml
+        assert texts and texts == sent[: len(texts)]
+        assert f"message_count: {len(texts)}" in (tiny_disk / "bag" / "metadata.yaml").read_text()
+    finally:
+        recorder.kill()
+        probe.close()
