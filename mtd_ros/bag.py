@@ -520,7 +520,7 @@ def _open_reader(path: Path, stream: BinaryIO):
         if reader.get_summary() is None:
             raise BagError(f"{path} has no summary: it was not closed (try `mtd bag recover {path}`)")
         return reader
-    except (McapError, struct.error, EOFError, ValueError, KeyError, OverflowError) as exc:
+    except (McapError, struct.error, EOFError, ValueError, KeyError, OverflowError, OSError) as exc:
         if isinstance(exc, BagError):
             raise
         raise BagError(f"{path} is not a complete MCAP file ({exc}); try `mtd bag recover {path}`") from None

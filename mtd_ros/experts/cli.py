@@ -92,7 +92,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("-o", "--output", required=True, help="run directory to write")
     tr.add_argument("--envs", type=int, default=2, help="parallel env processes")
-    tr.add_argument("--init", help="resume from a run directory or model.zip (fine-tuning)")
+    tr.add_argument("--init", help="fine-tune from a run directory or an exported expert .json (its safetensors "
+                    "weights; never model.zip, which SB3 unpickles; the optimiser starts afresh)")
     tr.add_argument("--hp", nargs="*", metavar="KEY=VALUE", help="SB3 hyperparameter overrides, e.g. gamma=0.99")
     tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
     tr.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",

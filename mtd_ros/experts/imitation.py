@@ -30,9 +30,12 @@ from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.features import normalise
 from mtd_ros.simulation import Simulation, episode_plan
-from mtd_ros.tasks import check_task
+from mtd_ros.tasks import ACTIONS, check_task
+from mtd_ros.untrusted import UntrustedFileError, check_npz
 
 FORMAT = "mtd_ros/Demonstrations/1"
+MAX_DEMO_BYTES = 4 << 30
+"""a demonstrations file whose arrays declare more than this is refused (~4 GiB: 10^7 steps)"""
 
 
 @dataclass
@@ -69,8 +72,23 @@ class Demonstrations:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "Demonstrations":
+    def load(cls, path: str | Path, max_bytes: int = MAX_DEMO_BYTES) -> "Demonstrations":
+        """Read a file written by ``save``; a file from elsewhere is checked before it is read.
+
+        The arrays' declared dtypes and shapes must be a demonstrations file's, and
+        their sizes fit ``max_bytes`` (``mtd_ros.untrusted.check_npz``), so a crafted
+        or truncated file fails with a ``ValueError`` in bounded memory; nothing is unpickled.
+        """
         path = Path(path)
+        try:
+            declared = check_npz(path, max_bytes)
+        except UntrustedFileError as exc:
+            raise ValueError(f"{path}: not a demonstrations file written by `mtd collect-demos` ({exc})") from None
+        kinds = {"obs": "f", "actions": "iu", "rewards": "f", "episode_ends": "iu", "meta": "U"}
+        dims = {"obs": 3, "actions": 1, "rewards": 1, "episode_ends": 1, "meta": 0}
+        for name, (dtype, shape) in declared.items():
+            if name not in kinds or dtype.kind not in kinds[name] or len(shape) != dims[name]:
+                raise ValueError(f"{path}: array {name!r} of {dtype} {shape} has no place in a demonstrations file")
         try:
             with np.load(path, allow_pickle=False) as f:
                 demos = cls(f["obs"], f["actions"], f["rewards"], f["episode_ends"], json.loads(str(f["meta"])))
@@ -81,6 +99,13 @@ class Demonstrations:
         if demos.obs.ndim != 3 or demos.obs.shape[2] != len(FEATURES) or len(demos.obs) != demos.steps:
             raise ValueError(f"{path}: observations of shape {demos.obs.shape} do not fit {demos.steps} steps "
                              f"of (vehicles, {len(FEATURES)}) matrices")
+        ends = demos.episode_ends
+        if (len(demos.rewards) != demos.steps or (len(ends) and (ends[-1] != demos.steps or np.any(np.diff(ends) <= 0)
+                                                                   or ends[0] <= 0))
+                or not np.all(np.isfinite(demos.obs)) or not np.all(np.isfinite(demos.rewards))
+                or (demos.steps and not 0 <= demos.actions.min() <= demos.actions.max() < len(ACTIONS))):
+            raise ValueError(f"{path}: inconsistent demonstrations (episode ends, rewards, non-finite values "
+                             f"or actions outside 0..{len(ACTIONS) - 1})")
         return demos
 
 

@@ -5,7 +5,8 @@ algorithm, task, observation shape and normalisation, action count, architecture
 scenario, training provenance) and ``NAME.safetensors`` (the policy's weights).
 Loading builds the SB3 policy from the JSON and fills in the weights: it never
 unpickles anything (an SB3 ``.zip`` stores its classes with cloudpickle), and the
-optimiser state, which only training needs, stays in the run directory's ``model.zip``.
+optimiser state, which only training needs, stays in the run directory's ``model.zip``, which
+nothing here loads (``--init`` fine-tunes from the export too).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
@@ -27,6 +29,7 @@ from mtd_ros.env import FEATURES
 from mtd_ros.experts.attention import EgoAttentionExtractor
 from mtd_ros.features import NORM_FEATURES, NORMALISATION, normalise, normalised_space
 from mtd_ros.tasks import ACTIONS
+from mtd_ros.untrusted import UntrustedFileError, check_safetensors, read_json
 
 FORMAT = "mtd_ros/Expert/1"
 ALGOS: tuple[str, ...] = ("ppo-attention", "ppo", "dqn")
@@ -165,11 +168,19 @@ def load(path: str | Path, *, vehicles_count: int | None = None, n_actions: int 
     if not p.exists():
         raise ExpertLoadError(f"no expert at {path} (looked for {p})")
     try:
-        config = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ExpertLoadError(f"{p}: not a JSON expert config: {exc}") from None
+        config = read_json(p)
+    except UntrustedFileError as exc:
+        raise ExpertLoadError(f"not a JSON expert config: {exc}") from None
     if not isinstance(config, dict) or config.get("format") != FORMAT:
         raise ExpertLoadError(f"{p}: format {config.get('format') if isinstance(config, dict) else None!r}, expected {FORMAT!r}")
+    try:
+        return _load_checked(p, config, vehicles_count, n_actions, task)
+    except (KeyError, TypeError, AttributeError) as exc:  # a field missing or of the wrong type
+        raise ExpertLoadError(f"{p}: a broken expert config ({type(exc).__name__}: {exc})") from None
+
+
+def _load_checked(p: Path, config: dict[str, Any], vehicles_count: int | None, n_actions: int,
+                  task: str | None) -> Expert:
     obs = config["observation"]
     if tuple(obs["env_features"]) != FEATURES:
         raise ExpertLoadError(f"{p}: trained on observation features {obs['env_features']}, the env gives {list(FEATURES)}")
@@ -185,14 +196,33 @@ def load(path: str | Path, *, vehicles_count: int | None = None, n_actions: int 
                               f"the env has {n_actions} ({', '.join(ACTIONS)})")
     if task is not None and config["task"] != task:
         raise ExpertLoadError(f"{p}: this is the expert for task {config['task']!r}, given for task {task!r}")
-    network = build_network(config["algo"], obs["vehicles_count"], config["n_actions"], config["architecture"])
-    weights = p.with_name(config.get("weights", p.with_suffix(".safetensors").name))
+    algo = config["algo"]
+    if algo not in ALGOS or config["architecture"] != ARCHITECTURES[algo]:
+        # the JSON says how to build the network: only the known architectures, so that a
+        # crafted config cannot ask for a network of any size
+        raise ExpertLoadError(f"{p}: algorithm {algo!r} with architecture {config['architecture']!r}; "
+                              f"accepted: {', '.join(ALGOS)} with their architectures")
+    if not (isinstance(obs["vehicles_count"], int) and 1 <= obs["vehicles_count"] <= 1024
+            and isinstance(config["n_actions"], int)):
+        raise ExpertLoadError(f"{p}: vehicles_count {obs['vehicles_count']!r}, n_actions {config['n_actions']!r}")
+    weights = p.with_name(Path(str(config.get("weights", p.with_suffix(".safetensors").name))).name)
     if not weights.exists():
         raise ExpertLoadError(f"{p}: weights file {weights} is missing")
+    network = build_network(algo, obs["vehicles_count"], config["n_actions"], config["architecture"])
+    expected = {k: (str(v.dtype), tuple(v.shape)) for k, v in network.state_dict().items()}
+    try:
+        declared = check_safetensors(weights, max_bytes=4 * sum(v.numel() * v.element_size()
+                                                                for v in network.state_dict().values()) + (1 << 20))
+    except UntrustedFileError as exc:
+        raise ExpertLoadError(f"not a weights file for {p.name}: {exc}") from None
+    if set(declared) != set(expected):
+        missing, extra = sorted(set(expected) - set(declared)), sorted(set(declared) - set(expected))
+        raise ExpertLoadError(f"{weights}: weights do not fit the {algo} architecture in {p.name}: "
+                              f"missing {missing[:5]}, unexpected {extra[:5]}")
     try:
         network.load_state_dict(load_file(str(weights)), strict=True)
-    except RuntimeError as exc:
-        raise ExpertLoadError(f"{weights}: weights do not fit the {config['algo']} architecture in {p.name}: {exc}") from None
+    except (RuntimeError, SafetensorError) as exc:
+        raise ExpertLoadError(f"{weights}: weights do not fit the {algo} architecture in {p.name}: {exc}") from None
     return Expert(config, network, p)
 
 

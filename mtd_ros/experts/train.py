@@ -6,7 +6,7 @@ budget of env steps with a progress bar in env steps/s, log every finished
 episode to ``curve.csv``, and write into the output directory:
 
 - ``curve.csv``   env_step, episode, return, length, outcome, success, wall_s;
-- ``model.zip``   the SB3 model with its optimiser (to resume: ``--init DIR``);
+- ``model.zip``   the SB3 model with its optimiser, for SB3 tools (``--init DIR`` reads the export, never this);
 - ``expert.json`` + ``expert.safetensors``  the exported policy (what ``expert`` loads);
 - ``run.json``    provenance: command, seed, steps, hyperparameters, scenario, wall time, date.
 
@@ -42,6 +42,7 @@ from mtd_ros.env import ScenarioConfig, make_env
 from mtd_ros.features import NormalisedObservation
 from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
+from mtd_ros.experts.model import load as load_expert
 from mtd_ros.tasks import check_task
 
 # Defaults for ~10-40 step episodes with terminal +-10: gamma 0.95 still sees the
@@ -70,16 +71,27 @@ def make_vec_env(task: str, config: ScenarioConfig, n_envs: int) -> VecEnv:
 
 def build_algorithm(algo: str, env: VecEnv, seed: int, overrides: dict[str, Any] | None = None,
                     init: str | Path | None = None) -> BaseAlgorithm:
-    """A fresh SB3 learner, or one resumed from ``init`` (a run directory or ``model.zip``)."""
+    """A fresh SB3 learner; with ``init`` its policy starts from an exported expert's weights.
+
+    ``init`` is a run directory (its ``expert.json``) or an exported ``.json`` (a
+    checkpoint ``step_N.json``): safetensors + JSON, never the run's ``model.zip``,
+    which SB3 loads with cloudpickle (it could run any code). The optimiser's state
+    is not carried over; fine-tuning starts it afresh.
+    """
     check_algo(algo)
     cls = DQN if algo == "dqn" else PPO
     hp = {**HYPERPARAMETERS[algo], **(overrides or {})}
+    model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                policy_kwargs=sb3_policy_kwargs(ARCHITECTURES[algo]), **hp)
     if init is not None:
-        path = Path(init)
-        path = path / "model.zip" if path.is_dir() else path
-        return cls.load(path, env=env, seed=seed, device="cpu", custom_objects=hp)
-    return cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-               policy_kwargs=sb3_policy_kwargs(ARCHITECTURES[algo]), **hp)
+        if Path(init).suffix == ".zip":
+            raise ValueError(f"--init {init}: give the run directory or its exported .json; an SB3 .zip is "
+                             "never loaded (it unpickles code)")
+        expert = load_expert(init, vehicles_count=int(env.observation_space.shape[0]))
+        if expert.config["algo"] != algo:
+            raise ValueError(f"--init {init}: an expert of {expert.config['algo']!r}, training {algo!r}")
+        model.policy.load_state_dict(expert.network.state_dict(), strict=True)
+    return model
 
 
 class CurveLogger(BaseCallback):
