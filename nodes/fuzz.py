@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -290,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", help="bag and logs folder (default: a new temporary one)")
     parser.add_argument("--json", help="write the report here")
     args = parser.parse_args(argv)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))  # a domain of its own, on loopback
     episodes = args.episodes or max(1, int(args.messages / args.rate / 6) + 1)
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="mtd_fuzz_"))
     report = run_fuzz(workdir, args.messages, args.seed, args.rate, episodes, args.policy, args.duration)

@@ -218,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     recorder = NodeProcess("recorder", "recorder", recorder_params, ns, pf, workdir=temp)
     decision_params = {**given(args, "policy", "policy_params"),
                        "wait_action_subscribers": 2}  # the simulator and the recorder
+    # the scenario the simulator runs, for a policy that models the ego (the rule: max speed, period)
+    decision_scenario = [*args.scenario, *([f"policy_frequency={args.policy_frequency}"] if args.policy_frequency else [])]
+    if decision_scenario:
+        decision_params["scenario"] = decision_scenario
     decision = NodeProcess("decision", "decision", decision_params, ns, pf, {"policy": profile.policy}, temp)
     simulator = NodeProcess("simulator", "simulator", sim_params, ns, pf, {"episodes": profile.episodes}, temp)
     failed_early = None
