@@ -54,6 +54,8 @@ from mtd_ros_nodes.ros_common import ACTION_TOPIC, EPISODE_TOPIC, OBSERVATION_TO
 TOPICS = {OBSERVATION: "/" + OBSERVATION_TOPIC, ACTION: "/" + ACTION_TOPIC, EPISODE_EVENT: "/" + EPISODE_TOPIC}
 SHARES = {OBSERVATION: 0.45, ACTION: 0.45, EPISODE_EVENT: 0.10}
 RECORDER_MAX = 1 << 20
+OUTLAST = 2.0
+"""seconds the simulator must run on after the last junk message, so that every one was taken"""
 
 
 @dataclass
@@ -153,6 +155,7 @@ def run_fuzz(workdir: Path, messages: int = 1000, seed: int = 0, rate: float = 4
     start = time.monotonic()
     deadline = start + timeout
     junk_start = None
+    junk_end = None
     schemas = list(SHARES)
     try:
         while procs["simulator"].poll() is None and time.monotonic() < deadline:
@@ -183,9 +186,12 @@ def run_fuzz(workdir: Path, messages: int = 1000, seed: int = 0, rate: float = 4
             if sum(report.sent.values()) < messages:
                 for name, proc in procs.items():
                     report.max_rss_mib[name] = round(max(report.max_rss_mib.get(name, 0.0), _rss_mib(proc.pid)), 1)
-        if sum(report.sent.values()) < messages:
-            report.failures.append(f"the simulator finished (or time ran out) after {sum(report.sent.values())} "
-                                   f"of {messages} junk messages: give it more --episodes")
+            if junk_end is None and sum(report.sent.values()) >= messages:
+                junk_end = time.monotonic()
+        if junk_end is None or time.monotonic() - junk_end < OUTLAST:
+            # junk still on its way when the simulator exits is never counted: the sums would not add up
+            report.failures.append(f"the simulator finished {'before' if junk_end is None else 'too soon after'} "
+                                   f"the last of {sum(report.sent.values())} junk messages: give it more --episodes")
         report.wall_s = time.monotonic() - (junk_start or start)
         codes = {"simulator": procs["simulator"].wait(60)}
         end = time.monotonic() + 3.0
@@ -292,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the report here")
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))  # a domain of its own, on loopback
-    episodes = args.episodes or max(1, int(args.messages / args.rate / 6) + 1)
+    episodes = args.episodes or max(1, int(args.messages / args.rate / 3) + 2)
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="mtd_fuzz_"))
     report = run_fuzz(workdir, args.messages, args.seed, args.rate, episodes, args.policy, args.duration)
     print(report.summary())

@@ -209,14 +209,15 @@ def _load_checked(p: Path, config: dict[str, Any], vehicles_count: int | None, n
     if not weights.exists():
         raise ExpertLoadError(f"{p}: weights file {weights} is missing")
     network = build_network(algo, obs["vehicles_count"], config["n_actions"], config["architecture"])
-    expected = {k: (str(v.dtype), tuple(v.shape)) for k, v in network.state_dict().items()}
-    try:
+    state = network.state_dict()
+    expected = set(state)
+    try:  # the file may be a little larger than the tensors (its header), not 4 times
         declared = check_safetensors(weights, max_bytes=4 * sum(v.numel() * v.element_size()
-                                                                for v in network.state_dict().values()) + (1 << 20))
+                                                                for v in state.values()) + (1 << 20))
     except UntrustedFileError as exc:
         raise ExpertLoadError(f"not a weights file for {p.name}: {exc}") from None
-    if set(declared) != set(expected):
-        missing, extra = sorted(set(expected) - set(declared)), sorted(set(declared) - set(expected))
+    if set(declared) != expected:
+        missing, extra = sorted(expected - set(declared)), sorted(set(declared) - expected)
         raise ExpertLoadError(f"{weights}: weights do not fit the {algo} architecture in {p.name}: "
                               f"missing {missing[:5]}, unexpected {extra[:5]}")
     try:
