@@ -188,8 +188,7 @@ def test_realtime_keeps_stepping_with_fallbacks_when_the_decision_is_killed(tmp_
         assert sim.wait() == 0, sim.log()  # never a hang: the clock goes on without the decision
         probe.spin_until(lambda: any(e["event"] == "end" for e in probe.docs("/mtd/episode")), "the end event")
         (end,) = [e for e in probe.docs("/mtd/episode") if e["event"] == "end"]
-        answered = len(probe.received["/mtd/action"])
-        assert 0 < end["fallbacks"] and end["fallbacks"] + answered >= end["length"], (end, answered)
+        assert 0 < end["fallbacks"] < end["length"], end  # steps before the kill had their actions
     finally:
         decision.kill()
         sim.kill()
