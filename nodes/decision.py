@@ -3,9 +3,19 @@
     mtd-decide --ros-args -p policy:=random:seed=3
     mtd-decide --ros-args -p policy:=constant -p policy_params:='"{\\"action\\": 1}"'
 
-Observations that are not valid (bad JSON, schema violation, NaN, wrong shape,
-unknown task) or that the policy rejects are logged with the reason and dropped.
-Observations with ``done`` need no decision and get none.
+Observations that are not valid (too large or too deeply nested, bad JSON, schema
+violation, NaN, wrong shape, unknown task, other features than the env's), that
+repeat an (episode, step) already answered, or that the policy rejects are logged
+with the reason, counted by kind, and dropped. Observations with ``done`` need no
+decision and get none. Any other well-formed observation is answered, whatever its
+episode and step: only the simulator knows which (episode, step) it waits for, and
+it ignores the rest. (A filter here on "the current episode" could be steered by
+one stray document into dropping the real ones; remembering what was answered
+cannot. A replayed bag starts its episodes again at step 0, which forgets them.)
+
+``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
+them), so that a policy that models the ego (the rule) sees the same max speed and
+decision period as the simulator.
 """
 
 from __future__ import annotations
@@ -13,6 +23,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import Counter, OrderedDict
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -30,7 +41,8 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.evaluation import PolicySpec
+from mtd_ros.env import FEATURES, ScenarioConfig
+from mtd_ros.evaluation import PolicySpec, parse_assignments
 from mtd_ros.messages import (
     OBSERVATION,
     POLICY_INFO,
@@ -46,13 +58,23 @@ from mtd_ros.provenance import checkpoint_hashes, code_identity
 from mtd_ros.tasks import check_action
 
 
+ANSWERED_EPISODES = 16
+MAX_STEPS = 10_000
+
+
 def parameters() -> list[Param]:
     """The decision node's ROS parameters (declared by the node, listed by ``--help``)."""
     names = ", ".join(n for n in known_policies() if not needs_simulator(n))
     return [
         Param("policy", "constant", f"policy from the registry, as name[:key=value,...]: {names}"),
         Param("policy_params", "{}", "JSON object of further keyword arguments for the policy"),
-        Param("qos_depth", 100, "depth of the reliable topic queues"),
+        Param("scenario", [""], "the simulator's ScenarioConfig overrides as key=value (max_speed, "
+                                "policy_frequency, ...): a policy that models the ego (the rule) needs them", str),
+        Param("qos_depth", 1000, "depth of the reliable topic queues (a burst of junk must not push real "
+                                 "messages out)"),
+        Param("peer_timeout", 0.0, "exit 0 once the observation topic has had no publisher for this many seconds, "
+                                   "after having had one (the simulator is gone); 0: never, the launcher stops "
+                                   "the node"),
         Param("wait_action_subscribers", 0, "take observations only once this many subscribers (simulator, "
                                             "recorders) get the actions, so that none of them misses the first ones"),
         Param("run_id", "", RUN_ID_HELP),
@@ -79,11 +101,12 @@ def policy_spec(spec_text: str, params_json: str) -> tuple[str, dict]:
     return spec.name, params
 
 
-def build_policy(spec_text: str, params_json: str):
-    """``name[:key=value,...]`` plus a JSON object of further keyword arguments."""
+def build_policy(spec_text: str, params_json: str, scenario: list[str] | None = None):
+    """``name[:key=value,...]`` plus a JSON object of further keyword arguments, for ``scenario`` overrides."""
     try:
         name, params = policy_spec(spec_text, params_json)
-        return make_policy(name, **params)
+        config = ScenarioConfig().replace(**parse_assignments(filter(None, scenario or []), "scenario"))
+        return make_policy(name, scenario=config, **params)
     except (PolicyError, ValueError, OSError) as exc:  # a bad name or parameter, a missing checkpoint
         raise StartupError(str(exc)) from None
 
@@ -95,12 +118,16 @@ class DecisionNode(StackNode):
         spec, params, depth = p["policy"], p["policy_params"], p["qos_depth"]
         self.wait_listeners = p["wait_action_subscribers"]
         self.run_id = p["run_id"]
-        self.policy = build_policy(spec, params)
+        peer_timeout = p["peer_timeout"]
+        self.policy = build_policy(spec, params, list(p["scenario"]))
         self.episode: int | None = None
         self.last_step = -1
+        self.answered_steps: OrderedDict[int, set[int]] = OrderedDict()
+        """steps answered per recent episode (at most ANSWERED_EPISODES), to drop repeats"""
         self.answered = 0
-        self.dropped = 0
+        self.dropped: Counter = Counter()
         self.depth = depth
+        self.peer_timeout = float(peer_timeout)
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
         self.info_pub = self.create_publisher(String, POLICY_TOPIC, latched_qos())
         self.info_pub.publish(String(data=encode({
@@ -122,10 +149,11 @@ class DecisionNode(StackNode):
             self.subscribe()
 
     def subscribe(self) -> None:
-        self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
+        sub = self.create_subscription(String, OBSERVATION_TOPIC, self.on_observation, reliable_qos(self.depth))
+        self.finish_without_publishers([sub], self.peer_timeout, sub.topic_name)
 
-    def drop(self, reason: str) -> None:
-        self.dropped += 1
+    def drop(self, reason: str, kind: str) -> None:
+        self.dropped[kind] += 1
         self.get_logger().warning(f"dropped observation: {reason}")
 
     def on_observation(self, msg: String) -> None:
@@ -134,19 +162,35 @@ class DecisionNode(StackNode):
             doc = decode(msg.data, OBSERVATION)
             obs = Observation.from_doc(doc)
         except MessageError as exc:
-            self.drop(str(exc))
+            self.drop(str(exc), exc.kind)
+            return
+        if obs.features != FEATURES:
+            self.drop(f"features {list(obs.features)}, the policies read {list(FEATURES)}", "features")
             return
         if self.is_foreign(doc.get("run_id"), "observations"):
             return
         if obs.done:
             return
+        steps = self.answered_steps.setdefault(obs.episode, set())
+        self.answered_steps.move_to_end(obs.episode)
+        if obs.step == 0:
+            steps.clear()  # the episode starts (again): a new run, or a bag replayed once more
+        elif obs.step in steps:
+            self.drop(f"episode {obs.episode} step {obs.step} was answered already", "repeat")
+            return
+        if len(steps) >= MAX_STEPS:
+            steps.clear()
+        steps.add(obs.step)
+        while len(self.answered_steps) > ANSWERED_EPISODES:
+            self.answered_steps.popitem(last=False)
         if obs.episode != self.episode or obs.step <= self.last_step:
             self.policy.reset(obs.task, obs.seed)
         self.episode, self.last_step = obs.episode, obs.step
         try:
             action = check_action(int(self.policy.act(obs)))
         except (ValueError, TypeError, KeyError, IndexError) as exc:
-            self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}")
+            self.drop(f"episode {obs.episode} step {obs.step}: policy {self.policy.name} rejected it: {exc}",
+                      "policy")
             return
         latency_ms = (time.perf_counter() - start) * 1000.0
         answer = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms, doc.get("run_id"))
@@ -155,8 +199,10 @@ class DecisionNode(StackNode):
 
     def on_shutdown(self, executor) -> None:
         self.wait_acked([self.action_pub], timeout=2.0)
+        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.items()))
         foreign = f", ignored {self.foreign} of other runs" if self.foreign else ""
-        self.get_logger().info(f"answered {self.answered} observations, dropped {self.dropped}{foreign}")
+        self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.values())}"
+                               + (f" ({kinds})" if kinds else "") + foreign)
 
 
 def main(args: list[str] | None = None) -> int:

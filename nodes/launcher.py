@@ -349,6 +349,11 @@ def main(argv: list[str] | None = None) -> int:
         sim_params["scenario"] = args.scenario
     decision_params = {**given(args, "policy", "policy_params"), "run_id": run_id,
                        "wait_action_subscribers": 2}  # the simulator and the recorder
+    # the scenario the simulator runs, for a policy that models the ego (the rule: max speed, period)
+    decision_scenario = [*args.scenario, *([f"policy_frequency={args.policy_frequency}"] if args.policy_frequency
+                                           else [])]
+    if decision_scenario:
+        decision_params["scenario"] = decision_scenario
     temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter files, the bag of --no-record
     try:
         bag = None if args.no_record else Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"

@@ -11,6 +11,12 @@ All topics are recorded as ``std_msgs/msg/String``, the type of every stack topi
 With ``scene:=true`` the bag also gets a Foxglove 3D scene topic (``scene_topic``,
 default ``mtd/scene``): one ``foxglove.SceneUpdate`` per observation, made by
 ``mtd_ros.foxglove.SceneRecorder``.
+
+Messages over ``max_message_size`` bytes are not recorded (logged and counted): a
+peer cannot fill the disk with a few huge documents. A failed write (a full disk)
+stops the recorder with an error and exit status 1, its bag finished at the last
+complete chunk (valid and indexed). With ``peer_timeout`` it finishes the bag and
+exits 0 once no topic has had a publisher for that long (a killed simulator).
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.bag import RUN_METADATA, BagError, BagWriter, WriterOptions, string_from_cdr
+from mtd_ros.bag import RUN_METADATA, BagError, BagWriteError, BagWriter, WriterOptions, string_from_cdr
 from mtd_ros.foxglove import SceneRecorder
 
 PARAMETERS = [
@@ -53,6 +59,10 @@ PARAMETERS = [
     Param("split_duration", 0.0, "start a new file after this many seconds (0: never)"),
     Param("compression", "zstd", "chunk compression: zstd, lz4 or none"),
     Param("qos_depth", 1000, "depth of the reliable subscription queues"),
+    Param("max_message_size", 1 << 20, "messages larger than this many bytes are not recorded (logged and counted)"),
+    Param("peer_timeout", 0.0, "finish the bag and exit 0 once no recorded topic has had a publisher for this many "
+                               "seconds, after having had one (the simulator is gone); 0: never, the launcher "
+                               "stops the node"),
     Param("scene", False, "also write a Foxglove 3D scene (foxglove.SceneUpdate, JSON) of every observation"),
     Param("scene_topic", "mtd/scene", "topic of the Foxglove scene in the bag (relative names follow the namespace)"),
     Param("run_id", "", RUN_ID_HELP + "; the bag keeps only this run's messages and counts the others "
@@ -85,6 +95,8 @@ class RecorderNode(StackNode):
             raise StartupError(str(exc)) from None
         self.run_id = p["run_id"]
         self.foreign_by_topic: Counter = Counter()
+        self.max_size = p["max_message_size"]
+        peer_timeout = p["peer_timeout"]
         folder = Path(output) if output else default_bag_folder()
         try:
             self.writer = BagWriter(folder, options)
@@ -92,6 +104,7 @@ class RecorderNode(StackNode):
             raise StartupError(f"cannot record to {folder}: {exc}") from None
         self.folder = folder
         self.count = 0
+        self.oversized = 0
         self.last_message = time.monotonic()
         self.subs = []
         for topic in topics:
@@ -102,29 +115,60 @@ class RecorderNode(StackNode):
         self.scene, self.scene_source = None, self.resolve_topic_name(OBSERVATION_TOPIC)
         if p["scene"]:
             self.scene = SceneRecorder(self.writer, self.resolve_topic_name(p["scene_topic"]))
-        self.create_timer(0.1, self.writer.tick)
+        self.create_timer(0.1, self.tick)
+        self.finish_without_publishers(self.subs, float(peer_timeout), ", ".join(s.topic_name for s in self.subs))
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
+        self.last_message = time.monotonic()
+        if self.exit_code:
+            return  # writing failed: the bag is finished
+        if len(data) > self.max_size:
+            self.oversized += 1
+            self.get_logger().warning(f"not recorded: a message of {len(data)} bytes on {topic}, more than "
+                                      f"max_message_size {self.max_size}")
+            return
         if self.is_foreign(run_of(data), f"messages on {topic} (not recorded)"):
             self.foreign_by_topic[topic] += 1
             return
         log_time = info.get("received_timestamp") or time.time_ns()
-        self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
-        if self.scene is not None and topic == self.scene_source:
-            self.scene.observe(data, log_time)
+        try:
+            self.writer.write(topic, data, log_time, info.get("source_timestamp") or log_time)
+            if self.scene is not None and topic == self.scene_source:
+                self.scene.observe(data, log_time)
+        except BagWriteError as exc:
+            self.fail(exc)
+            return
         self.count += 1
-        self.last_message = time.monotonic()
+
+    def tick(self) -> None:
+        if not self.exit_code:
+            try:
+                self.writer.tick()
+            except BagWriteError as exc:
+                self.fail(exc)
+
+    def fail(self, exc: BagWriteError) -> None:
+        """Stop recording: the bag is finished at its last complete chunk."""
+        self.get_logger().error(f"recording stopped: {exc}")
+        self.exit_code, self.finished = 1, True
 
     def on_shutdown(self, executor) -> None:
         """Take what is still queued (until 0.3 s pass without a message), then finish the bag."""
-        self.drain(executor, lambda: self.last_message)
+        if not self.exit_code:
+            self.drain(executor, lambda: self.last_message)
         run = {"run_id": self.run_id, "foreign_messages": str(self.foreign),
                **{f"foreign {topic}": str(n) for topic, n in sorted(self.foreign_by_topic.items())}}
-        self.writer.close({RUN_METADATA: run} if self.run_id else None)
+        try:
+            self.writer.close({RUN_METADATA: run} if self.run_id and not self.exit_code else None)
+        except (BagError, OSError) as exc:
+            self.get_logger().error(f"could not finish the bag: {exc}")
+            self.exit_code = 1
         files = ", ".join(f.path.name for f in self.writer.files)
+        recorded = sum(f.message_count for f in self.writer.files)
+        skipped = f"; {self.oversized} over max_message_size not recorded" if self.oversized else ""
         foreign = f"; left out {self.foreign} of other runs" if self.foreign else ""
-        self.get_logger().info(f"wrote {self.count} messages to {self.folder} ({files}){foreign}")
+        self.get_logger().info(f"wrote {recorded} messages to {self.folder} ({files}){skipped}{foreign}")
 
 
 def main(args: list[str] | None = None) -> int:

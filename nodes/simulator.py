@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import Counter
 from typing import Any
 
 from mtd_ros_nodes.ros_common import (
@@ -46,10 +47,9 @@ from mtd_ros.messages import (
 from mtd_ros.params import UsageError, parse_assignments
 from mtd_ros.policies import PolicyError
 from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan, start_event
-from mtd_ros.tasks import TASKS
+from mtd_ros.tasks import SLOW_DOWN, TASKS
 from mtd_ros.teacher import Teacher
 
-SLOW_DOWN = 0
 MODES = ("lockstep", "realtime")
 
 
@@ -75,7 +75,8 @@ def parameters() -> list[Param]:
         Param("wait_decision", True, "wait for a decision node to be connected before the first observation"),
         Param("wait_recorders", 0, "recorders that must be subscribed to every topic before the first observation"),
         Param("wait_timeout", 60.0, "seconds to wait for those peers before giving up (exit 1)"),
-        Param("qos_depth", 100, "depth of the reliable topic queues"),
+        Param("qos_depth", 1000, "depth of the reliable topic queues (a burst of junk must not push real "
+                                 "messages out)"),
         Param("teacher", "", "policy spec that labels every visited state on the teacher topic (e.g. oracle: "
                              "it plans on copies of this simulator); empty: none"),
         Param("run_id", "", RUN_ID_HELP),
@@ -142,6 +143,8 @@ class SimulatorNode(StackNode):
         self.sent_at = 0.0
         self.pending: int | None = None
         self.fallbacks = 0
+        self.rejected: Counter = Counter()
+        """actions not acted on, by kind: the decoder's (json, schema, size, ...) or ``stray``"""
         self.started = False
         self.poll = self.create_timer(0.02, self.on_poll)
         self.clock_timer = None
@@ -189,8 +192,10 @@ class SimulatorNode(StackNode):
         if self.next_index >= len(self.plan):
             self.obs = None
             self.wait_acked([pub for pub in (self.obs_pub, self.episode_pub, self.teacher_pub) if pub])
+            kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.items()))
             foreign = f"; ignored {self.foreign} actions of other runs" if self.foreign else ""
-            self.get_logger().info(f"done: {len(self.plan)} episodes{foreign}")
+            self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.values())} actions"
+                                   + (f" ({kinds})" if kinds else "") + foreign)
             self.finished = True
             return
         spec = self.plan[self.next_index]
@@ -245,12 +250,14 @@ class SimulatorNode(StackNode):
         try:
             doc = decode(msg.data, ACTION)
         except MessageError as exc:
+            self.rejected[exc.kind] += 1
             self.get_logger().warning(f"dropped action: {exc}")
             return
         if self.is_foreign(doc.get("run_id"), f"actions on {self.action_topic}"):
             return
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):
+            self.rejected["stray"] += 1
             waiting = f"waiting for episode {obs.episode} step {obs.step}" if obs else "no step is waiting"
             self.get_logger().warning(f"ignored action for episode {doc['episode']} step {doc['step']}: {waiting}")
             return
