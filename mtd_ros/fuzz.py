@@ -70,8 +70,9 @@ class Fuzzer:
         self.weights = dict(weights or self.WEIGHTS)
         self.kinds = list(self.weights)
 
-    def case(self, schema: str, context: tuple[int, int] = (0, 1)) -> Case:
-        kind = self.rng.choices(self.kinds, weights=[self.weights[k] for k in self.kinds])[0]
+    def case(self, schema: str, context: tuple[int, int] = (0, 1), kind: str | None = None) -> Case:
+        """One case; ``kind`` forces its kind (a run sends every kind once first, so none is left to chance)."""
+        kind = kind or self.rng.choices(self.kinds, weights=[self.weights[k] for k in self.kinds])[0]
         if kind == "ragged" and schema != OBSERVATION:
             kind = "wrong_type"
         return Case(kind, getattr(self, f"_{kind}")(schema, *context))
@@ -139,9 +140,10 @@ class Fuzzer:
         return self._text(doc)
 
     def _oversized_document(self, schema: str, episode: int, step: int) -> str:
-        """A valid document padded past every limit: ~1.2 MB (over the recorder's 1 MiB) or 300 KB."""
+        """A valid document padded past every limit: ~1.2 MB (over the recorder's 1 MiB) and 300 KB, in turn."""
         text = self._text(self._doc(schema, episode, step))
-        return text[:-1] + " " * self.rng.choice([300_000, 1_200_000]) + "}"
+        self._oversized = getattr(self, "_oversized", 0) + 1
+        return text[:-1] + " " * (1_200_000 if self._oversized % 2 else 300_000) + "}"
 
     def _non_finite(self, schema: str, episode: int, step: int) -> str:
         doc = self._doc(schema, episode, step)

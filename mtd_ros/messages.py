@@ -174,6 +174,21 @@ def decode(text: str | bytes, expected: str | None = None) -> dict:
     return validate(doc, expected)
 
 
+def run_id_of(text: str | bytes) -> str | None:
+    """The ``run_id`` a document names, read within the decoder's bounds and without validating it.
+
+    None: it names none, or it is not a document at all (the recorder keeps such junk, as a bag should).
+    """
+    if len(text) > MAX_DOCUMENT_SIZE or _too_deep(text, MAX_DEPTH):
+        return None
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError):
+        return None
+    run = doc.get("run_id") if isinstance(doc, dict) else None
+    return run if isinstance(run, str) else None
+
+
 @dataclass(frozen=True)
 class Observation:
     """One decision step as a policy sees it: physical values, ego in row 0."""

@@ -173,7 +173,10 @@ def run_fuzz(workdir: Path, messages: int = 1000, seed: int = 0, rate: float = 4
             due = min(messages, int((time.monotonic() - junk_start) * rate)) - sum(report.sent.values())
             for _ in range(max(0, due)):
                 schema = fuzzer.rng.choices(schemas, weights=[SHARES[s] for s in schemas])[0]
-                case = (episode_fuzzer if schema == EPISODE_EVENT else fuzzer).case(schema, context_key)
+                source = episode_fuzzer if schema == EPISODE_EVENT else fuzzer
+                first = sum(report.sent.values())
+                forced = source.kinds[first] if schema != EPISODE_EVENT and first < len(source.kinds) else None
+                case = source.case(schema, context_key, forced)
                 junk.add(hash(case.text))
                 report.sent[schema] += 1
                 report.kinds[case.kind] += 1

@@ -21,7 +21,6 @@ exits 0 once no topic has had a publisher for that long (a killed simulator).
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections import Counter
@@ -48,6 +47,7 @@ from std_msgs.msg import String
 
 from mtd_ros.bag import RUN_METADATA, BagError, BagWriteError, BagWriter, WriterOptions, string_from_cdr
 from mtd_ros.foxglove import SceneRecorder
+from mtd_ros.messages import run_id_of
 
 PARAMETERS = [
     Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC, POLICY_TOPIC],
@@ -73,10 +73,9 @@ PARAMETERS = [
 def run_of(data: bytes) -> str | None:
     """The run_id a serialised stack message names (None: none, or not a stack message at all)."""
     try:
-        doc = json.loads(string_from_cdr(data))
-    except (BagError, ValueError):
+        return run_id_of(string_from_cdr(data))
+    except (BagError, ValueError):  # not a CDR string, or not UTF-8
         return None
-    return doc.get("run_id") if isinstance(doc, dict) else None
 
 
 def default_bag_folder() -> Path:
