@@ -1,0 +1,34 @@
+"""The shipped MTD-GPT through the real stack: `mtd-launch drive --policy gpt` gives the episodes of
+`mtd evaluate --policy gpt` (the same Policy object, its rolling context fed over DDS)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from mtd_ros import bag
+from mtd_ros.evaluation import evaluate
+from stack_helpers import TIMEOUT
+
+TASKS = ["left", "straight", "right"]
+EPISODES, SEED = 1, 7
+
+
+def test_gpt_drive_matches_in_process_evaluation(tmp_path):
+    folder = tmp_path / "bag"
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "gpt", "--tasks", *TASKS,
+           "--episodes", str(EPISODES), "--seed", str(SEED), "--bag-dir", str(folder)]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=4 * TIMEOUT)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    expected = evaluate("gpt", TASKS, EPISODES, SEED, progress=False)
+    ends = [e for e in bag.episode_events(folder) if e["event"] == "end"]
+    assert [(e["task"], e["seed"], e["outcome"], e["length"]) for e in ends] == \
+        [(r.task, r.seed, r.outcome, r.length) for r in expected]
+    for event, result in zip(ends, expected):
+        assert event["return"] == pytest.approx(result.ret, abs=1e-9)
+    actions = [m for m in bag.read_messages(folder, ["/mtd/action"])]
+    assert len(actions) == sum(r.length for r in expected)
+    (info,) = [m for m in bag.read_messages(folder, ["/mtd/policy"])]
+    assert '"policy":"gpt"' in info.text() and "gpt.safetensors" in info.text()
