@@ -61,6 +61,8 @@ class GPTPolicy:
         except CheckpointError as exc:
             raise PolicyError(f"gpt: {exc}") from None
         self.model = self.checkpoint.model
+        path = self.checkpoint.path
+        self.checkpoints = [path, path.with_name(self.checkpoint.meta.get("weights", path.stem + ".safetensors"))]
         c = self.config = self.model.config
         self.context = c.context if context is None else int(context)
         if not 1 <= self.context <= c.context:
