@@ -16,7 +16,6 @@ twice from the same bags gives byte-identical files.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from mtd_ros.env import FEATURES
+from mtd_ros.provenance import file_sha256
 from mtd_ros.tasks import OUTCOMES, TASKS
 
 FORMAT = "mtd_ros/Dataset/1"
@@ -201,7 +201,7 @@ class Dataset:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         save_file({k: np.ascontiguousarray(v) for k, v in sorted(self.arrays.items())}, str(folder / DATA_FILE))
-        self.manifest["data_sha256"] = sha256_file(folder / DATA_FILE)
+        self.manifest["data_sha256"] = file_sha256(folder / DATA_FILE)
         (folder / MANIFEST_FILE).write_text(json.dumps(self.manifest, indent=2, sort_keys=True) + "\n")
         return folder
 
@@ -218,7 +218,7 @@ class Dataset:
         if data_path.stat().st_size > MAX_DATA_BYTES:
             raise DatasetError(f"{data_path}: {data_path.stat().st_size} bytes, more than the {MAX_DATA_BYTES} "
                                "a dataset may have")
-        if manifest.get("data_sha256") not in (None, sha256_file(data_path)):
+        if manifest.get("data_sha256") not in (None, file_sha256(data_path)):
             raise DatasetError(f"{data_path}: its sha256 is not the one its manifest records (changed or corrupt)")
         try:
             arrays = load_file(str(data_path))
@@ -274,14 +274,6 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
         got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
         raise DatasetError(f"{path}: format {got!r}, expected {FORMAT!r}")
     return manifest
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _stats(x: np.ndarray) -> dict[str, float] | None:

@@ -34,11 +34,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mtd_ros.data.dataset import NO_LABEL, Dataset, sha256_file
+from mtd_ros.data.dataset import NO_LABEL, Dataset
 from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.model import GPT, IGNORE, PRESETS, START, preset
-from mtd_ros.provenance import provenance
+from mtd_ros.provenance import file_sha256, provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
 
 LABELS = ("executed", "teacher", "teacher-else-executed")
@@ -135,7 +135,7 @@ def from_arguments(args: argparse.Namespace, cls: type = TrainConfig) -> Any:
 def load_datasets(folders: list[str]) -> tuple[Dataset, list[dict[str, Any]]]:
     """The folders' episodes as one dataset, and what each folder was (path, manifest sha256)."""
     parts = [Dataset.load(f) for f in folders]
-    sources = [{"path": str(Path(f).resolve()), "manifest_sha256": sha256_file(Path(f) / "manifest.json"),
+    sources = [{"path": str(Path(f).resolve()), "manifest_sha256": file_sha256(Path(f) / "manifest.json"),
                 "data_sha256": d.manifest.get("data_sha256"), "episodes": d.episodes, "steps": d.steps}
                for f, d in zip(folders, parts)]
     if len(parts) == 1:
