@@ -117,3 +117,18 @@ def test_bad_outputs_say_what_to_do(sample, tmp_path, capsys):
 def test_mp4_when_ffmpeg_is_there(sample, tmp_path):
     out = render(load_episode(sample, 1), tmp_path / "e.mp4")
     assert out.stat().st_size > 1000
+
+
+def test_the_committed_sample_bag_renders(tmp_path):
+    from pathlib import Path
+
+    bag = Path(__file__).resolve().parents[1] / "bags" / "sample_expert_oracle" / "pair0"
+    ep = load_episode(bag, 0)
+    assert ep.teacher and ep.policy == "expert"
+    out = tmp_path / "sample.gif"
+    assert main(["render", str(bag), "--episode", "0", "-o", str(out)]) == 0
+    frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(Image.open(out))]
+    assert len(frames) == ep.end["length"] + 1
+    mapper = EpisodeRenderer(ep)
+    col, row = mapper.pixel(*ego_xy(ep.observations[-1]))
+    assert is_ego(frames[-1][row, col])
