@@ -62,7 +62,3 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
                                                   **{"return": sim.ret, "length": sim.step_index}))
             clock["step"] += 1
     return folder
-def _json(doc: dict) -> str:
-    import json
-
-    return json.dumps(doc)

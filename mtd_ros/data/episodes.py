@@ -24,7 +24,16 @@ import numpy as np
 from mtd_ros.bag import BagError, BagMessage, bag_files, read_messages, recover
 from mtd_ros.data.dataset import NO_LABEL, Episode
 from mtd_ros.env import FEATURES
-from mtd_ros.messages import ACTION, EPISODE_EVENT, OBSERVATION, POLICY_INFO, TEACHER, MessageError, decode
+from mtd_ros.messages import (
+    ACTION,
+    EPISODE_EVENT,
+    MAX_DOCUMENT_SIZE,
+    OBSERVATION,
+    POLICY_INFO,
+    TEACHER,
+    MessageError,
+    decode,
+)
 
 KINDS = {"observation": OBSERVATION, "action": ACTION, "episode": EPISODE_EVENT, "teacher": TEACHER,
          "policy": POLICY_INFO}
@@ -93,6 +102,9 @@ def _messages(path: Path, result: BagEpisodes) -> list[BagMessage]:
 
 
 def _lenient_episode(text: str) -> int | None:
+    """The episode an invalid document names, if it names one (within the decoder's size bound)."""
+    if len(text) > MAX_DOCUMENT_SIZE:
+        return None
     try:
         doc = json.loads(text)
     except (ValueError, RecursionError):
@@ -110,12 +122,13 @@ def read_bag(path: str | Path) -> BagEpisodes:
         namespace, kind = _split(msg.topic)
         if kind not in KINDS:
             continue
+        text = None
         try:
             text = msg.text()
             doc = decode(text, KINDS[kind])
         except (MessageError, BagError, ValueError):
             result.invalid_messages += 1
-            episode = _lenient_episode(text) if "text" in locals() else None
+            episode = _lenient_episode(text) if text is not None else None
             if episode is not None and kind != "policy":
                 streams[(namespace, episode)].invalid += 1
             continue
