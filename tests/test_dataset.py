@@ -49,3 +49,36 @@ def test_load_refuses_changed_or_foreign_files(tmp_path):
         Dataset.load(tmp_path)
     with pytest.raises(DatasetError, match="no manifest.json"):
         Dataset.load(tmp_path / "nowhere")
+
+
+def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.record import record
+    from mtd_ros.env import ScenarioConfig
+
+    run = {"policy": "random:seed=3", "teacher": "rule", "beta": 0.5, "tasks": ["left", "right"], "episodes": 3,
+           "seed": 40, "chunk": 2, "scenario": ScenarioConfig().to_dict(), "command": "test"}
+    out = tmp_path / "rec"
+    data = record(run, out, workers=1, progress=False)
+    assert data.episodes == 6 and sorted(p.name for p in (out / "chunks").iterdir()) == ["00000", "00001"]
+    want = (record_episodes("random:seed=3", ["left", "right"], 2, 40, teacher="rule", beta=0.5)
+            + record_episodes("random:seed=3", ["left", "right"], 1, 42, teacher="rule", beta=0.5))
+    for got, ref in zip(data.iter_episodes(), want):
+        assert (got.task, got.seed, got.outcome) == (ref.task, ref.seed, ref.outcome)
+        assert np.array_equal(got.actions, ref.actions) and np.array_equal(got.teacher, ref.teacher)
+    first = (out / "data.safetensors").read_bytes()
+    for f in (out / "chunks" / "00001").iterdir():  # as if killed before the last chunk was written
+        f.unlink()
+    (out / "chunks" / "00001").rmdir()
+    record(run, out, workers=1, progress=False)
+    assert (out / "data.safetensors").read_bytes() == first
+    with pytest.raises(ValueError, match="other settings \\(teacher\\)"):
+        record({**run, "teacher": "expert"}, out, workers=1, progress=False)
+    more = record({**run, "episodes": 4}, out, workers=1, progress=False)  # grows: the last chunk is redone whole
+    assert more.episodes == 8
+    bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "nope",
+                          "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr and not (tmp_path / "x").exists()

@@ -88,9 +88,9 @@ def test_the_task_input_can_be_switched_off():
         assert torch.equal(a, b) != task_input
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
-def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout):
-    path = tiny_checkpoint(tmp_path / "gpt.json", layout)
+@pytest.mark.parametrize("layout, value_head", [(layout, False) for layout in LAYOUTS] + [("step", True)])
+def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head):
+    path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head)
     fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
     for episode in range(2):
         obs = observations(13, episode=episode, task=TASKS[episode], seed=episode)
@@ -216,6 +216,32 @@ def test_a_short_training_run_lowers_the_loss_and_writes_a_loadable_checkpoint(d
     assert run["steps"] == 40
     policy = make_policy("gpt", checkpoint=str(tmp_path / "run"))
     assert policy.config.n_embd == 32
+
+
+def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path):
+    """Episodes that speed up arrive and episodes that slow down time out: the head must learn to tell them."""
+    episodes = record_episodes("constant:action=2", tasks=["right"], episodes=4, seed=2)
+    episodes += record_episodes("constant:action=0", tasks=["right"], episodes=4, seed=2)
+    assert {e.outcome for e in episodes[:4]} == {"arrived"} and "arrived" not in {e.outcome for e in episodes[4:]}
+    data = Dataset.from_episodes(episodes).save(tmp_path / "d")
+    with pytest.raises(ValueError, match="--no-rtg-input"):
+        _config(data, tmp_path / "bad", value_head=True)
+    train(_config(data, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
+                  margin=0.1), progress=False)
+    meta = json.loads((tmp_path / "v" / "gpt.json").read_text())
+    assert meta["decode"] == {"rule": "value", "margin": 0.1} and meta["config"]["value_head"]
+    policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))
+    assert (policy.decode, policy.margin) == ("value", 0.1)
+    obs = record_episodes("constant:action=1", tasks=["right"], episodes=1, seed=50)[0]
+    o = Observation(0, 0, "right", 50, FEATURES, obs.obs[0].astype(np.float64), reward=0.0, done=False)
+    policy.act(o)
+    arrive = torch.sigmoid(policy.last_logits[3:])
+    assert arrive[2] > arrive[0] + 0.3  # speeding up arrives, slowing down does not
+    assert make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="policy").decode == "policy"
+    with pytest.raises(PolicyError, match="outcome head"):
+        make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="value")
+    with pytest.raises(PolicyError, match="decode"):
+        make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="greedy")
 
 
 def test_teacher_labels_and_success_only(dataset_dir, tmp_path):

@@ -56,7 +56,9 @@ def format_manifest(m: dict) -> str:
         lines.append(f"{task:<9} {row['episodes']:>8} {row['steps']:>6} {100 * row['success_share']:7.1f}%  "
                      + " ".join(f"{row['outcomes'][o]:>8}" for o in OUTCOMES[1:])
                      + f"  {r['mean']:.2f} [{r['min']:.2f}, {r['max']:.2f}]")
-    read = m["read"]
+    read = m.get("read")
+    if read is None:  # recorded in-process (mtd dataset record): nothing was read from bags
+        return "\n".join(lines)
     refused = {k: v for k, v in read["refused"].items() if v}
     lines.append(f"from {len(m['sources'])} bag(s): refused {sum(refused.values())} episode(s)"
                  + (f" ({', '.join(f'{k}: {v}' for k, v in refused.items())})" if refused else "")
@@ -83,6 +85,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="build from bags recorded under different scenario configs")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_build)
+    from mtd_ros.data.record import add_arguments, cmd_record
+
+    r = ds_sub.add_parser("record", help="record a dataset in-process, in resumable chunks (no ROS)",
+                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_arguments(r)
+    r.set_defaults(func=cmd_record)
     i = ds_sub.add_parser("info", help="what a dataset holds (its manifest)")
     i.add_argument("dataset", help="dataset folder")
     i.add_argument("--json", action="store_true", help="print the whole manifest as JSON")

@@ -38,6 +38,7 @@ class FastDecoder:
         ]
         self.ln_f = (t(model.ln_f.weight), t(model.ln_f.bias))
         self.head = t(model.head.weight)
+        self.value = (t(model.value.weight), t(model.value.bias)) if c.value_head else None
         device = self.head.device
         self.max_tokens = c.context * c.tokens_per_step
         self.kv = torch.zeros(len(self.layers), 2, self.n_head, self.max_tokens, self.hd, device=device,
@@ -48,13 +49,13 @@ class FastDecoder:
         self.n = 0
 
     def extend(self, x: torch.Tensor) -> torch.Tensor:
-        """Append ``x`` (n, d) after the cached tokens; logits (3,) of the last one."""
+        """Append ``x`` (n, d) after the cached tokens; logits (``config.outputs``,) of the last one."""
         if self.n + x.shape[0] > self.max_tokens:
             raise ValueError(f"the cache holds {self.max_tokens} tokens; recompute the window instead")
         return self._forward(x, self.n)
 
     def recompute(self, x: torch.Tensor) -> torch.Tensor:
-        """Forget the cache and run the whole window ``x`` (N, d); logits (3,) of its last token."""
+        """Forget the cache and run the whole window ``x`` (N, d); logits (``config.outputs``,) of its last token."""
         return self._forward(x, 0)
 
     def _forward(self, x: torch.Tensor, p: int) -> torch.Tensor:
@@ -81,4 +82,7 @@ class FastDecoder:
             x = x + F.linear(y.transpose(0, 1).reshape(-1, d), wp, bp)
             x = x + F.linear(F.gelu(F.linear(F.layer_norm(x, (d,), w2, b2), wf, bf)), wf2, bf2)
         self.n = end
-        return F.linear(F.layer_norm(x[-1], (d,), *self.ln_f), self.head)
+        h = F.layer_norm(x[-1], (d,), *self.ln_f)
+        if self.value is None:
+            return F.linear(h, self.head)
+        return torch.cat([F.linear(h, self.head), F.linear(h, *self.value)])

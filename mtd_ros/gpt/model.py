@@ -9,6 +9,14 @@ return-to-go g_t (divided by ``rtg_scale``), the previous executed action a_{t-1
 - ``interleaved`` (the Decision Transformer's): tokens (g_t, s_t, a_t) per step, the task
   added to each; a_t is predicted from the s_t token's output.
 
+With ``value_head`` the model also predicts, for each of the three actions, the chance that the
+episode arrives if that action is taken now (a logit per action, trained on the outcomes of
+the actions the data executed). The Decision Transformer's return conditioning cannot tell a
+good decision from a lucky one in a stochastic scene (the return it conditions on is partly
+luck); an outcome head averages the luck out, so the policy can pick the action that arrives
+most often. Such a model is trained without the return-to-go input (``rtg_input``), which
+would tell it the outcome it is asked to predict.
+
 Positions are told by a learned embedding of the absolute episode timestep (no
 position-in-window embedding), so every token's embedding depends on that token alone:
 what ``mtd_ros.gpt.inference`` relies on to cache exactly.
@@ -48,12 +56,19 @@ class GPTConfig:
     task_input: bool = True
     rtg_scale: float = 10.0
     bias: bool = True
+    rtg_input: bool = True
+    value_head: bool = False
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ValueError(f"unknown layout {self.layout!r}; known: {', '.join(LAYOUTS)}")
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd {self.n_embd} is not a multiple of n_head {self.n_head}")
+
+    @property
+    def outputs(self) -> int:
+        """Logits per step: the 3 actions, then (``value_head``) the 3 actions' arrival logits."""
+        return N_ACTIONS * (2 if self.value_head else 1)
 
     @property
     def tokens_per_step(self) -> int:
@@ -141,6 +156,8 @@ class GPT(nn.Module):
         self.h = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
         self.ln_f = nn.LayerNorm(d, bias=config.bias)
         self.head = nn.Linear(d, N_ACTIONS, bias=False)
+        if config.value_head:
+            self.value = nn.Linear(d, N_ACTIONS)
         self.apply(self._init_weights)
         for name, p in self.named_parameters():
             if name.endswith("c_proj.weight"):
@@ -164,7 +181,7 @@ class GPT(nn.Module):
         """
         c = self.config
         B, T = prev_actions.shape
-        g = (rtg / c.rtg_scale).unsqueeze(-1)
+        g = (rtg / c.rtg_scale if c.rtg_input else torch.zeros_like(rtg)).unsqueeze(-1)
         time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
         if c.layout == "step":
             parts = [states, g, F.one_hot(prev_actions, N_ACTIONS + 1).to(states.dtype)]
@@ -180,8 +197,14 @@ class GPT(nn.Module):
         return tokens.reshape(B, 3 * T, c.n_embd)
 
     def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
-                tasks: torch.Tensor, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Action logits (B, T, 3) for every step; with ``targets`` (IGNORE where none) also the mean cross-entropy."""
+                tasks: torch.Tensor, targets: torch.Tensor | None = None, value_actions: torch.Tensor | None = None,
+                arrived: torch.Tensor | None = None, value_weight: float = 1.0,
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Logits (B, T, ``config.outputs``) for every step; with ``targets`` (IGNORE where none) also the loss.
+
+        The loss is the mean cross-entropy of the actions, plus (``value_head``) ``value_weight`` times the
+        binary cross-entropy of the arrival logit of ``value_actions`` (IGNORE where none) against ``arrived``.
+        """
         x = self.drop(self.embed(states, rtg, prev_actions, timesteps, tasks))
         for block in self.h:
             x = block(x)
@@ -192,6 +215,13 @@ class GPT(nn.Module):
         loss = None
         if targets is not None:
             loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS), targets.reshape(-1), ignore_index=IGNORE)
+        if self.config.value_head:
+            values = self.value(x)
+            if loss is not None and value_actions is not None and arrived is not None:
+                mask = value_actions != IGNORE
+                taken = values.gather(-1, value_actions.clamp(min=0).unsqueeze(-1)).squeeze(-1)
+                loss = loss + value_weight * F.binary_cross_entropy_with_logits(taken[mask], arrived[mask])
+            logits = torch.cat([logits, values], dim=-1)
         return logits, loss
 
     def configure_optimizer(self, lr: float, weight_decay: float, betas: tuple[float, float] = (0.9, 0.95),

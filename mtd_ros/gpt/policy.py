@@ -13,6 +13,10 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:target_left=11,target_right=10.5  per task
     gpt:context=20                        a shorter context than trained
     gpt:fast=false                        recompute the whole window every step (the reference)
+    gpt:decode=policy                     a model with an outcome head: follow its action head only
+    gpt:decode=value,margin=0.05          ... follow the action head unless another action's predicted chance
+                                          of arriving is higher by more than ``margin`` (the checkpoint's
+                                          default, where it has an outcome head)
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.tasks import ACTIONS, TASKS
 
+DECODES = ("policy", "value")
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
 
@@ -38,7 +43,8 @@ class GPTPolicy:
     def __init__(self, checkpoint: str | None = None, target: float | str | None = None,
                  target_left: float | str | None = None, target_straight: float | str | None = None,
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
-                 threads: int | None = None, vehicles_count: int | None = None, fast: bool = True) -> None:
+                 threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
+                 decode: str | None = None, margin: float | None = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -70,6 +76,7 @@ class GPTPolicy:
         given = {"left": target_left, "straight": target_straight, "right": target_right}
         self.targets = {t: self._target(t, given[t] if given[t] is not None else target) for t in TASKS}
         self.fast = bool(fast)
+        self.decode, self.margin = self._decoding(decode, margin)
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -87,6 +94,19 @@ class GPTPolicy:
             raise PolicyError(f"gpt: target {value!r} for task {task}: give a number or one of the checkpoint's "
                               f"return statistics {sorted(stats) or '(none recorded)'}")
         return float(stats[value])
+
+    def _decoding(self, decode: str | None, margin: float | None) -> tuple[str, float]:
+        default = self.checkpoint.meta.get("decode") or {}
+        decode = decode or default.get("rule") or ("value" if self.config.value_head else "policy")
+        if decode not in DECODES:
+            raise PolicyError(f"gpt: decode must be one of {', '.join(DECODES)}, got {decode!r}")
+        if decode == "value" and not self.config.value_head:
+            raise PolicyError("gpt: decode=value needs a model with an outcome head (mtd train-gpt --value-head); "
+                              "this checkpoint has none")
+        margin = float(default.get("margin", 0.0) if margin is None else margin)
+        if not 0.0 <= margin <= 1.0:
+            raise PolicyError(f"gpt: margin is a difference of probabilities, 0..1, got {margin}")
+        return decode, margin
 
     def _prepare_embedding(self) -> None:
         """Per-token embedding weights as plain tensors, so one step costs a handful of ops."""
@@ -144,8 +164,17 @@ class GPTPolicy:
             logits = self._fast_logits() if self.fast else self.full_logits()
         self.steps += 1
         self.last_logits = logits
-        self.prev_action = int(logits.argmax())
+        self.prev_action = self._choose(logits)
         return self.prev_action
+
+    def _choose(self, logits) -> int:
+        action = int(logits[:len(ACTIONS)].argmax())
+        if self.decode == "value":
+            arrive = self._torch.sigmoid(logits[len(ACTIONS):])
+            best = int(arrive.argmax())
+            if float(arrive[best] - arrive[action]) > self.margin:
+                action = best
+        return action
 
     # ---- the two ways to the logits ----------------------------------------
 
@@ -168,7 +197,7 @@ class GPTPolicy:
             x = self._step_in
             n = c.state_dim
             x[:n] = state
-            x[n] = rtg / c.rtg_scale
+            x[n] = rtg / c.rtg_scale if c.rtg_input else 0.0
             x[n + 1:] = 0.0
             x[n + 1 + prev] = 1.0
             if c.task_input:
@@ -178,7 +207,7 @@ class GPTPolicy:
             group = new
         else:
             base = self._time[timestep] + self._task_vec[task]
-            g = self._b_rtg + self._w_rtg * (rtg / c.rtg_scale) + base
+            g = self._b_rtg + self._w_rtg * (rtg / c.rtg_scale if c.rtg_input else 0.0) + base
             s = torch.addmv(self._b_state, self._w_state, torch.from_numpy(state).to(self.device)) + base
             group = torch.stack([g, s])
             new = group

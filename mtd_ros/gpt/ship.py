@@ -31,11 +31,19 @@ def evaluation_rows(path: str | Path) -> dict[str, Any]:
                          for t, r in summary.items()}}
 
 
-def ship(source: str | Path, dest: Path = SHIPPED, evaluation: str | Path | None = None) -> Path:
-    """Check that ``source`` loads, copy it to ``dest/gpt.json`` (+ weights) and rewrite ``dest/PROVENANCE.md``."""
+def ship(source: str | Path, dest: Path = SHIPPED, evaluation: str | Path | None = None,
+         margin: float | None = None) -> Path:
+    """Check that ``source`` loads, copy it to ``dest/gpt.json`` (+ weights) and rewrite ``dest/PROVENANCE.md``.
+
+    ``margin``: the decision margin (chosen on tuning seeds) a model with an outcome head ships with.
+    """
     src = resolve(source)
-    load(src)
+    checkpoint = load(src)
     meta = json.loads(src.read_text())
+    if margin is not None:
+        if not checkpoint.model.config.value_head:
+            raise ValueError(f"{src}: --margin is for a model with an outcome head; this one has none")
+        meta["decode"] = {"rule": "value", "margin": float(margin)}
     dest.mkdir(parents=True, exist_ok=True)
     weights = src.with_name(meta["weights"])
     (dest / "gpt.safetensors").write_bytes(weights.read_bytes())
@@ -53,7 +61,11 @@ def provenance_markdown(meta: dict[str, Any]) -> str:
     lines = ["# Shipped MTD-GPT: provenance", "",
              "Written by `python -m mtd_ros.gpt.ship` from `gpt.json` beside this file.", "",
              f"- model: preset {meta['preset']} ({c['n_layer']} layers x {c['n_embd']}, {c['n_head']} heads), "
-             f"layout {c['layout']}, task input {c['task_input']}, K = {c['context']}, step {meta.get('step')}",
+             f"layout {c['layout']}, task input {c['task_input']}, return-to-go input {c.get('rtg_input', True)}, "
+             f"outcome head {c.get('value_head', False)}, K = {c['context']}, step {meta.get('step')}",
+             "- decides by: " + (f"the action head, unless another action's predicted chance of arriving is higher "
+                                 f"by more than {meta['decode']['margin']}" if meta.get("decode", {}).get("rule")
+                                 == "value" else "the action head (argmax)"),
              f"- command: `{p.get('command')}`",
              f"- seed {t.get('seed')}, labels {t.get('labels')}, success only {t.get('success_only')}, "
              f"task mix {t.get('task_mix')}, batch {t.get('batch_size')}, lr {t.get('lr')}",
@@ -81,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", required=True, help="trained checkpoint: run folder, .../best or a gpt.json")
     parser.add_argument("--evaluation", help="an `mtd evaluate --json` file with the gpt's rows")
     parser.add_argument("--dest", default=str(SHIPPED), help="where to ship it (default: the package's)")
+    parser.add_argument("--margin", type=float, help="decision margin of a model with an outcome head (gpt:margin=)")
     args = parser.parse_args(argv)
-    path = ship(args.source, Path(args.dest), args.evaluation)
+    path = ship(args.source, Path(args.dest), args.evaluation, args.margin)
     print(f"wrote {path} (+ gpt.safetensors) and {path.with_name('PROVENANCE.md')}")
     return 0
 

@@ -32,12 +32,13 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from mtd_ros.data.dataset import NO_LABEL, Dataset
 from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
-from mtd_ros.gpt.model import GPT, IGNORE, PRESETS, START, preset
+from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, START, preset
 from mtd_ros.provenance import file_sha256, provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
 
@@ -47,7 +48,7 @@ LABELS = ("executed", "teacher", "teacher-else-executed")
 SCHEDULES = {"cpu": 1800, "paper": 100 * 10_000}
 TARGET_STATS = ("max", "p90", "p75", "p50", "mean")
 LOG_COLUMNS = ["step", "loss", "action_error", "lr", "success_left", "success_straight", "success_right",
-               "samples_per_s", "wall_s"]
+               "samples_per_s", "wall_s", "value_loss"]
 
 
 def _f(default: Any, help: str, **extra: Any) -> Any:
@@ -79,6 +80,11 @@ class TrainConfig:
     dropout: float = _f(0.1, "dropout")
     rtg_scale: float = _f(10.0, "the return-to-go is divided by this before the model sees it")
     max_timestep: int = _f(64, "timestep embedding size (episodes must be shorter)")
+    rtg_input: bool = _f(True, "give the model the return-to-go (the Decision Transformer's conditioning)")
+    value_head: bool = _f(False, "also learn each action's chance of arriving from the outcomes of the executed "
+                          "actions (needs --no-rtg-input: the return-to-go would tell the outcome)")
+    value_weight: float = _f(1.0, "weight of the outcome head's loss against the action loss")
+    margin: float = _f(0.0, "the checkpoint's default decision margin with --value-head (gpt:margin=)")
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
     success_only: bool = _f(False, "train on the arrived episodes only")
@@ -97,6 +103,11 @@ class TrainConfig:
     threads: int = _f(0, "torch threads (0: all cores); on a machine other jobs load, 1 can be much faster "
                     "(measured here under load 10: 0.55 steps/s on 1 thread, 0.06 on 2)")
     resume: bool = _f(False, "continue the run in OUT from OUT/last/")
+
+    def __post_init__(self) -> None:
+        if self.value_head and self.rtg_input:
+            raise ValueError("--value-head needs --no-rtg-input: the return-to-go of a training window tells the "
+                             "outcome the head must predict")
 
     @property
     def total_steps(self) -> int:
@@ -157,6 +168,8 @@ class Windows:
         self.task = a["episode_task"].astype(np.int64)
         step_task = np.repeat(self.task, self.length)
         actions = a["actions"].astype(np.int64)
+        self.actions = actions
+        self.arrived = np.repeat(a["episode_outcome"] == OUTCOMES.index("arrived"), self.length).astype(np.float32)
         self.prev = np.concatenate([[START], actions[:-1]])
         self.prev[self.start] = START
         teacher = a["teacher"].astype(np.int64)
@@ -198,9 +211,11 @@ class Windows:
         valid = offsets[:, None] + pos < self.length[episodes, None]
         last = self.start[episodes, None] + self.length[episodes, None] - 1
         idx = np.minimum(self.start[episodes, None] + offsets[:, None] + pos, last)
-        targets = np.where(valid & (pos >= predict_from[:, None]), self.targets[idx], IGNORE)
+        asked = valid & (pos >= predict_from[:, None])
         return {"states": self.states[idx], "rtg": self.rtg[idx], "prev_actions": self.prev[idx],
-                "timesteps": self.timesteps[idx], "tasks": self.task[episodes], "targets": targets}
+                "timesteps": self.timesteps[idx], "tasks": self.task[episodes],
+                "targets": np.where(asked, self.targets[idx], IGNORE),
+                "value_actions": np.where(asked, self.actions[idx], IGNORE), "arrived": self.arrived[idx]}
 
     def holdout_windows(self, limit: int, seed: int) -> dict[str, np.ndarray] | None:
         """The held-out steps, each predicted from the window the policy would have: the first K steps from the
@@ -254,20 +269,28 @@ def _tensors(batch: dict[str, np.ndarray], device: str) -> dict[str, torch.Tenso
 
 
 @torch.inference_mode()
-def action_error(model: GPT, batch: dict[str, np.ndarray] | None, device: str, chunk: int = 256) -> float | None:
+def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
+                   chunk: int = 256) -> tuple[float | None, float | None]:
+    """On the held-out steps: the share of actions predicted wrong, and the outcome head's cross-entropy."""
     if batch is None:
-        return None
+        return None, None
     model.eval()
     wrong = total = 0
+    bce, counted = 0.0, 0
     for i in range(0, len(batch["tasks"]), chunk):
         b = _tensors({k: v[i:i + chunk] for k, v in batch.items()}, device)
-        targets = b.pop("targets")
+        targets, value_actions, arrived = b.pop("targets"), b.pop("value_actions"), b.pop("arrived")
         logits, _ = model(**b)
         mask = targets != IGNORE
-        wrong += int((logits.argmax(-1) != targets)[mask].sum())
+        wrong += int((logits[..., :N_ACTIONS].argmax(-1) != targets)[mask].sum())
         total += int(mask.sum())
+        if model.config.value_head:
+            vmask = value_actions != IGNORE
+            taken = logits[..., N_ACTIONS:].gather(-1, value_actions.clamp(min=0).unsqueeze(-1)).squeeze(-1)
+            bce += float(F.binary_cross_entropy_with_logits(taken[vmask], arrived[vmask], reduction="sum"))
+            counted += int(vmask.sum())
     model.train()
-    return wrong / total if total else None
+    return (wrong / total if total else None), (bce / counted if counted else None)
 
 
 def closed_loop_success(path: Path, config: TrainConfig, scenario: Any) -> dict[str, float]:
@@ -361,7 +384,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     sizes = {k: getattr(config, k) for k in ("n_layer", "n_embd", "n_head") if getattr(config, k)}
     gpt_config = preset(config.preset, **sizes, dropout=config.dropout, context=config.context,
                         max_timestep=config.max_timestep, state_dim=windows.vehicles * len(NORM_FEATURES),
-                        layout=config.layout, task_input=config.task_input, rtg_scale=config.rtg_scale)
+                        layout=config.layout, task_input=config.task_input, rtg_scale=config.rtg_scale,
+                        rtg_input=config.rtg_input, value_head=config.value_head)
     model = GPT(gpt_config).to(device)
     opt = model.configure_optimizer(config.lr, config.weight_decay, device_type=device.split(":")[0])
     rng = np.random.default_rng([config.seed, 1])
@@ -378,6 +402,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     meta_common = {"target_returns": targets, "return_stats": stats, "target_rule": f"{config.target} of the "
                    "returns of the data's arrived episodes per task", "target_notes": notes, "data": sources,
                    "train": run_config}
+    if config.value_head:
+        meta_common["decode"] = {"rule": "value", "margin": config.margin}
     scenario = _scenario(data, windows.vehicles)
     log_path = out / "log.csv"
     rows = []
@@ -397,7 +423,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
         for group in opt.param_groups:
             group["lr"] = lr
         batch = _tensors(windows.sample(rng, config.batch_size), device)
-        _, loss = model(**batch)
+        _, loss = model(**batch, value_weight=config.value_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip > 0:
@@ -420,8 +446,9 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
                                       "provenance": provenance(command)})
         if done % config.log_every == 0 or success is not None or done == total:
             rate = window_steps * config.batch_size / max(1e-9, time.perf_counter() - window_started)
+            error, value_loss = holdout_errors(model, holdout, device)
             row = {"step": done, "loss": round(state["loss_sum"] / max(1, state["loss_count"]), 6),
-                   "action_error": _round(action_error(model, holdout, device)), "lr": f"{lr:.3g}",
+                   "action_error": _round(error), "value_loss": _round(value_loss), "lr": f"{lr:.3g}",
                    "samples_per_s": round(rate, 1), "wall_s": round(time.perf_counter() - started, 1),
                    **{f"success_{t}": ("" if success is None else success[t]) for t in TASKS}}
             with open(log_path, "a", newline="") as f:

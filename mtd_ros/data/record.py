@@ -1,0 +1,138 @@
+"""``mtd dataset record``: a dataset recorded in-process, in resumable chunks, on every core.
+
+    mtd dataset record --policy random:seed=7 --teacher expert --beta 0.85 --episodes 3000 --seed 30000 -o DIR
+
+The in-process twin of ``mtd-launch collect`` + ``mtd dataset build`` (the same
+``Episode`` either way, ``record_episodes``): for data at a scale the ROS stack
+would take hours to record. The episodes are cut into chunks of ``--chunk`` per
+task (chunk ``k`` plays seeds ``seed + k * chunk ..``); each chunk is written to
+``DIR/chunks/`` as soon as it is done, so a killed run continues where it
+stopped when started again with the same flags (``--episodes`` may grow or
+shrink: chunk ``k`` is always the same episodes), and the chunks are joined
+into ``DIR`` at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from mtd_ros.data.dataset import Dataset, DatasetError, read_manifest
+from mtd_ros.provenance import provenance
+from mtd_ros.tasks import TASKS
+
+RUN_FILE = "record.json"
+
+
+def _record_chunk(job: dict[str, Any]) -> str:
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.env import ScenarioConfig
+    from mtd_ros.evaluation import _set_torch_threads
+
+    _set_torch_threads(1)
+    episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
+                               ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"])
+    for e in episodes:
+        e.source = f"in-process seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
+    folder = Path(job["folder"])
+    tmp = folder.with_name(folder.name + ".tmp")
+    Dataset.from_episodes(episodes, {"recorded": {k: job[k] for k in ("policy", "teacher", "beta", "seed")}}).save(tmp)
+    tmp.rename(folder)
+    return str(folder)
+
+
+def record(run: dict[str, Any], output: Path, workers: int, progress: bool = True) -> Dataset:
+    """Record (or finish recording) the chunks ``run`` describes, then join them into ``output``."""
+    run = json.loads(json.dumps(run))  # as record.json holds it (lists, not tuples)
+    chunks_dir = output / "chunks"
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+    saved = output / RUN_FILE
+    if saved.exists():
+        before = json.loads(saved.read_text())
+        changed = sorted(k for k in run if k not in ("command", "episodes") and before.get(k) != run[k])
+        if changed:
+            raise ValueError(f"{output} holds a recording started with other settings ({', '.join(changed)}): "
+                             "run the same command to continue it (--episodes may change), or choose another "
+                             "--output")
+    saved.write_text(json.dumps(run, indent=1) + "\n")
+    n_chunks = -(-run["episodes"] // run["chunk"])
+    jobs, done_episodes = [], 0
+    for k in range(n_chunks):
+        folder = chunks_dir / f"{k:05d}"
+        episodes = min(run["chunk"], run["episodes"] - k * run["chunk"])
+        if (folder / "manifest.json").exists():
+            if read_manifest(folder)["counts"]["episodes"] == episodes * len(run["tasks"]):
+                done_episodes += episodes
+                continue
+            shutil.rmtree(folder)  # a last chunk cut at another --episodes
+        jobs.append({**run, "seed": run["seed"] + k * run["chunk"], "episodes": episodes, "folder": str(folder)})
+    per_episode = len(run["tasks"])
+    bar = tqdm(total=run["episodes"] * per_episode, initial=done_episodes * per_episode, unit="ep",
+               disable=not progress, desc="record", dynamic_ncols=True)
+    if jobs:
+        with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+            futures = {pool.submit(_record_chunk, j): j for j in jobs}
+            for done in as_completed(futures):
+                done.result()
+                bar.update(futures[done]["episodes"] * per_episode)
+    bar.close()
+    parts = [Dataset.load(chunks_dir / f"{k:05d}") for k in range(n_chunks)]
+    manifest = {"recorded": dict(run), "scenario": run["scenario"], "command": run.get("command"),
+                "chunks": n_chunks, "provenance": provenance(run.get("command"))}
+    data = Dataset.from_episodes([e for d in parts for e in d.iter_episodes()], manifest)
+    data.save(output)
+    return data
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from mtd_ros.cli import scenario_from_args
+    from mtd_ros.data.cli import format_manifest
+    from mtd_ros.evaluation import PolicySpec
+    from mtd_ros.policies.base import PolicyError
+    from mtd_ros.simulation import Simulation
+
+    try:
+        config = scenario_from_args(args.scenario)
+        sim = Simulation(config)
+        for spec in (args.policy, args.teacher):
+            if spec:
+                PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails before any worker starts
+        if args.episodes < 1 or args.chunk < 1:
+            raise ValueError("--episodes and --chunk must be at least 1")
+        if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
+            raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
+        run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
+               "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": config.to_dict(),
+               "command": " ".join(["mtd", *sys.argv[1:]])}
+        start = time.perf_counter()
+        data = record(run, Path(args.output), args.workers, progress=not args.quiet)
+    except (PolicyError, DatasetError, ValueError, OSError) as exc:
+        print(f"mtd dataset record: {exc}", file=sys.stderr)
+        return 2
+    print(format_manifest(data.manifest))
+    print(f"wrote {args.output} in {time.perf_counter() - start:.0f} s   (mtd dataset info {args.output})")
+    return 0
+
+
+def add_arguments(r: argparse.ArgumentParser) -> None:
+    r.add_argument("--policy", required=True, help="the driving policy spec, name[:key=value,...]")
+    r.add_argument("--teacher", help="a policy spec that labels every visited state (e.g. expert, oracle)")
+    r.add_argument("--beta", type=float, default=0.0,
+                   help="chance the teacher's action is executed instead of the driver's, per step (exploration "
+                        "around the teacher: --policy random --teacher expert --beta 0.85)")
+    r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    r.add_argument("--episodes", type=int, required=True, help="episodes per task")
+    r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
+    r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
+    r.add_argument("--workers", type=int, default=2, help="processes")
+    r.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
