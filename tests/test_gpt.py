@@ -227,7 +227,9 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
     with pytest.raises(ValueError, match="--no-rtg-input"):
         _config(data, tmp_path / "bad", value_head=True)
     train(_config(data, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
-                  margin=0.1), progress=False)
+                  margin=0.1, snapshot_every=30), progress=False)
+    assert sorted(p.name for p in (tmp_path / "v" / "steps").iterdir()) == ["30", "60"]
+    assert checkpoint.load(tmp_path / "v" / "steps" / "30").meta["step"] == 30
     meta = json.loads((tmp_path / "v" / "gpt.json").read_text())
     assert meta["decode"] == {"rule": "value", "margin": 0.1} and meta["config"]["value_head"]
     policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))

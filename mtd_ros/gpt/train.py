@@ -13,7 +13,8 @@ AdamW with linear warmup and cosine decay, gradient clipping.
 OUT holds ``log.csv`` (step, loss, action_error on a held-out 5 % of the episodes
 predicted as the policy does, lr, closed-loop success per task every
 ``--eval-every`` steps on tuning seeds), ``last/`` (everything to ``--resume``
-exactly), ``best/`` (the best by tuning success, if evaluating), ``gpt.json`` +
+exactly), ``best/`` (the best by tuning success, if evaluating), ``steps/N/`` (with
+``--snapshot-every``), ``gpt.json`` +
 ``gpt.safetensors`` (the final model) and ``run.json``.
 """
 
@@ -97,6 +98,8 @@ class TrainConfig:
     eval_every: int = _f(600, "steps between closed-loop evaluations on tuning seeds (0: none)")
     eval_episodes: int = _f(10, "episodes per task of each closed-loop evaluation")
     eval_seed: int = _f(500, "first tuning seed of the closed-loop evaluations")
+    snapshot_every: int = _f(0, "also keep the model every this many steps in OUT/steps/N/ (to choose the step on "
+                             "tuning seeds afterwards; 0: none)")
     checkpoint_every: int = _f(200, "steps between writes of OUT/last/ (what --resume continues from)")
     seed: int = _f(0, "seed of the initialisation, the held-out split, the sampling and dropout")
     device: str = _f("auto", "auto (CUDA when present), cpu, cuda, cuda:N")
@@ -444,6 +447,10 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
                 checkpoint.save(model, out / "best" / "gpt.json", preset=config.preset, vehicles_count=windows.vehicles,
                                 meta={**meta_common, "step": done, "tuning_success": success,
                                       "provenance": provenance(command)})
+        if config.snapshot_every and done % config.snapshot_every == 0:
+            checkpoint.save(model, out / "steps" / str(done) / "gpt.json", preset=config.preset,
+                            vehicles_count=windows.vehicles,
+                            meta={**meta_common, "step": done, "provenance": provenance(command)})
         if done % config.log_every == 0 or success is not None or done == total:
             rate = window_steps * config.batch_size / max(1e-9, time.perf_counter() - window_started)
             error, value_loss = holdout_errors(model, holdout, device)
