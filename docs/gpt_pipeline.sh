@@ -1,0 +1,15 @@
+#!/bin/bash
+# MTD-GPT with an outcome head, from data recorded in-process (docs/gpt.md, "A GPT above its experts").
+# usage: docs/gpt_pipeline.sh   (writes runs/data/ and runs/gpt_value/; every step resumes after a kill)
+set -euo pipefail
+cd "$(dirname "$0")/.."  # the repository root
+M=.venv/bin/mtd; D=runs/data
+# 1. the experts driving, with a random step now and then (15 % of the steps), labelled by the experts
+$M dataset record --policy random:seed=7 --teacher expert --beta 0.85 --episodes 300 --seed 30000 --chunk 50 -o $D/ds_explore
+# 2. the experts driving, now and then holding another action for 1-4 steps, labelled by the experts
+$M dataset record --policy explore:base=expert,epsilon=0.06,hold=4 --teacher expert --episodes "${HOLD_EPISODES:-600}" --seed 40000 --chunk 25 -o $D/ds_hold
+# 3. (the experts' own drives through the stack: docs/data.md, dataset ds_expert)
+# 4. one model: the action head clones the experts' labels, the outcome head learns each action's chance of arriving
+$M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert --preset 1.2M -o runs/gpt_value --threads 1 --steps 3000 \
+  --value-head --no-rtg-input --labels teacher-else-executed --eval-every 0 --snapshot-every 1000
+# 5. choose the step and the margin on tuning seeds 500-549, then report on seeds 5000-5199 (docs/gpt.md)
