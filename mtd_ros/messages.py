@@ -32,7 +32,8 @@ ACTION = "mtd_ros/Action/1"
 EPISODE_EVENT = "mtd_ros/EpisodeEvent/1"
 TEACHER = "mtd_ros/Teacher/1"
 POLICY_INFO = "mtd_ros/PolicyInfo/1"
-SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT, TEACHER, POLICY_INFO)
+SWAP = "mtd_ros/Swap/1"
+SCHEMAS: tuple[str, ...] = (OBSERVATION, ACTION, EPISODE_EVENT, TEACHER, POLICY_INFO, SWAP)
 
 MAX_DOCUMENT_SIZE = 64 * 1024
 """characters (bytes, for bytes) of one document; an observation of 10 vehicles is ~1.2 KB"""
@@ -278,6 +279,12 @@ def teacher_doc(episode: int, step: int, action: int, teacher: str, latency_ms: 
         "latency_ms": max(0.0, float(latency_ms)),
         "searched": bool(searched),
     }
+
+
+def swap_doc(episode: int, step: int, old: tuple[str, str], new: tuple[str, str]) -> dict:
+    """The simulator follows ``new`` instead of ``old`` from ``step`` on; each is (node name, action topic)."""
+    return {"schema": SWAP, "episode": int(episode), "step": int(step), "from": old[0], "to": new[0],
+            "from_topic": old[1], "to_topic": new[1]}
 
 
 def episode_event_doc(event: str, episode: int, task: str, seed: int, **end: Any) -> dict:

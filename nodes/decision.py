@@ -13,6 +13,12 @@ it ignores the rest. (A filter here on "the current episode" could be steered by
 one stray document into dropping the real ones; remembering what was answered
 cannot. A replayed bag starts its episodes again at step 0, which forgets them.)
 
+A policy with the ``observe_executed`` hook (``gpt``) is told the action the car
+executed on the step before, from the observation's ``executed``, whenever that is
+not what this node answered: a realtime fallback, or the driver's action while this
+node runs in shadow mode. Its context is then the car's real history, so a swap to
+it needs no warm-up.
+
 ``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
 them), so that a policy that models the ego (the rule) sees the same max speed and
 decision period as the simulator.
@@ -122,6 +128,8 @@ class DecisionNode(StackNode):
         self.policy = build_policy(spec, params, list(p["scenario"]))
         self.episode: int | None = None
         self.last_step = -1
+        self.last_answer: tuple[int, int, int] | None = None
+        """(episode, step, action) of the latest answer"""
         self.answered_steps: OrderedDict[int, set[int]] = OrderedDict()
         """steps answered per recent episode (at most ANSWERED_EPISODES), to drop repeats"""
         self.answered = 0
@@ -186,6 +194,10 @@ class DecisionNode(StackNode):
         if obs.episode != self.episode or obs.step <= self.last_step:
             self.policy.reset(obs.task, obs.seed)
         self.episode, self.last_step = obs.episode, obs.step
+        executed = obs.executed
+        if (executed is not None and hasattr(self.policy, "observe_executed")
+                and self.last_answer != (obs.episode, obs.step - 1, executed)):
+            self.policy.observe_executed(int(executed))
         try:
             action = check_action(int(self.policy.act(obs)))
         except (ValueError, TypeError, KeyError, IndexError) as exc:
@@ -195,6 +207,7 @@ class DecisionNode(StackNode):
         latency_ms = (time.perf_counter() - start) * 1000.0
         answer = action_doc(obs.episode, obs.step, action, self.policy.name, latency_ms, doc.get("run_id"))
         self.action_pub.publish(String(data=encode(answer)))
+        self.last_answer = (obs.episode, obs.step, action)
         self.answered += 1
 
     def on_shutdown(self, executor) -> None:

@@ -23,6 +23,12 @@ has an identity, ``run_id``: its nodes are named ``simulator_<run_id>``,
 it, and they ignore (and count) messages of other runs on the same topics, so
 two launches on one ROS domain do not spoil each other. The table says when such
 messages were seen.
+
+``--shadow gpt`` (drive, any number of specs) adds a decision node per spec in
+namespace ``<namespace>/shadow/<name>`` (its policy's name; ``_2``, ``_3`` where
+names repeat) on the same observations: the recorder records its actions, the
+simulator executes only the driver's, and ``mtd swap <name>`` hands the car to it
+while the run goes.
 """
 
 from __future__ import annotations
@@ -85,6 +91,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--policy-frequency", type=int, help="decisions per second (default 1)")
     parser.add_argument("--teacher", help="policy spec the simulator labels every state with, recorded on the "
                         "teacher topic (e.g. oracle)")
+    parser.add_argument("--shadow", nargs="+", action="extend", default=[], metavar="SPEC",
+                        help="drive only: policy specs of decision nodes in shadow mode, each in namespace "
+                             "shadow/<policy name>: recorded, never executed until `mtd swap <name>`")
     parser.add_argument("--scenario", nargs="+", default=[], metavar="KEY=VALUE",
                         help="more ScenarioConfig overrides, e.g. spawn_distance=50.0")
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
@@ -105,6 +114,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("collect always records")
     if args.pairs < 1:
         parser.error(f"--pairs must be at least 1, got {args.pairs}")
+    if args.shadow and args.profile != "drive":
+        parser.error("--shadow is for drive: collect records the data of one policy")
     return args
 
 
@@ -121,7 +132,7 @@ def ros_value(value: object) -> str:
 
 def node_command(module: str, params: dict[str, object], namespace: str = "", params_file: str | None = None,
                  defaults: dict[str, object] | None = None, workdir: Path | None = None,
-                 node_name: str | None = None) -> list[str]:
+                 node_name: str | None = None, remaps: dict[str, str] | None = None) -> list[str]:
     """The node's command line: ``defaults``, then the params file, then ``params``, the last value winning.
 
     rcl applies parameter entries in the order their node names first appear: every
@@ -138,6 +149,8 @@ def node_command(module: str, params: dict[str, object], namespace: str = "", pa
         cmd += ["-r", f"__ns:={namespace}"]
     if node_name and node_name != module:
         cmd += ["-r", f"__node:={node_name}"]
+    for source, target in (remaps or {}).items():
+        cmd += ["-r", f"{source}:={target}"]
     cmd += flags(defaults or {})
     if not params_file:
         return cmd + flags(params)
@@ -145,7 +158,7 @@ def node_command(module: str, params: dict[str, object], namespace: str = "", pa
     if params:
         full_name = "/".join(("", *filter(None, namespace.split("/")), node_name or module))
         lines = [f"{full_name}:", "  ros__parameters:", *(f"    {k}: {ros_value(v)}" for k, v in params.items())]
-        path = (workdir or Path(tempfile.mkdtemp(prefix="mtd_launch_"))) / f"{module}_overrides.yaml"
+        path = (workdir or Path(tempfile.mkdtemp(prefix="mtd_launch_"))) / f"{node_name or module}_overrides.yaml"
         path.write_text("\n".join(lines) + "\n")
         cmd += ["--params-file", str(path)]
     return cmd
@@ -164,10 +177,10 @@ class NodeProcess:
     def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
                  params_file: str | None = None, defaults: dict[str, object] | None = None,
                  workdir: Path | None = None, node_name: str | None = None,
-                 on_line: Callable[[str], bool] | None = None) -> None:
+                 on_line: Callable[[str], bool] | None = None, remaps: dict[str, str] | None = None) -> None:
         self.name = name
         self.on_line = on_line
-        cmd = node_command(module, params, namespace, params_file, defaults, workdir, node_name)
+        cmd = node_command(module, params, namespace, params_file, defaults, workdir, node_name, remaps)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True, text=True, bufsize=1)
@@ -204,7 +217,7 @@ def policy_label(bag: Path) -> str:
     from mtd_ros.bag import read_messages, topic_names
     from mtd_ros.messages import ACTION, MessageError, decode
 
-    topics = [t for t in topic_names(bag) if t.rsplit("/", 1)[-1] == "action"]
+    topics = [t for t in topic_names(bag) if t.rsplit("/", 1)[-1] == "action" and "/shadow/" not in t]
     for msg in read_messages(bag, topics) if topics else ():
         try:
             return decode(msg.text(), ACTION)["policy"]
@@ -282,22 +295,56 @@ def effective(table: list, *layers: dict[str, Any], role: str) -> dict[str, Any]
     return values
 
 
+def shadow_names(driver: str, shadows: list[str]) -> dict[str, str]:
+    """Name -> spec of each shadow: its policy's name, ``_2``, ``_3`` ... where it repeats (the driver's too)."""
+    from mtd_ros.evaluation import PolicySpec
+
+    taken, out = [driver], {}
+    for spec in shadows:
+        base = PolicySpec.parse(spec).name.replace("-", "_")
+        name, n = base, 1
+        while name in taken:
+            n += 1
+            name = f"{base}_{n}"
+        taken.append(name)
+        out[name] = spec
+    return out
+
+
 def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params: dict[str, Any],
-          file_values: dict[str, dict[str, Any]]) -> dict[str, Any]:
+          file_values: dict[str, dict[str, Any]]) -> tuple[dict[str, Any], dict[str, str]]:
     """Everything that can be checked before a node starts; ``UsageError`` (or ``ValueError``) says what to fix.
 
-    Returns the simulator's effective parameters (what it will run).
+    Returns the simulator's effective parameters (what it will run) and the shadows by name;
+    ``sim_params`` gets their names and the primary's.
     """
+    from mtd_ros.evaluation import PolicySpec
     from mtd_ros_nodes import decision, simulator
 
     profile = PROFILES[args.profile]
-    sim = effective(simulator.parameters(), {"episodes": profile.episodes}, file_values["simulator"], sim_params,
-                    role="simulator")
-    simulator.settings(sim)
     dec = effective(decision.parameters(), {"policy": profile.policy}, file_values["decision"], decision_params,
                     role="decision")
     decision.policy_spec(dec["policy"], dec["policy_params"])
-    return sim
+    shadows = {}
+    if args.shadow:
+        for spec in args.shadow:
+            decision.policy_spec(spec, "{}")
+        primary = PolicySpec.parse(dec["policy"]).name.replace("-", "_")
+        shadows = shadow_names(primary, args.shadow)
+        sim_params.update(primary=primary, shadows=list(shadows))
+    sim = effective(simulator.parameters(), {"episodes": profile.episodes}, file_values["simulator"], sim_params,
+                    role="simulator")
+    simulator.settings(sim)
+    return sim, shadows
+
+
+def shadow_topics(shadows: dict[str, str]) -> list[str]:
+    """What the recorder records with shadows: its default topics and each shadow's actions and policy info."""
+    from mtd_ros_nodes.recorder import PARAMETERS
+    from mtd_ros_nodes.ros_common import ACTION_TOPIC, POLICY_TOPIC, shadow_topic
+
+    (topics,) = [p.default for p in PARAMETERS if p.name == "topics"]
+    return [*topics, *(shadow_topic(name, t) for name in shadows for t in (ACTION_TOPIC, POLICY_TOPIC))]
 
 
 def split_episodes(episodes: int, seed: int, pairs: int) -> list[tuple[int, int]]:
@@ -333,6 +380,11 @@ class Pair:
     decision: NodeProcess
     recorder: NodeProcess
     bag: Path
+    shadows: list[NodeProcess]
+
+    @property
+    def deciders(self) -> list[NodeProcess]:
+        return [self.decision, *self.shadows]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -361,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"bag folder {bag} exists and is not empty: choose another --bag-dir")
         params_file, file_values = (read_params_file(args.params_file, names, temp) if args.params_file
                                     else (None, {role: {} for role in ROLES}))
-        sim = check(args, sim_params, decision_params, file_values)
+        sim, shadows = check(args, sim_params, decision_params, file_values)
     except ValueError as exc:  # UsageError, PolicyError and the scenario's own checks
         shutil.rmtree(temp, ignore_errors=True)
         print(f"mtd-launch: {exc}", file=sys.stderr)
@@ -386,6 +438,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"[launch] run {run_id}: nodes {', '.join(names.values())}"
           + (f", {len(shares)} pairs in namespaces {args.namespace.rstrip('/')}/pair<i>" if len(shares) > 1 else ""),
           flush=True)
+    if shadows:
+        print(f"[launch] shadows: {', '.join(f'{n} ({s})' for n, s in shadows.items())}, each in "
+              f"{args.namespace.rstrip('/')}/shadow/<name>; hand the car to one while it drives: "
+              f"mtd swap {next(iter(shadows))}", flush=True)
+    shadow_params = {k: v for k, v in decision_params.items() if k != "policy_params"}
     pairs: list[Pair] = []
     for i, (episodes, seed) in enumerate(shares):
         one = len(shares) == 1
@@ -395,18 +452,26 @@ def main(argv: list[str] | None = None) -> int:
         work.mkdir()
         pair_bag = bag if one else bag / f"pair{i}"
         recorder_params = {"output": str(pair_bag), "run_id": run_id, **({"scene": True} if args.scene else {})}
+        if shadows:
+            recorder_params["topics"] = shadow_topics(shadows)
         pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
         recorder = NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
                                node_name=names["recorder"])
         decision = NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
                                {"policy": profile.policy}, work, names["decision"])
+        observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
+        shadow_nodes = [
+            NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
+                        f"{ns.rstrip('/')}/shadow/{name}", node_name=names["decision"],
+                        remaps={"mtd/observation": observations})
+            for name, spec in shadows.items()]
         simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
                                 {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
-        pairs.append(Pair(simulator, decision, recorder, pair_bag))
+        pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
     failed_early = None
     while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
         for p in pairs:
-            for node in (p.decision, p.recorder):
+            for node in (*p.deciders, p.recorder):
                 if node.poll() is not None and p.simulator.poll() is None:
                     failed_early = node
         if failed_early:
@@ -415,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
             break
         time.sleep(0.1)
     codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs}
-    codes.update({p.decision.name: p.decision.stop(15.0) for p in pairs})
+    codes.update({node.name: node.stop(15.0) for p in pairs for node in p.deciders})
     codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs})
     if bar is not None:
         bar.close()
@@ -428,6 +493,8 @@ def main(argv: list[str] | None = None) -> int:
                 for b in done:
                     print(f"bag: {b}   (mtd bag info {b})")
                 print(render_hint(done[0]))
+                if shadows:
+                    print(f"compare the shadows with the driver: mtd bag compare {done[0]}")
         for p in pairs:
             if p.bag not in done and p.bag.exists():
                 print(f"mtd-launch: the bag {p.bag} was not finished; `mtd bag recover` salvages its complete "

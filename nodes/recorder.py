@@ -33,6 +33,7 @@ from mtd_ros_nodes.ros_common import (
     OBSERVATION_TOPIC,
     POLICY_TOPIC,
     RUN_ID_HELP,
+    SWAP_TOPIC,
     TEACHER_TOPIC,
     Param,
     StackNode,
@@ -50,7 +51,7 @@ from mtd_ros.foxglove import SceneRecorder
 from mtd_ros.messages import run_id_of
 
 PARAMETERS = [
-    Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC, POLICY_TOPIC],
+    Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC, POLICY_TOPIC, SWAP_TOPIC],
           "topics to record (relative names follow the namespace)", str),
     Param("output", "", "bag folder to create; empty: runs/bag_<date>_<time>"),
     Param("chunk_size", 1 << 20, "close a chunk once it holds this many bytes"),

@@ -29,7 +29,21 @@ ACTION_TOPIC = "mtd/action"
 EPISODE_TOPIC = "mtd/episode"
 TEACHER_TOPIC = "mtd/teacher"
 POLICY_TOPIC = "mtd/policy"
+SWAP_TOPIC = "mtd/swap"
 """Relative names: a node's namespace (``-r __ns:=/robot1``) and remaps apply to them."""
+
+SHADOW_NAMESPACE = "shadow"
+"""A shadow decision node NAME runs in namespace ``<ns>/shadow/NAME``: its actions are on ``shadow/NAME/mtd/action``."""
+
+
+def shadow_topic(name: str, topic: str = ACTION_TOPIC) -> str:
+    """The relative name of a shadow decision node's ``topic`` (``shadow/gpt/mtd/action``)."""
+    return f"{SHADOW_NAMESPACE}/{name}/{topic}"
+
+
+def nested(inner: str, outer: str) -> bool:
+    """Namespace ``inner`` is ``outer`` or below it (``/car1/shadow/gpt`` is below ``/car1`` and ``/``)."""
+    return inner == outer or outer == "/" or inner.startswith(outer.rstrip("/") + "/")
 
 
 class StartupError(RuntimeError):
@@ -124,8 +138,15 @@ class StackNode(Node):
         return True
 
     def in_run(self, node_name: str, namespace: str) -> bool:
-        """Whether a node of the graph belongs to this node's run (mtd-launch names them ``<role>_<run_id>``)."""
-        return not self.run_id or (node_name.endswith(f"_{self.run_id}") and namespace == self.get_namespace())
+        """Whether a node of the graph belongs to this node's run (mtd-launch names them ``<role>_<run_id>``).
+
+        Its namespace is this node's, or above or below it: a shadow decision node runs
+        in ``<ns>/shadow/<name>`` beside the simulator and recorder in ``<ns>``.
+        """
+        if not self.run_id:
+            return True
+        mine = self.get_namespace()
+        return node_name.endswith(f"_{self.run_id}") and (nested(namespace, mine) or nested(mine, namespace))
 
     def matched(self, endpoint: Publisher | Subscription, needed: int) -> bool:
         """``endpoint`` of this node is matched with ``needed`` peers (publishers: subscribers; and back).

@@ -9,19 +9,32 @@ observation, step on the action answering that (episode, step); none within
 every 1/policy_frequency s of wall clock; a step without its action gets the safe
 fallback (slow down), counted in the end event's ``fallbacks``. Exits 0 after the
 last episode.
+
+Shadow mode: ``shadows:=[gpt]`` subscribes the actions of a decision node NAME in
+namespace ``shadow/NAME`` (``shadow/gpt/mtd/action``) beside the primary one
+(``mtd/action``). The car executes only the actions of ``driver`` (empty: the
+primary); the others are recorded, never executed. Setting ``driver`` while the
+run goes (``mtd swap gpt``, or any ROS parameter client) hot swaps: the car follows
+that node from the next observation on, published first as a ``Swap`` document on
+``mtd/swap``. A swap to a node that has not answered within ``swap_freshness``
+seconds is refused with the reason. A late action after a swap is the fallback's
+job, as always in realtime.
 """
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections import Counter
+from functools import partial
 from typing import Any
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    SWAP_TOPIC,
     TEACHER_TOPIC,
     RUN_ID_HELP,
     Param,
@@ -31,7 +44,10 @@ from mtd_ros_nodes.ros_common import (
     help_text,
     reliable_qos,
     run,
+    shadow_topic,
 )
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from mtd_ros.env import ScenarioConfig
@@ -42,6 +58,7 @@ from mtd_ros.messages import (
     decode,
     encode,
     episode_event_doc,
+    swap_doc,
     teacher_doc,
 )
 from mtd_ros.params import UsageError, parse_assignments
@@ -51,6 +68,7 @@ from mtd_ros.tasks import SLOW_DOWN, TASKS
 from mtd_ros.teacher import Teacher
 
 MODES = ("lockstep", "realtime")
+NODE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 
 def parameters() -> list[Param]:
@@ -79,8 +97,32 @@ def parameters() -> list[Param]:
                                  "messages out)"),
         Param("teacher", "", "policy spec that labels every visited state on the teacher topic (e.g. oracle: "
                              "it plans on copies of this simulator); empty: none"),
+        Param("shadows", [""], "decision nodes in shadow mode, by name: node NAME answers on "
+                               "shadow/NAME/mtd/action; recorded, executed only once the car follows it", str),
+        Param("primary", "decision", "name of the decision node on mtd/action (mtd-launch: its policy's name), "
+                                     "by which driver swaps back to it"),
+        Param("driver", "", "the decision node the car follows: the primary (empty: the same) or one of shadows. "
+                            "Set it while running (mtd swap NAME, or any ROS parameter client) to hot swap from "
+                            "the next step on"),
+        Param("swap_freshness", 5.0, "a swap is refused unless that node answered an observation within this "
+                                     "many seconds"),
         Param("run_id", "", RUN_ID_HELP),
     ]
+
+
+def decision_topics(p: dict[str, Any]) -> dict[str, str]:
+    """Decision node name -> the relative topic of its actions, the primary first; ``UsageError`` names the fix."""
+    names = [p["primary"], *filter(None, p["shadows"])]
+    for name in names:
+        if not NODE_NAME.fullmatch(name):
+            raise UsageError(f"decision node name {name!r}: use letters, digits and _, starting with a letter")
+    if len(set(names)) != len(names):
+        raise UsageError(f"decision node names must differ (primary and shadows), got {', '.join(names)}")
+    if p["driver"] and p["driver"] not in names:
+        raise UsageError(f"driver {p['driver']!r} is neither the primary nor a shadow: {', '.join(names)}")
+    if not p["swap_freshness"] > 0:
+        raise UsageError(f"swap_freshness must be a positive number of seconds, got {p['swap_freshness']!r}")
+    return {name: ACTION_TOPIC if i == 0 else shadow_topic(name) for i, name in enumerate(names)}
 
 
 def settings(p: dict[str, Any]) -> tuple[ScenarioConfig, list[EpisodeSpec]]:
@@ -101,6 +143,7 @@ def settings(p: dict[str, Any]) -> tuple[ScenarioConfig, list[EpisodeSpec]]:
         raise UsageError(f"episodes must be at least 1 per task, got {p['episodes']}")
     if p["seed"] < 0:
         raise UsageError(f"seed must be a non-negative integer, got {p['seed']}")
+    decision_topics(p)
     overrides = {"spawn_probability": p["traffic_density"], "duration": p["duration"],
                  "policy_frequency": p["policy_frequency"]}
     overrides.update(zip(("w_c", "w_e", "w_a"), p["reward_weights"]))
@@ -118,11 +161,17 @@ class SimulatorNode(StackNode):
         except ValueError as exc:
             raise StartupError(str(exc)) from None
         self.run_id = p["run_id"]
+        self.topics = decision_topics(p)
+        self.primary = p["primary"]
+        self.driver = self.primary
+        self.next_driver = p["driver"] or self.primary
+        self.swap_freshness = float(p["swap_freshness"])
         self.mode = p["mode"]
         self.action_timeout = float(p["action_timeout"])
         self.wait_decision = bool(p["wait_decision"])
         self.wait_recorders = int(p["wait_recorders"])
-        self.wait_deadline = time.monotonic() + float(p["wait_timeout"])
+        self.wait_timeout = float(p["wait_timeout"])
+        self.wait_deadline = time.monotonic() + self.wait_timeout
         self.sim = Simulation(self.config)
         self.teacher = None
         if p["teacher"]:
@@ -135,8 +184,18 @@ class SimulatorNode(StackNode):
         self.obs_pub = self.create_publisher(String, OBSERVATION_TOPIC, qos)
         self.episode_pub = self.create_publisher(String, EPISODE_TOPIC, qos)
         self.teacher_pub = self.create_publisher(String, TEACHER_TOPIC, qos) if self.teacher else None
-        self.action_sub = self.create_subscription(String, ACTION_TOPIC, self.on_action, qos)
+        self.action_subs = {name: self.create_subscription(String, topic, partial(self.on_action, name), qos)
+                            for name, topic in self.topics.items()}
+        self.action_sub = self.action_subs[self.primary]
         self.action_topic = self.resolve_topic_name(ACTION_TOPIC)
+        self.resolved = {name: self.resolve_topic_name(topic) for name, topic in self.topics.items()}
+        self.shadows = [name for name in self.topics if name != self.primary]
+        self.swap_pub = self.create_publisher(String, SWAP_TOPIC, qos) if self.shadows else None
+        self.answered_at: dict[str, float] = {}
+        """decision node -> time.monotonic() of its latest answer of this run"""
+        self.answered_step: dict[str, tuple[int, int]] = {}
+        """decision node -> the (episode, step) it answered last"""
+        self.add_on_set_parameters_callback(self.on_parameters)
 
         self.next_index = 0
         self.obs: Observation | None = None
@@ -148,9 +207,13 @@ class SimulatorNode(StackNode):
         self.started = False
         self.poll = self.create_timer(0.02, self.on_poll)
         self.clock_timer = None
+        self.last_decision: tuple[int, int] | None = None
+        self.closing_deadline: float | None = None
+        shadows = f"; shadows {', '.join(self.shadows)}" if self.shadows else ""
         self.get_logger().info(
             f"{self.mode}: {len(self.plan)} episodes ({', '.join(p['tasks'])} x {p['episodes']}), seed {p['seed']}, "
-            f"{self.config.policy_frequency} Hz decisions, observations on {self.obs_pub.topic_name}")
+            f"{self.config.policy_frequency} Hz decisions, observations on {self.obs_pub.topic_name}; "
+            f"the car follows {self.next_driver}{shadows}")
 
     # ---- start-up --------------------------------------------------------
 
@@ -158,13 +221,17 @@ class SimulatorNode(StackNode):
         recorders = self.wait_recorders
         decision = 1 if self.wait_decision else 0
         teacher_ready = self.teacher_pub is None or self.matched(self.teacher_pub, recorders)
-        return (self.matched(self.obs_pub, decision + recorders)
-                and self.matched(self.episode_pub, recorders) and teacher_ready
-                and self.matched(self.action_sub, decision)
-                and self.run_subscribers(self.action_topic) >= 1 + recorders)
+        swap_ready = self.swap_pub is None or self.matched(self.swap_pub, recorders)
+        return (self.matched(self.obs_pub, decision * len(self.topics) + recorders)
+                and self.matched(self.episode_pub, recorders) and teacher_ready and swap_ready
+                and all(self.matched(sub, decision) for sub in self.action_subs.values())
+                and all(self.run_subscribers(topic) >= 1 + recorders for topic in self.resolved.values()))
 
     def on_poll(self) -> None:
         if self.finished:
+            return
+        if self.closing_deadline is not None:
+            self.close_when_shadows_answered()
             return
         if not self.started:
             if self.peers_ready():
@@ -191,12 +258,9 @@ class SimulatorNode(StackNode):
     def start_next(self) -> None:
         if self.next_index >= len(self.plan):
             self.obs = None
-            self.wait_acked([pub for pub in (self.obs_pub, self.episode_pub, self.teacher_pub) if pub])
-            kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.items()))
-            foreign = f"; ignored {self.foreign} actions of other runs" if self.foreign else ""
-            self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.values())} actions"
-                                   + (f" ({kinds})" if kinds else "") + foreign)
-            self.finished = True
+            self.wait_acked([pub for pub in (self.obs_pub, self.episode_pub, self.teacher_pub, self.swap_pub) if pub])
+            self.closing_deadline = time.monotonic() + self.wait_timeout
+            self.close_when_shadows_answered()
             return
         spec = self.plan[self.next_index]
         self.next_index += 1
@@ -210,7 +274,30 @@ class SimulatorNode(StackNode):
         if self.mode == "realtime" and self.clock_timer is None:
             self.clock_timer = self.create_timer(1.0 / self.config.policy_frequency, self.on_clock)
 
+    def close_when_shadows_answered(self) -> None:
+        """Finish once every decision node has answered the last decision step (their answers are recorded).
+
+        Without shadows the driver has answered it already. A shadow that has gone
+        silent for ``swap_freshness`` s, or ``wait_timeout`` s in all, is not waited for.
+        """
+        now = time.monotonic()
+        behind = [name for name in self.shadows if self.answered_step.get(name) != self.last_decision
+                  and now - self.answered_at.get(name, 0.0) < self.swap_freshness]
+        if behind and now < self.closing_deadline:
+            return
+        if behind:
+            self.get_logger().warning(f"finishing without the last answers of {', '.join(behind)}")
+        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.items()))
+        foreign = f"; ignored {self.foreign} actions of other runs" if self.foreign else ""
+        self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.values())} actions"
+                               + (f" ({kinds})" if kinds else "") + foreign)
+        self.finished = True
+
     def publish(self, obs: Observation) -> None:
+        if not obs.done:
+            self.last_decision = (obs.episode, obs.step)
+            if self.next_driver != self.driver:
+                self.swap_to(self.next_driver, obs)
         self.obs = obs
         self.obs_pub.publish(String(data=encode(self.stamped(obs.to_doc()))))
         self.sent_at = time.monotonic()
@@ -238,6 +325,14 @@ class SimulatorNode(StackNode):
         self.obs = None
         self.start_next()
 
+    def swap_to(self, name: str, obs: Observation) -> None:
+        old = (self.driver, self.resolved[self.driver])
+        self.driver = name
+        self.swap_pub.publish(String(data=encode(self.stamped(swap_doc(obs.episode, obs.step, old,
+                                                                       (name, self.resolved[name]))))))
+        self.get_logger().info(f"swap: the car follows {name} from episode {obs.episode} step {obs.step} on "
+                               f"(was {old[0]})")
+
     def stamped(self, doc: dict) -> dict:
         return {**doc, "run_id": self.run_id} if self.run_id else doc
 
@@ -246,15 +341,19 @@ class SimulatorNode(StackNode):
 
     # ---- actions and the clock -------------------------------------------
 
-    def on_action(self, msg: String) -> None:
+    def on_action(self, name: str, msg: String) -> None:
         try:
             doc = decode(msg.data, ACTION)
         except MessageError as exc:
             self.rejected[exc.kind] += 1
             self.get_logger().warning(f"dropped action: {exc}")
             return
-        if self.is_foreign(doc.get("run_id"), f"actions on {self.action_topic}"):
+        if self.is_foreign(doc.get("run_id"), f"actions on {self.resolved[name]}"):
             return
+        self.answered_at[name] = time.monotonic()
+        self.answered_step[name] = (doc["episode"], doc["step"])
+        if name != self.driver:
+            return  # a shadow's answer: the recorder has it, the car does not execute it
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):
             self.rejected["stray"] += 1
@@ -276,6 +375,43 @@ class SimulatorNode(StackNode):
             self.get_logger().debug(f"no action in time for step {self.obs.step}: fallback slow down")
         self.pending = None
         self.step(action, fallback)
+
+    # ---- hot swap ----------------------------------------------------------
+
+    def on_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Only ``driver`` changes while running; the reason says what happens, or why not."""
+        for param in params:
+            if param.name != "driver":
+                return SetParametersResult(successful=False, reason=f"{param.name} is read once at start; "
+                                                                    "only driver can change while running")
+            name = param.value or self.primary
+            if param.type_ != Parameter.Type.STRING or name not in self.topics:
+                return SetParametersResult(successful=False, reason=(
+                    f"no decision node {param.value!r} in this run; it has {', '.join(self.topics)}"))
+            if name == self.next_driver:
+                return SetParametersResult(successful=True, reason=f"the car follows {name} already")
+            refused = self.stale(name)
+            if refused:
+                self.get_logger().warning(f"refused a swap to {name}: {refused}")
+                return SetParametersResult(successful=False, reason=refused)
+            self.next_driver = name
+            at = f"after episode {self.obs.episode} step {self.obs.step}" if self.obs else "at the next episode"
+            self.get_logger().info(f"swap to {name} accepted: it drives from the next step on ({at})")
+            return SetParametersResult(successful=True, reason=(
+                f"the car follows {name} from the next step on ({at}); it was following {self.driver}"))
+        return SetParametersResult(successful=True)
+
+    def stale(self, name: str) -> str:
+        """Why ``name`` cannot take over now ('' if it can): it must have answered within ``swap_freshness``."""
+        topic = self.resolved[name]
+        if name not in self.answered_at:
+            return (f"decision node {name} ({topic}) has not answered any observation of this run: not swapping; "
+                    f"the car keeps following {self.driver}")
+        silent = time.monotonic() - self.answered_at[name]
+        if silent > self.swap_freshness:
+            return (f"decision node {name} ({topic}) has not answered for {silent:.1f} s (swap_freshness "
+                    f"{self.swap_freshness:g} s): not swapping; the car keeps following {self.driver}")
+        return ""
 
 
 def main(args: list[str] | None = None) -> int:
