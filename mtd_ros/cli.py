@@ -125,10 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _subcommand_hooks() -> list:
-    """Subcommands that live in their own modules register here."""
+    """Subcommands that live in their own modules register here.
+
+    ``mtd swap`` is a ROS client, so it lives with the nodes (``mtd_ros_nodes.swap``);
+    it imports rclpy only when it runs.
+    """
     hooks = []
     for module in ("mtd_ros.bag_cli", "mtd_ros.data.cli", "mtd_ros.experts.cli", "mtd_ros.gpt.cli",
-                   "mtd_ros.plot_cli"):
+                   "mtd_ros.plot_cli", "mtd_ros_nodes.swap"):
         try:
             mod = __import__(module, fromlist=["add_parser"])
         except ModuleNotFoundError as exc:

@@ -277,11 +277,11 @@ class SimulatorNode(StackNode):
     def close_when_shadows_answered(self) -> None:
         """Finish once every decision node has answered the last decision step (their answers are recorded).
 
-        Without shadows the driver has answered it already. A shadow that has gone
+        Without shadows the driver has answered it already. A node that has gone
         silent for ``swap_freshness`` s, or ``wait_timeout`` s in all, is not waited for.
         """
         now = time.monotonic()
-        behind = [name for name in self.shadows if self.answered_step.get(name) != self.last_decision
+        behind = [name for name in self.topics if self.answered_step.get(name) != self.last_decision
                   and now - self.answered_at.get(name, 0.0) < self.swap_freshness]
         if behind and now < self.closing_deadline:
             return
