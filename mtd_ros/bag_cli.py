@@ -1,4 +1,4 @@
-"""``mtd bag info / recover / scene`` and ``mtd render``: look into a bag, salvage a killed one, draw it."""
+"""``mtd bag info / recover / scene / compare`` and ``mtd render``: look into a bag, salvage a killed one, draw it."""
 
 from __future__ import annotations
 
@@ -50,6 +50,29 @@ def cmd_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    import json
+
+    from mtd_ros.compare import compare, format_comparison, plot_agreement
+
+    if args.plot and not args.plot.lower().endswith(".png"):
+        print(f"mtd bag compare: --plot {args.plot}: the figure is a PNG, name it *.png", file=sys.stderr)
+        return 2
+    try:
+        result = compare(args.bag, args.topic)
+    except bag.BagError as exc:
+        print(f"mtd bag compare: {exc}", file=sys.stderr)
+        return 2
+    print(format_comparison(result, args.list))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result.to_json(), indent=1) + "\n")
+        print(f"wrote {args.json}")
+    if args.plot:
+        print(f"wrote {plot_agreement(result, args.plot)}")
+    return 0
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from mtd_ros.recorded import EpisodeNotFound, load_episode
     from mtd_ros.render import RenderError, check_output, render
@@ -91,6 +114,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     scene.add_argument("-o", "--output", required=True, help="the new bag folder")
     scene.add_argument("--topic", help="observation topic, if the bag has several")
     scene.set_defaults(func=cmd_scene)
+    compare = sub.add_parser("compare", help="shadow decision nodes against the driver: agreement per task, where "
+                                             "they disagree, whom the teacher backs", formatter_class=HelpFormatter,
+                             description="Set every shadow decision node's answers (mtd-launch drive --shadow) "
+                                         "against the driving node's, step by step, hot swaps included: how often "
+                                         "they agree per task, by distance to the stop line, the steps where they "
+                                         "disagree (speed, distance) and which side the teacher's labels take.")
+    compare.add_argument("bag", help="a bag folder or one .mcap file")
+    compare.add_argument("--topic", help="observation topic, if the bag has several")
+    compare.add_argument("--list", type=int, default=10, help="disagreements to list (0: none; --json has all)")
+    compare.add_argument("--json", help="write the counts, the bins and every disagreement to this JSON file")
+    compare.add_argument("--plot", help="write a PNG of the agreement along the approach")
+    compare.set_defaults(func=cmd_compare)
 
     render = subparsers.add_parser(
         "render", help="draw one recorded episode top-down: .gif, .mp4 (needs ffmpeg) or a .png strip",

@@ -20,6 +20,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 from mtd_ros.bag import BagError, read_messages, topic_names
 from mtd_ros.tasks import ACTIONS
@@ -93,7 +94,8 @@ class RecordedEpisode:
         return next((a.get("policy") for a in self.actions.values() if a.get("policy")), None)
 
 
-def _docs(path: str | os.PathLike, topics: list[str]):
+def documents(path: str | os.PathLike, topics: list[str]) -> Iterator[tuple[str, dict]]:
+    """(topic, document) of every message on ``topics`` that parses as a JSON object naming an integer episode."""
     for msg in read_messages(path, topics) if topics else ():
         try:
             doc = json.loads(msg.text())
@@ -114,13 +116,14 @@ def action_index(value: object) -> int | None:
     return None
 
 
-def _ending(names: list[str], last: str) -> list[str]:
+def topics_ending(names: list[str], last: str) -> list[str]:
+    """The topics whose last name part is ``last``."""
     return [t for t in names if t.rsplit("/", 1)[-1] == last]
 
 
 def choose_observation_topic(path: str | os.PathLike, topic: str | None = None) -> str:
     """The bag's observation topic: ``topic`` if given (it must be there), else the only one."""
-    found = _ending(topic_names(path), "observation")
+    found = topics_ending(topic_names(path), "observation")
     if topic is not None:
         if topic not in found:
             raise BagError(f"{path} has no observation topic {topic}; it has {', '.join(found) or 'none'}")
@@ -138,11 +141,11 @@ def load_episode(path: str | os.PathLike, episode: int, observation_topic: str |
     obs_topic = choose_observation_topic(path, observation_topic)
     prefix = obs_topic[: -len("observation")]
     names = topic_names(path)
-    action_topics = _ending(names, "action")
+    action_topics = topics_ending(names, "action")
     driving = prefix + "action" if prefix + "action" in action_topics else (
         action_topics[0] if len(action_topics) == 1 else None)
-    teacher_topics = _ending(names, "teacher")
-    episode_topics = [prefix + "episode"] if prefix + "episode" in names else _ending(names, "episode")
+    teacher_topics = topics_ending(names, "teacher")
+    episode_topics = [prefix + "episode"] if prefix + "episode" in names else topics_ending(names, "episode")
 
     observations: dict[int, dict] = {}
     present: set[int] = set()
@@ -150,7 +153,7 @@ def load_episode(path: str | os.PathLike, episode: int, observation_topic: str |
     by_topic: dict[str, dict[int, int]] = {}
     shadow_policy: dict[str, str] = {}
     wanted = [obs_topic, *action_topics, *teacher_topics, *episode_topics]
-    for topic, doc in _docs(path, wanted):
+    for topic, doc in documents(path, wanted):
         if topic == obs_topic:
             present.add(doc["episode"])
         if doc["episode"] != episode:
