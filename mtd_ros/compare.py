@@ -3,7 +3,9 @@
 Topics are found beside the observation topic ``<p>observation`` (as in
 ``mtd_ros.recorded``): ``<p>action`` is the primary decision node's,
 ``<p>shadow/<name>/mtd/action`` shadow NAME's (``mtd-launch drive --shadow``),
-``<p>teacher`` the teacher's labels and ``<p>swap`` the simulator's hot swaps. The
+``<p>teacher`` the teacher's labels and ``<p>swap`` the simulator's hot swaps; the
+nodes are named as the simulator names them (its start events, its swaps), else
+by the primary's policy and the shadows' namespaces. The
 car follows the primary until a ``Swap`` document hands it to another node from its
 (episode, step) on, so which node is the driver and which are shadows is decided
 step by step.
@@ -145,7 +147,13 @@ def compare(path: str | os.PathLike, observation_topic: str | None = None) -> Co
     teacher: dict[tuple[int, int], int] = {}
     swaps: list[dict] = []
     primary_policy = None
-    for topic, doc in documents(path, [obs_topic, *labels, prefix + "teacher", prefix + "swap"]):
+    named_by_simulator: dict[str, str] = {}
+    for topic, doc in documents(path, [obs_topic, *labels, prefix + "teacher", prefix + "swap", prefix + "episode"]):
+        if topic == prefix + "episode":
+            named = doc.get("decision_nodes")
+            if isinstance(named, dict) and not named_by_simulator:
+                named_by_simulator = {t: n for n, t in named.items() if t in labels}
+            continue
         step = doc.get("step")
         if not isinstance(step, int):
             continue
@@ -163,10 +171,10 @@ def compare(path: str | os.PathLike, observation_topic: str | None = None) -> Co
                 answers[topic].setdefault(key, action_index(doc["action"]))
                 if topic == primary and primary_policy is None:
                     primary_policy = doc.get("policy")
-    for doc in swaps:  # the simulator names the primary in its swaps
+    for doc in swaps:  # the simulator's names, from its swaps and its start events
         for end in ("from", "to"):
-            if doc[f"{end}_topic"] == primary:
-                labels[primary] = doc[end]
+            named_by_simulator.setdefault(doc[f"{end}_topic"], doc[end])
+    labels.update(named_by_simulator)
     if labels[primary] == "primary" and primary_policy:
         labels[primary] = str(primary_policy)
     swaps.sort(key=lambda d: (d["episode"], d["step"]))

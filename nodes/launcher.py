@@ -469,11 +469,17 @@ def main(argv: list[str] | None = None) -> int:
                                 {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
         pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
     failed_early = None
+    gone: set[str] = set()
     while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
         for p in pairs:
-            for node in (*p.deciders, p.recorder):
+            for node in (p.decision, p.recorder):
                 if node.poll() is not None and p.simulator.poll() is None:
                     failed_early = node
+            for node in p.shadows:  # the car does not need a shadow: the run goes on without it
+                if node.poll() is not None and node.name not in gone:
+                    gone.add(node.name)
+                    print(f"[launch] {node.name} exited with {node.poll()}; the run goes on without it (a swap to "
+                          "it is refused; if the car followed it, the fallback drives)", flush=True)
         if failed_early:
             print(f"[launch] {failed_early.name} exited with {failed_early.poll()} before the simulator finished",
                   flush=True)

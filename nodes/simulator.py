@@ -267,6 +267,8 @@ class SimulatorNode(StackNode):
         self.fallbacks = 0
         self.pending = None
         start = start_event(spec, self.config, self.mode, self.teacher.name if self.teacher else None)
+        if self.shadows:
+            start["decision_nodes"] = self.resolved
         self.episode_pub.publish(String(data=encode(self.stamped(start))))
         if self.teacher:
             self.teacher.reset(spec.task, spec.seed)

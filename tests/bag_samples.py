@@ -2,7 +2,9 @@
 
 The bag has the recorder's layout and topics (``/mtd/observation``, ``/mtd/action``,
 ``/mtd/episode``), optionally a teacher topic and a shadow decision node's actions,
-with log times 1 s apart per step as a lockstep run at 1 Hz would give.
+with log times 1 s apart per step as a lockstep run at 1 Hz would give. With
+``swap_at=(episode, step)`` the car follows the shadow from that step on, after a
+``Swap`` document on ``/mtd/swap``, as the simulator's hot swap does.
 """
 
 from __future__ import annotations
@@ -11,14 +13,15 @@ import json
 from pathlib import Path
 
 from mtd_ros import bag
-from mtd_ros.messages import action_doc, encode, episode_event_doc
+from mtd_ros.messages import action_doc, encode, episode_event_doc, swap_doc
 from mtd_ros.simulation import Simulation, episode_plan
 
 T0 = 1_700_000_000 * 10**9
 
 
 def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, policy: str = "rule",
-           teacher: bool = False, shadow: str | None = None, scene: bool = False) -> Path:
+           teacher: bool = False, shadow: str | None = None, scene: bool = False,
+           swap_at: tuple[int, int] | None = None) -> Path:
     """Drive the plan with ``policy`` and write what the recorder would; returns the bag folder."""
     from mtd_ros.foxglove import SceneRecorder
 
@@ -27,6 +30,8 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
     sim = Simulation()
     driver = PolicySpec.parse(policy).build(sim)
     other = PolicySpec.parse(shadow).build(sim) if shadow else None
+    shadow_topic = f"/shadow/{shadow.split(':')[0]}/mtd/action" if shadow else ""
+    swapped = False
     clock = {"step": 0, "offset": 0}
     with bag.BagWriter(folder) as writer:
         scenes = SceneRecorder(writer) if scene else None
@@ -46,6 +51,10 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
                 other.reset(spec.task, spec.seed)
             obs = sim.start(spec.episode, spec.task, spec.seed)
             while True:
+                if (obs.episode, obs.step) == swap_at:
+                    swapped = True
+                    put("/mtd/swap", swap_doc(obs.episode, obs.step, (policy.split(":")[0], "/mtd/action"),
+                                              (shadow.split(":")[0], shadow_topic)))
                 put("/mtd/observation", obs.to_doc())
                 if obs.done:
                     break
@@ -54,8 +63,9 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
                 if teacher:
                     put("/mtd/teacher", {"episode": obs.episode, "step": obs.step, "action": (action + 1) % 3})
                 if other:
-                    put(f"/shadow/{shadow.split(':')[0]}/mtd/action", action_doc(obs.episode, obs.step, other.act(obs),
-                                                                               getattr(other, "name", shadow), 0.1))
+                    answer = other.act(obs)
+                    put(shadow_topic, action_doc(obs.episode, obs.step, answer, getattr(other, "name", shadow), 0.1))
+                    action = answer if swapped else action
                 clock["step"], clock["offset"] = clock["step"] + 1, 0
                 obs = sim.step(action)
             put("/mtd/episode", episode_event_doc("end", spec.episode, spec.task, spec.seed, outcome=sim.outcome,

@@ -17,7 +17,8 @@ BIN = Path(sys.executable).parent
 
 NODE_PARAMETERS = {
     "mtd-sim": ["tasks", "episodes", "seed", "mode", "action_timeout", "traffic_density", "duration",
-                "policy_frequency", "reward_weights", "scenario", "wait_recorders", "run_id"],
+                "policy_frequency", "reward_weights", "scenario", "wait_recorders", "shadows", "primary", "driver",
+                "swap_freshness", "run_id"],
     "mtd-decide": ["policy", "policy_params", "wait_action_subscribers", "run_id"],
     "mtd-record": ["topics", "output", "chunk_size", "max_chunk_duration", "split_size", "split_duration",
                    "compression", "run_id"],
@@ -50,7 +51,9 @@ def test_decision_help_lists_the_deployable_policies_of_the_registry(tmp_path):
 @pytest.mark.parametrize("cmd,expected", [
     (["mtd-play", "--help"], ["--rate", "(default: 1.0)", "--loops"]),
     (["mtd-play", "--ros-args", "--help"], ["--rate", "--wait-subscribers"]),
-    (["mtd-launch", "--help"], ["--policy", "--scenario", "run_id"]),
+    (["mtd-launch", "--help"], ["--policy", "--scenario", "run_id", "--shadow SPEC", "mtd swap <name>"]),
+    (["mtd", "swap", "--help"], ["usage: mtd swap", "SetParameters", "(default: /)", "(default: 15.0)"]),
+    (["mtd", "bag", "compare", "--help"], ["--plot", "--json", "(default: 10)"]),
     (["mtd", "--help"], ["evaluate", "bag"]),
     (["mtd", "evaluate", "--help"], ["(default: 20)", "(default: ['rule'])", "policies: " + ", ".join(known_policies())]),
     (["mtd", "train-expert", "--help"], ["(default: 20000)", "(default: ppo-attention)"]),
@@ -78,6 +81,8 @@ BAD_LAUNCHES = {
     "policy params not an object": (["--policy-params", "[1]"], "policy_params must be a JSON object"),
     "missing params file": (["--params-file", "nosuch.yaml"], "--params-file nosuch.yaml"),
     "not an int": (["--episodes", "many"], "argument --episodes: invalid int value: 'many'"),
+    "unknown shadow policy": (["--shadow", "nosuch"], "unknown policy 'nosuch'"),
+    "oracle in shadow": (["--shadow", "oracle"], "not deployable"),
 }
 
 
@@ -151,3 +156,16 @@ def test_bag_commands_name_the_reason_and_exit_2(tmp_path):
     assert not (tmp_path / "out.mcap").exists()
     out = run("mtd-play", str(tmp_path / "missing"), cwd=tmp_path)
     assert out.returncode == 2
+
+
+def test_swap_without_a_running_simulator_exits_2_with_one_line(tmp_path):
+    out = run("mtd", "swap", "gpt", "--timeout", "2", "--namespace", "/nobody_here", cwd=tmp_path)
+    assert out.returncode == 2 and out.stdout == "", out.stdout + out.stderr
+    lines = out.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mtd swap: no simulator node in namespace /nobody_here within 2 s")
+
+
+def test_shadows_are_for_drive_only(tmp_path):
+    out = run("mtd-launch", "collect", "--shadow", "gpt", "--bag-dir", str(tmp_path / "bag"), cwd=tmp_path)
+    assert out.returncode == 2 and out.stdout == "" and "--shadow is for drive" in out.stderr
+    assert list(tmp_path.iterdir()) == []
