@@ -28,7 +28,8 @@ messages were seen.
 namespace ``<namespace>/shadow/<name>`` (its policy's name; ``_2``, ``_3`` where
 names repeat) on the same observations: the recorder records its actions, the
 simulator executes only the driver's, and ``mtd swap <name>`` hands the car to it
-while the run goes.
+while the run goes. A shadow takes its spec and the scenario, not the params file
+(whose ``decision`` entry is the driver's). A shadow that exits does not end the run.
 """
 
 from __future__ import annotations
@@ -338,6 +339,12 @@ def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params:
     return sim, shadows
 
 
+def shadow_namespace(namespace: str, name: str) -> str:
+    from mtd_ros_nodes.ros_common import SHADOW_NAMESPACE
+
+    return f"{namespace.rstrip('/')}/{SHADOW_NAMESPACE}/{name}"
+
+
 def shadow_topics(shadows: dict[str, str]) -> list[str]:
     """What the recorder records with shadows: its default topics and each shadow's actions and policy info."""
     from mtd_ros_nodes.recorder import PARAMETERS
@@ -440,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
     if shadows:
         print(f"[launch] shadows: {', '.join(f'{n} ({s})' for n, s in shadows.items())}, each in "
-              f"{args.namespace.rstrip('/')}/shadow/<name>; hand the car to one while it drives: "
+              f"{shadow_namespace(args.namespace, '<name>')}; hand the car to one while it drives: "
               f"mtd swap {next(iter(shadows))}", flush=True)
     shadow_params = {k: v for k, v in decision_params.items() if k != "policy_params"}
     pairs: list[Pair] = []
@@ -462,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
         observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
         shadow_nodes = [
             NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
-                        f"{ns.rstrip('/')}/shadow/{name}", node_name=names["decision"],
+                        shadow_namespace(ns, name), node_name=names["decision"],
                         remaps={"mtd/observation": observations})
             for name, spec in shadows.items()]
         simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
