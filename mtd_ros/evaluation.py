@@ -10,10 +10,10 @@ from typing import Any, Iterable
 
 from tqdm import tqdm
 
-from mtd_ros.env import ScenarioConfig
 from mtd_ros.params import parse_assignments
 from mtd_ros.policies import make_policy, needs_simulator
 from mtd_ros.policies.base import Policy
+from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan
 from mtd_ros.tasks import OUTCOMES, TASKS
 

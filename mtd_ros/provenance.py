@@ -36,10 +36,12 @@ def git_commit() -> str | None:
 
 @lru_cache(maxsize=1)
 def env_hash() -> str:
-    """Hash of the env module this process imported: ties a run to its exact scenario code."""
-    import mtd_ros.env
+    """Hash of the scenario code (``env.py``, then ``scenario.py``): ties a run to its exact scenario.
 
-    return hashlib.sha256(Path(mtd_ros.env.__file__).read_bytes()).hexdigest()[:16]
+    Read from the files beside this module, so that asking costs no highway-env import.
+    """
+    here = Path(__file__).parent
+    return hashlib.sha256(b"".join((here / name).read_bytes() for name in ("env.py", "scenario.py"))).hexdigest()[:16]
 
 
 def package_version() -> str:

@@ -7,12 +7,16 @@ that a ROS run and an in-process run with the same plan give the same episodes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mtd_ros.env import FEATURES, IntersectionTaskEnv, ScenarioConfig, make_env
 from mtd_ros.messages import SCHEMAS, Observation, episode_event_doc
+from mtd_ros.scenario import FEATURES, ScenarioConfig
 from mtd_ros.tasks import check_action, check_task
+
+if TYPE_CHECKING:
+    from mtd_ros.env import IntersectionTaskEnv
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,11 @@ def start_event(spec: EpisodeSpec, config: ScenarioConfig, mode: str, teacher: s
 
 
 class Simulation:
-    """One env per task, reused across episodes; ``start`` then ``step`` until ``done``."""
+    """One env per task, reused across episodes; ``start`` then ``step`` until ``done``.
+
+    highway-env is imported when the first env is made (``prepare``, or the first
+    ``start``), so that a node can set up its topics first and discovery runs meanwhile.
+    """
 
     def __init__(self, config: ScenarioConfig | None = None) -> None:
         self.config = config or ScenarioConfig()
@@ -58,8 +66,15 @@ class Simulation:
 
     def _env_for(self, task: str) -> IntersectionTaskEnv:
         if task not in self._envs:
+            from mtd_ros.env import make_env
+
             self._envs[task] = make_env(task, self.config)
         return self._envs[task]
+
+    def prepare(self, tasks: list[str] | tuple[str, ...]) -> None:
+        """Make the envs of ``tasks`` now, not at their first episode."""
+        for task in tasks:
+            self._env_for(check_task(task))
 
     def start(self, episode: int, task: str, seed: int) -> Observation:
         self.spec = EpisodeSpec(episode, check_task(task), int(seed))

@@ -41,7 +41,6 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.evaluation import PolicySpec, parse_assignments
 from mtd_ros.messages import (
     OBSERVATION,
@@ -55,6 +54,7 @@ from mtd_ros.messages import (
 from mtd_ros.params import UsageError
 from mtd_ros.policies import PolicyError, check_params, known_policies, make_policy, needs_simulator
 from mtd_ros.provenance import checkpoint_hashes, code_identity
+from mtd_ros.scenario import FEATURES, ScenarioConfig
 from mtd_ros.tasks import check_action
 
 

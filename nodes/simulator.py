@@ -34,7 +34,6 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.env import ScenarioConfig
 from mtd_ros.messages import (
     ACTION,
     MessageError,
@@ -46,6 +45,7 @@ from mtd_ros.messages import (
 )
 from mtd_ros.params import UsageError, parse_assignments
 from mtd_ros.policies import PolicyError
+from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan, start_event
 from mtd_ros.tasks import SLOW_DOWN, TASKS
 from mtd_ros.teacher import Teacher
@@ -148,6 +148,8 @@ class SimulatorNode(StackNode):
         self.started = False
         self.poll = self.create_timer(0.02, self.on_poll)
         self.clock_timer = None
+        # highway-env is imported here, after the endpoints exist: DDS discovery runs meanwhile
+        self.sim.prepare(list(dict.fromkeys(spec.task for spec in self.plan)))
         self.get_logger().info(
             f"{self.mode}: {len(self.plan)} episodes ({', '.join(p['tasks'])} x {p['episodes']}), seed {p['seed']}, "
             f"{self.config.policy_frequency} Hz decisions, observations on {self.obs_pub.topic_name}")

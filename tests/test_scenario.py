@@ -56,6 +56,12 @@ def test_human_jam_gap_is_bumper_to_bumper_positive():
     assert all(style["DISTANCE_WANTED"] > Vehicle.LENGTH for style in STYLES.values())
 
 
+def test_the_light_scenario_module_agrees_with_highway_env():
+    from mtd_ros.scenario import VEHICLE_LENGTH
+
+    assert VEHICLE_LENGTH == Vehicle.LENGTH
+
+
 def test_defaults_are_the_documented_ones():
     s = ScenarioConfig()
     assert s.clear_ego_lane
