@@ -22,10 +22,14 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
 import numpy as np
+
+from mtd_ros.schema_check import Check, compile_schema
+
+if TYPE_CHECKING:
+    import jsonschema
 
 OBSERVATION = "mtd_ros/Observation/1"
 ACTION = "mtd_ros/Action/1"
@@ -47,6 +51,7 @@ _MAX_REASON = 300
 
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
 _NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+_NOT_BRACKET_OR_QUOTE = bytes(c for c in range(256) if c not in b'[]{}"')
 
 
 class MessageError(ValueError):
@@ -68,30 +73,63 @@ def _too_deep(text: str | bytes, limit: int) -> bool:
 
     Brackets inside strings do not count. A document with few brackets is passed at
     once; otherwise the brackets alone are kept and the innermost pairs removed
-    ``limit`` times: whatever pair remains was nested deeper (C-level regex and
-    ``str.replace`` passes, a few microseconds for an observation).
+    ``limit`` times: whatever pair remains was nested deeper (C-level passes, a few
+    microseconds for an observation).
     """
-    if isinstance(text, bytes):
-        text = text.decode("utf-8", errors="replace")
-    if text.count("[") + text.count("{") <= limit:
-        return False
-    brackets = _NOT_BRACKET.sub("", _STRING.sub("", text) if '"' in text else text)
+    if isinstance(text, str):
+        if text.count("[") + text.count("{") <= limit:
+            return False
+        data = text.encode("utf-8", errors="surrogatepass")
+    else:
+        if text.count(b"[") + text.count(b"{") <= limit:
+            return False
+        data = text
+    brackets = _brackets(data)
+    if brackets is None:  # a string holds a bracket: the regex strips strings properly
+        text = data.decode("utf-8", errors="replace")
+        brackets = _NOT_BRACKET.sub("", _STRING.sub("", text)).encode()
     for _ in range(limit):
-        shorter = brackets.replace("[]", "").replace("{}", "")
+        shorter = brackets.replace(b"[]", b"").replace(b"{}", b"")
         if len(shorter) == len(brackets):
             return False  # no pair left: balanced within the limit, or malformed (the parser says how)
         brackets = shorter
-    return "[]" in brackets or "{}" in brackets
+    return b"[]" in brackets or b"{}" in brackets
+
+
+def _brackets(data: bytes) -> bytes | None:
+    """The brackets of ``data`` outside strings, or None when a string holds one (or a quote is unpaired).
+
+    Escaped backslashes, then escaped quotes, are dropped (left to right, as JSON
+    reads them); then everything but brackets and quotes; then every empty string
+    ``""``. A quote left over means a string held a bracket: a bracket inside a
+    string has an odd number of quotes before it, and dropping pairs keeps that odd.
+    """
+    kept = data.replace(b"\\\\", b"").replace(b'\\"', b"").translate(None, _NOT_BRACKET_OR_QUOTE)
+    kept = kept.replace(b'""', b"")
+    return None if b'"' in kept else kept
+
+
+@lru_cache(maxsize=None)
+def _schema(schema_id: str) -> dict:
+    name = schema_id.split("/")[1]
+    return json.loads(resources.files("mtd_ros.msgs_json").joinpath(f"{name}.json").read_text())
 
 
 @lru_cache(maxsize=None)
 def _validator(schema_id: str) -> jsonschema.protocols.Validator:
-    name = schema_id.split("/")[1]
-    text = resources.files("mtd_ros.msgs_json").joinpath(f"{name}.json").read_text()
-    schema = json.loads(text)
+    """jsonschema's validator: the reference, and the one that says why a document is refused."""
+    import jsonschema
+
+    schema = _schema(schema_id)
     cls = jsonschema.validators.validator_for(schema)
     cls.check_schema(schema)
     return cls(schema)
+
+
+@lru_cache(maxsize=None)
+def _fast_check(schema_id: str) -> Check:
+    """The schema compiled once (``mtd_ros.schema_check``): True only for what jsonschema accepts."""
+    return compile_schema(_schema(schema_id))
 
 
 def schema_path(schema_id: str) -> str:
@@ -135,13 +173,14 @@ def validate(doc: Any, expected: str | None = None) -> dict:
             value = doc.get(key)
             if isinstance(value, list) and len(value) > limit:
                 raise MessageError(f"{key}: {len(value)} entries, at most {limit} are accepted", "limit")
-    _check_finite(doc)
-    # the first few errors suffice (a huge wrong array has one per item); sorted, the report is stable
-    errors = sorted(itertools.islice(_validator(schema_id).iter_errors(doc), 16),
-                    key=lambda e: [(isinstance(p, str), p) for p in e.absolute_path])
-    if errors:
-        e = errors[0]
-        raise MessageError(f"{_where(e)}: {e.message}")
+    if not _fast_check(schema_id)(doc):  # not shown valid: the reference checks say why
+        _check_finite(doc)
+        # the first few errors suffice (a huge wrong array has one per item); sorted, the report is stable
+        errors = sorted(itertools.islice(_validator(schema_id).iter_errors(doc), 16),
+                        key=lambda e: [(isinstance(p, str), p) for p in e.absolute_path])
+        if errors:
+            e = errors[0]
+            raise MessageError(f"{_where(e)}: {e.message}")
     if schema_id == OBSERVATION:
         width = len(doc["features"])
         for i, row in enumerate(doc["matrix"]):
@@ -230,7 +269,10 @@ class Observation:
 
     @classmethod
     def from_doc(cls, doc: dict) -> "Observation":
-        validate(doc, OBSERVATION)
+        return cls._from_valid(validate(doc, OBSERVATION))
+
+    @classmethod
+    def _from_valid(cls, doc: dict) -> "Observation":
         return cls(
             episode=doc["episode"],
             step=doc["step"],
@@ -245,6 +287,12 @@ class Observation:
             executed=doc.get("executed"),
             fallback=bool(doc.get("fallback", False)),
         )
+
+
+def decode_observation(text: str | bytes) -> tuple[dict, Observation]:
+    """``decode`` an Observation document and build the ``Observation``, validating it once."""
+    doc = decode(text, OBSERVATION)
+    return doc, Observation._from_valid(doc)
 
 
 def action_doc(episode: int, step: int, action: int, policy: str, latency_ms: float, run_id: str | None = None) -> dict:

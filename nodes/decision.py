@@ -42,15 +42,7 @@ from mtd_ros_nodes.ros_common import (
 from std_msgs.msg import String
 
 from mtd_ros.evaluation import PolicySpec, parse_assignments
-from mtd_ros.messages import (
-    OBSERVATION,
-    POLICY_INFO,
-    MessageError,
-    Observation,
-    action_doc,
-    decode,
-    encode,
-)
+from mtd_ros.messages import POLICY_INFO, MessageError, action_doc, decode_observation, encode
 from mtd_ros.params import UsageError
 from mtd_ros.policies import PolicyError, check_params, known_policies, make_policy, needs_simulator
 from mtd_ros.provenance import checkpoint_hashes, code_identity
@@ -159,8 +151,7 @@ class DecisionNode(StackNode):
     def on_observation(self, msg: String) -> None:
         start = time.perf_counter()
         try:
-            doc = decode(msg.data, OBSERVATION)
-            obs = Observation.from_doc(doc)
+            doc, obs = decode_observation(msg.data)
         except MessageError as exc:
             self.drop(str(exc), exc.kind)
             return
