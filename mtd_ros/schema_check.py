@@ -14,7 +14,9 @@ taught here, never checked loosely.
 
 from __future__ import annotations
 
+import math
 import re
+from itertools import chain
 from typing import Any, Callable
 
 Check = Callable[[Any], bool]
@@ -52,6 +54,13 @@ def finite_numbers(values: Any) -> bool:
     except OverflowError:  # an int too large for a float
         return False
     return total - total == 0
+
+
+def finite_matrix(rows: Any) -> bool:
+    """``rows`` is a list of lists of ints and finite floats, checked as one flat row."""
+    if type(rows) is not list or not set(map(type, rows)) <= {list}:
+        return False
+    return finite_numbers(list(chain.from_iterable(rows)))
 
 
 def _types_of(node: dict) -> frozenset[str] | None:
@@ -119,7 +128,7 @@ def _keywords(node: dict) -> list[Check]:
         if node["items"] == {"type": "number"}:
             checks.append(lambda v: type(v) is not list or finite_numbers(v))
         elif node["items"] == {"type": "array", "items": {"type": "number"}}:  # a matrix: rows of numbers
-            checks.append(lambda v: type(v) is not list or all(map(finite_numbers, v)))
+            checks.append(lambda v: type(v) is not list or finite_matrix(v))
         else:
             item = compile_schema(node["items"])
             checks.append(lambda v: type(v) is not list or all(map(item, v)))
@@ -143,6 +152,42 @@ def _keywords(node: dict) -> list[Check]:
     return checks
 
 
+SCALAR_KEYWORDS = ANNOTATIONS | {"type", "const", "enum", "minimum", "maximum", "minLength"}
+
+
+def _scalar(node: dict) -> Check | None:
+    """One closure for a leaf (a string, number, boolean or null schema): most of a message's fields.
+
+    None when ``node`` is not such a leaf; the general path then compiles it.
+    """
+    if not set(node) <= SCALAR_KEYWORDS or "type" not in node and "const" not in node and "enum" not in node:
+        return None
+    names = ([node["type"]] if isinstance(node["type"], str) else node["type"]) if "type" in node else None
+    if names is not None and not set(names) <= {"string", "integer", "number", "boolean", "null"}:
+        return None
+    allowed = frozenset(t for name in names for t in TYPES[name]) if names is not None else JSON_TYPES
+    members = _hashable([node["const"]] if "const" in node else node["enum"]) if "const" in node or "enum" in node \
+        else None
+    low, high = node.get("minimum", -math.inf), node.get("maximum", math.inf)
+    length = node.get("minLength", 0)
+    if members is None and float not in allowed and low == -math.inf and high == math.inf and not length:
+        return lambda v: type(v) in allowed  # a boolean, null, integer without bounds or string without length
+
+    def leaf(v: Any) -> bool:
+        t = type(v)
+        if t not in allowed:
+            return False
+        if t is float and v - v != 0.0:
+            return False
+        if members is not None and (t not in (str, int, bool, type(None)) or (t, v) not in members):
+            return False
+        if (t is int or t is float) and not low <= v <= high:
+            return False
+        return t is not str or len(v) >= length
+
+    return leaf
+
+
 def _object(node: dict) -> Check:
     """``properties``, ``required`` and ``additionalProperties`` (their checks apply to objects only)."""
     props = {key: compile_schema(sub) for key, sub in node.get("properties", {}).items()}
@@ -152,8 +197,17 @@ def _object(node: dict) -> Check:
         known = props.keys()
 
         def closed(v: Any) -> bool:
-            return type(v) is not dict or (v.keys() <= known and all(key in v for key in required)
-                                           and all(props[key](value) for key, value in v.items()))
+            if type(v) is not dict:
+                return True
+            if not v.keys() <= known:
+                return False
+            for key in required:
+                if key not in v:
+                    return False
+            for key, value in v.items():
+                if not props[key](value):
+                    return False
+            return True
 
         return closed
     rest: Check = finite if extra is True else compile_schema(extra)
@@ -177,6 +231,9 @@ def compile_schema(node: dict) -> Check:
     unknown = set(node) - SUPPORTED
     if unknown:
         raise ValueError(f"schema keywords {sorted(unknown)} are not compiled")
+    leaf = _scalar(node)
+    if leaf is not None:
+        return leaf
     checks = tuple(_keywords(node))
 
     def check(v: Any) -> bool:

@@ -11,7 +11,7 @@ import pytest
 
 from mtd_ros import messages as m
 from mtd_ros.fuzz import Fuzzer, template
-from mtd_ros.schema_check import compile_schema, finite, finite_numbers
+from mtd_ros.schema_check import compile_schema, finite, finite_matrix, finite_numbers
 
 
 def reference_valid(doc, schema_id: str) -> bool:
@@ -120,6 +120,8 @@ def test_finite_helpers():
     assert finite({"a": [1, 2.5, {"b": None}]}) and not finite({"a": [1, {"b": math.nan}]})
     assert finite_numbers([1, 2.5, -0.0]) and not finite_numbers([1.0, math.inf])
     assert not finite_numbers([1.0, True]) and not finite_numbers([10**400, 1.0]) and not finite_numbers("ab")
+    assert finite_matrix([[1, 2.0], []]) and not finite_matrix([[1.0], [math.nan]]) and not finite_matrix([1.0])
+    assert not finite_matrix([[1e308], [1e308]])  # an overflow of finite values: not shown finite, the slow path decides
 
 
 @pytest.mark.parametrize("schema", [
