@@ -1,33 +1,38 @@
 """What does the ROS 2 stack cost? Lockstep `mtd-launch drive` against in-process evaluation of the same plan.
 
-    .venv/bin/python bench/stack_overhead.py --policy random:seed=1 --episodes 3
+    .venv/bin/python bench/stack_overhead.py --policy random:seed=1 --episodes 3 [--quick] [--json out.json]
 
-Runs the plan (``--episodes`` per task, seeds from ``--seed``) three ways, one
+Runs the plan (``--episodes`` per task, seeds from ``--seed``) several ways, one
 after the other: in this process exactly as ``mtd evaluate --workers 1`` does
 (``run_episode`` over ``episode_plan``), then ``mtd-launch drive --no-record``
-and ``mtd-launch drive`` with a bag. The launcher runs its recorder either way
+and ``mtd-launch drive`` with a bag, then in-process once more (the baseline is
+the mean of the two in-process runs, so that a change of load during the run
+shows in both sides). ``--quick``: one episode of ``left``, in-process and with a
+bag only. The launcher runs its recorder either way
 (``--no-record`` only puts the bag in a temporary folder), so the two launch
 columns differ by where the bag goes. A launch run is timed by the simulator's
 own log stamps, from "peers connected, starting" to "done" (process start-up is
 shown apart as wall time). Prints episodes/s and decision steps/s with their
 ratio to in-process, checks that the three runs gave the same episodes, and the
 decision node's median and p99 ``latency_ms`` from the bag next to the
-in-process ``policy.act`` time. Runs on loopback in a DDS domain of its own.
+in-process ``policy.act`` time. CPU time is shown beside wall time: this
+process's for in-process, every launched process's (start-up included) for a
+launch. Runs on loopback in a DDS domain of its own.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 101)
+if __package__ in (None, ""):
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import re  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
@@ -35,13 +40,14 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from bench.common import LOG_FORMAT, Row, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros import bag  # noqa: E402
-from mtd_ros.env import ScenarioConfig  # noqa: E402
+from mtd_ros.scenario import ScenarioConfig  # noqa: E402
 from mtd_ros.evaluation import PolicySpec, run_episode  # noqa: E402
 from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
 from mtd_ros.tasks import TASKS  # noqa: E402
 
-LOG_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
+GOAL = 0.90
 SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
 EPISODE_LINE = re.compile(r"^episode (\d+) \((\w+), seed (\d+)\): (\w+), return [-\d.]+, (\d+) steps")
 
@@ -54,6 +60,8 @@ class Run:
     """(episode, task, seed, outcome, length)"""
     wall: float = float("nan")
     """the whole command, start-up included"""
+    cpu: float = float("nan")
+    """CPU seconds: this process's (in-process) or every launched process's, start-up included"""
     latency_ms: list[float] = field(default_factory=list)
 
     @property
@@ -80,20 +88,20 @@ class TimedPolicy:
 def in_process(policy: str, tasks: list[str], episodes: int, seed: int) -> Run:
     sim = Simulation(ScenarioConfig())
     timed = TimedPolicy(PolicySpec.parse(policy).build(sim))
-    start = time.perf_counter()
+    sim.prepare(tasks)
+    start, cpu = time.perf_counter(), time.process_time()
     results = [run_episode(timed, sim, spec) for spec in episode_plan(tasks, episodes, seed)]
     seconds = time.perf_counter() - start
     return Run(seconds, [(r.episode, r.task, r.seed, r.outcome, r.length) for r in results],
-               latency_ms=timed.latency_ms)
+               cpu=time.process_time() - cpu, latency_ms=timed.latency_ms)
 
 
 def launch(policy: str, tasks: list[str], episodes: int, seed: int, folder: Path | None) -> Run:
     cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", policy, "--tasks", *tasks,
            "--episodes", str(episodes), "--seed", str(seed)]
     cmd += ["--bag-dir", str(folder)] if folder else ["--no-record"]
-    env = {**os.environ, "RCUTILS_CONSOLE_OUTPUT_FORMAT": LOG_FORMAT}
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
+    start, cpu = time.perf_counter(), children_cpu()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=child_env(), timeout=1800)
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}:\n{proc.stdout}\n{proc.stderr}")
@@ -112,7 +120,7 @@ def launch(policy: str, tasks: list[str], episodes: int, seed: int, folder: Path
             ends.append((int(e), task, int(s), outcome, int(length)))
     if set(stamps) != {"start", "done"}:
         raise RuntimeError(f"no start and done lines from the simulator in:\n{proc.stdout}")
-    run = Run(stamps["done"] - stamps["start"], ends, wall)
+    run = Run(stamps["done"] - stamps["start"], ends, wall, children_cpu() - cpu)
     if folder:
         run.latency_ms = [json.loads(m.text())["latency_ms"] for m in bag.read_messages(folder, ["/mtd/action"])]
     return run
@@ -136,6 +144,7 @@ def format_table(runs: dict[str, Run]) -> str:
     row("decision steps", lambda r: str(r.steps))
     row("run s", lambda r: f"{r.seconds:.2f}")
     row("wall s (with start-up)", lambda r: "-" if np.isnan(r.wall) else f"{r.wall:.1f}")
+    row("CPU s", lambda r: f"{r.cpu:.2f}")
     row("episodes/s", lambda r: f"{len(r.episodes) / r.seconds:.2f}")
     row("decision steps/s", lambda r: f"{r.steps / r.seconds:.1f}")
     row("steps/s / in-process", lambda r: f"{(r.steps / r.seconds) / (base.steps / base.seconds):.2f}")
@@ -143,22 +152,29 @@ def format_table(runs: dict[str, Run]) -> str:
     return "\n".join(lines)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--policy", default="random:seed=1", help="a deployable policy spec (default random:seed=1)")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    parser.add_argument("--episodes", type=int, default=3, help="episodes per task (default 3)")
+    parser.add_argument("--tasks", nargs="+", default=None, choices=TASKS, help="default: all (quick: left)")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes per task (default 3, quick 1)")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    parser.add_argument("--quick", action="store_true", help="one episode of left; in-process and with a bag only")
     parser.add_argument("--keep", action="store_true", help="keep the bag (it is removed by default)")
-    args = parser.parse_args()
+    parser.add_argument("--json", help="write the table rows to this file")
+    args = parser.parse_args(argv)
+    tasks = args.tasks or (["left"] if args.quick else list(TASKS))
+    episodes = args.episodes or (1 if args.quick else 3)
     work = Path(tempfile.mkdtemp(prefix="mtd_bench_"))
-    plan = (args.policy, args.tasks, args.episodes, args.seed)
-    runs = {
-        "in-process": in_process(*plan),
-        "launch --no-record": launch(*plan, None),
-        "launch + bag": launch(*plan, work / "bag"),
-    }
-    print(f"{args.policy}, {args.episodes} episodes x {', '.join(args.tasks)}, seeds from {args.seed}, lockstep")
+    plan = (args.policy, tasks, episodes, args.seed)
+    runs = {"in-process": in_process(*plan)}
+    if not args.quick:
+        runs["launch --no-record"] = launch(*plan, None)
+    runs["launch + bag"] = launch(*plan, work / "bag")
+    again = in_process(*plan)
+    first = runs["in-process"]
+    runs["in-process"] = Run((first.seconds + again.seconds) / 2, first.episodes, cpu=(first.cpu + again.cpu) / 2,
+                             latency_ms=first.latency_ms + again.latency_ms)
+    print(f"{args.policy}, {episodes} episodes x {', '.join(tasks)}, seeds from {args.seed}, lockstep")
     print(format_table(runs))
     node, own = runs["launch + bag"].latency_ms, runs["in-process"].latency_ms
     print(f"decision node latency_ms (bag): {percentiles(node)}; in-process policy.act: {percentiles(own)}; "
@@ -167,7 +183,18 @@ def main() -> int:
         print(f"bag: {work / 'bag'}")
     else:
         shutil.rmtree(work)
-    return 0 if all(r.episodes == runs["in-process"].episodes for r in runs.values()) else 1
+    base, ours = runs["in-process"], runs["launch + bag"]
+    ratio = (ours.steps / ours.seconds) / (base.steps / base.seconds)
+    same = all(r.episodes == base.episodes for r in runs.values())
+    rows = [Row("lockstep stack decision steps/s (sim + decision + recorder)", ours.steps / ours.seconds,
+                base.steps / base.seconds, "steps/s", ratio, f"≥ {GOAL:.2f}x in-process", ratio >= GOAL,
+                note=f"{ours.steps} steps, same episodes: {'yes' if same else 'NO'}; per-step overhead "
+                     f"{(ours.seconds - base.seconds) / ours.steps * 1e3:.1f} ms; decision node latency_ms "
+                     f"{percentiles(node)}; CPU s/step stack {ours.cpu / ours.steps * 1e3:.1f} ms (all processes, "
+                     f"start-up included) vs in-process {base.cpu / base.steps * 1e3:.1f} ms")]
+    write_rows(args.json, rows, {"runs": {k: {"seconds": r.seconds, "steps": r.steps, "wall": r.wall, "cpu": r.cpu}
+                                          for k, r in runs.items()}})
+    return 0 if same else 1
 
 
 if __name__ == "__main__":

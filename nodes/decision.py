@@ -54,11 +54,16 @@ ANSWERED_EPISODES = 16
 MAX_STEPS = 10_000
 
 
-def parameters() -> list[Param]:
-    """The decision node's ROS parameters (declared by the node, listed by ``--help``)."""
-    names = ", ".join(n for n in known_policies() if not needs_simulator(n))
+def parameters(list_policies: bool = False) -> list[Param]:
+    """The decision node's ROS parameters (declared by the node, listed by ``--help``).
+
+    ``list_policies`` (``--help``) names the policies it can host: that imports every
+    policy's module (torch for the expert and gpt ones), so the node and the
+    launcher's checks do without it.
+    """
+    names = ": " + ", ".join(n for n in known_policies() if not needs_simulator(n)) if list_policies else ""
     return [
-        Param("policy", "constant", f"policy from the registry, as name[:key=value,...]: {names}"),
+        Param("policy", "constant", f"policy from the registry, as name[:key=value,...]{names}"),
         Param("policy_params", "{}", "JSON object of further keyword arguments for the policy"),
         Param("scenario", [""], "the simulator's ScenarioConfig overrides as key=value (max_speed, "
                                 "policy_frequency, ...): a policy that models the ego (the rule) needs them", str),
@@ -197,7 +202,7 @@ class DecisionNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(DecisionNode, args, name="decision", help=lambda: help_text("mtd-decide", __doc__, parameters()))
+    return run(DecisionNode, args, name="decision", help=lambda: help_text("mtd-decide", __doc__, parameters(list_policies=True)))
 
 
 if __name__ == "__main__":

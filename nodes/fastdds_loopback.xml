@@ -15,6 +15,10 @@
   - Liveliness: a participant that has not announced itself for 4 s is gone
     (1 s announcements), so a killed node's publishers disappear within
     seconds (Fast DDS' default is 20 s).
+  - Reliable writers: a heartbeat every 100 ms (Fast DDS' default is 3 s), so a
+    writer learns within 0.1 s that its readers have every message: the
+    simulator's end-of-run wait for acknowledgements took up to 3 s of every
+    drive (bench/stack_overhead.py).
   - Sizes: 4 MiB SHM segments and socket buffers, so that a burst of large
     (later rejected) messages does not overflow a reader's port and stall the
     reliable stream behind it (docs/reliability.md has the measurements).
@@ -79,5 +83,13 @@
         </defaultUnicastLocatorList>
       </rtps>
     </participant>
+    <data_writer profile_name="mtd_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod>
+          <sec>0</sec>
+          <nanosec>100000000</nanosec>
+        </heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
