@@ -42,12 +42,16 @@ from mtd_ros_nodes.ros_common import (
     latched_qos,
     reliable_qos,
     run,
+    take_queued,
 )
 from std_msgs.msg import String
 
 from mtd_ros.bag import RUN_METADATA, BagError, BagWriteError, BagWriter, WriterOptions, string_from_cdr
 from mtd_ros.foxglove import SceneRecorder
 from mtd_ros.messages import run_id_of
+
+BURST = 200
+"""queued messages a callback takes at most before the executor runs again (timers, other topics)"""
 
 PARAMETERS = [
     Param("topics", [OBSERVATION_TOPIC, ACTION_TOPIC, EPISODE_TOPIC, TEACHER_TOPIC, POLICY_TOPIC],
@@ -106,11 +110,13 @@ class RecorderNode(StackNode):
         self.oversized = 0
         self.last_message = time.monotonic()
         self.subs = []
+        self.sub_of: dict[str, object] = {}
         for topic in topics:
             name = self.resolve_topic_name(topic)
             self.writer.add_topic(name)
             qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
-            self.subs.append(self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True))
+            self.sub_of[name] = self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True)
+            self.subs.append(self.sub_of[name])
         self.scene, self.scene_source = None, self.resolve_topic_name(OBSERVATION_TOPIC)
         if p["scene"]:
             self.scene = SceneRecorder(self.writer, self.resolve_topic_name(p["scene_topic"]))
@@ -119,6 +125,16 @@ class RecorderNode(StackNode):
         self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
+        """Record the message, then what else is queued on its topic (up to BURST)."""
+        self.record(topic, data, info)
+        sub = self.sub_of[topic]
+        for _ in range(BURST):
+            queued = take_queued(sub)
+            if queued is None:
+                return
+            self.record(topic, *queued)
+
+    def record(self, topic: str, data: bytes, info: dict) -> None:
         self.last_message = time.monotonic()
         if self.exit_code:
             return  # writing failed: the bag is finished

@@ -18,6 +18,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -30,6 +31,21 @@ EPISODE_TOPIC = "mtd/episode"
 TEACHER_TOPIC = "mtd/teacher"
 POLICY_TOPIC = "mtd/policy"
 """Relative names: a node's namespace (``-r __ns:=/robot1``) and remaps apply to them."""
+
+
+def take_queued(sub: Subscription) -> tuple | None:
+    """The next message already queued on ``sub``, as its callback would get it, or None.
+
+    What the executor does before each callback (rclpy's own ``take_message``), so a
+    callback can take a burst of queued messages in one go instead of one executor
+    round each, which costs more than the recorder's own work per message
+    (bench/recorder_throughput.py).
+    """
+    try:
+        with sub.handle:
+            return sub.handle.take_message(sub.msg_type, sub.raw)
+    except InvalidHandle:  # destroyed meanwhile
+        return None
 
 
 class StartupError(RuntimeError):
