@@ -147,6 +147,18 @@ def _reject_constant(name: str) -> float:
     raise MessageError(f"non-finite number {name} is not allowed (JSON has no NaN or Infinity)", "non_finite")
 
 
+_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"))
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+"""made once: ``json.dumps`` / ``json.loads`` with options build a new one per call"""
+
+
+def _parse(text: str | bytes) -> Any:
+    """``json.loads(text, parse_constant=_reject_constant)``, bytes decoded as ``json.loads`` decodes them."""
+    if isinstance(text, (bytes, bytearray)):
+        text = text.decode(json.detect_encoding(text), "surrogatepass")
+    return _DECODER.decode(text)
+
+
 def _check_finite(value: Any, path: str = "") -> None:
     if isinstance(value, float) and not math.isfinite(value):
         raise MessageError(f"{path or '(document)'}: non-finite number {value} is not allowed", "non_finite")
@@ -192,7 +204,7 @@ def validate(doc: Any, expected: str | None = None) -> dict:
 def encode(doc: dict) -> str:
     """Validate and serialise a document to the JSON text put in ``std_msgs/String.data``."""
     validate(doc)
-    return json.dumps(doc, allow_nan=False, separators=(",", ":"))
+    return _ENCODER.encode(doc)
 
 
 def decode(text: str | bytes, expected: str | None = None) -> dict:
@@ -205,7 +217,7 @@ def decode(text: str | bytes, expected: str | None = None) -> dict:
     if _too_deep(text, MAX_DEPTH):
         raise MessageError(f"nested deeper than {MAX_DEPTH} levels", "depth")
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
+        doc = _parse(text)
     except MessageError:
         raise
     except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, an int of > 4300 digits

@@ -10,11 +10,14 @@ document through that jsonschema refuses (``tests/test_schema_check.py`` compare
 the two on the fuzzer's cases). A keyword it does not know, or a ``oneOf`` / ``if``
 it cannot decide exactly, fails the compilation: a schema that grows one must be
 taught here, never checked loosely.
+
+The schema becomes the source of one Python function (``source(schema)`` shows
+it), straight-line checks and loops with no call per field: jsonschema's
+validator took ~1.5 ms per observation, this takes a few tens of µs.
 """
 
 from __future__ import annotations
 
-import math
 import re
 from itertools import chain
 from typing import Any, Callable
@@ -22,11 +25,17 @@ from typing import Any, Callable
 Check = Callable[[Any], bool]
 
 ANNOTATIONS = frozenset({"$schema", "$id", "title", "description"})
+SUPPORTED = ANNOTATIONS | {"type", "const", "enum", "minimum", "maximum", "minLength", "pattern", "minItems",
+                           "uniqueItems", "items", "properties", "required", "additionalProperties", "oneOf",
+                           "if", "then"}
 TYPES: dict[str, tuple[type, ...]] = {"string": (str,), "integer": (int,), "number": (int, float),
                                       "boolean": (bool,), "null": (type(None),), "object": (dict,),
                                       "array": (list,)}
 JSON_TYPES = frozenset({str, int, float, bool, type(None), dict, list})
 NUMBERS = frozenset({int, float})
+SCALARS = (str, int, bool, type(None))
+NUMBER_ROW = {"type": "number"}
+MATRIX = {"type": "array", "items": NUMBER_ROW}
 
 
 def finite(value: Any) -> bool:
@@ -63,186 +72,169 @@ def finite_matrix(rows: Any) -> bool:
     return finite_numbers(list(chain.from_iterable(rows)))
 
 
-def _types_of(node: dict) -> frozenset[str] | None:
-    """The JSON types a schema admits, as far as its own keywords say (None: any)."""
+def _python_types(node: dict) -> frozenset[type] | None:
+    """The Python types a schema admits, as far as its own keywords say (None: any)."""
     if "type" in node:
         names = [node["type"]] if isinstance(node["type"], str) else node["type"]
-        return frozenset("number" if n == "integer" else n for n in names)
+        return frozenset(t for name in names for t in TYPES[name])
     values = [node["const"]] if "const" in node else node.get("enum")
     if values is None:
         return None
-    kinds = {bool: "boolean", int: "number", float: "number", str: "string", type(None): "null"}
-    return frozenset(kinds[type(v)] for v in values)
+    return frozenset(t for x in values for t in ((int, float) if type(x) in (int, float) else (type(x),)))
 
 
-def _hashable(values: list) -> frozenset:
-    if not all(type(v) in (str, int, bool, type(None)) for v in values):
-        raise ValueError(f"const / enum of {values!r}: only strings, integers, booleans and null are compiled")
-    return frozenset((type(v), v) for v in values)
+class _Writer:
+    """The function's source, line by line, and the constants it names."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+        self.names: dict[str, Any] = {"finite": finite, "finite_numbers": finite_numbers,
+                                      "finite_matrix": finite_matrix, "NUMBERS": NUMBERS, "JSON_TYPES": JSON_TYPES,
+                                      "SCALARS": SCALARS, "NoneType": type(None)}
+        self.count = 0
+
+    def const(self, value: Any) -> str:
+        name = f"C{len(self.names)}"
+        self.names[name] = value
+        return name
+
+    def var(self) -> str:
+        self.count += 1
+        return f"v{self.count}"
+
+    def fail_if(self, pad: str, condition: str) -> None:
+        self.lines.append(f"{pad}if {condition}:")
+        self.lines.append(f"{pad}    return False")
 
 
-def _if_then(node: dict) -> Check:
-    """``if: {properties: {key: {const: "text"}}}, then: ...``: the one form of ``if`` decided exactly here."""
-    cond = node["if"]
-    props = cond.get("properties") if set(cond) == {"properties"} else None
-    if not props or not all(set(p) == {"const"} and isinstance(p["const"], str) for p in props.values()):
-        raise ValueError(f"if {cond!r}: only properties with string consts are compiled")
-    wanted = {key: p["const"] for key, p in props.items()}
-    then = compile_schema(node["then"])
-
-    def check(v: Any) -> bool:
-        holds = type(v) is not dict or all(key not in v or v[key] == c for key, c in wanted.items())
-        return not holds or then(v)
-
-    return check
-
-
-def _keywords(node: dict) -> list[Check]:
-    checks: list[Check] = []
-    kinds = _types_of(node)  # the checks of arrays and objects only where the node admits them
-    if "type" in node:
-        names = [node["type"]] if isinstance(node["type"], str) else node["type"]
-        allowed = frozenset(t for name in names for t in TYPES[name])
-        checks.append(lambda v: type(v) in allowed)
-    if "const" in node or "enum" in node:
-        members = _hashable([node["const"]] if "const" in node else node["enum"])
-        checks.append(lambda v: type(v) in (str, int, bool, type(None)) and (type(v), v) in members)
-    if "minimum" in node:
-        low = node["minimum"]
-        checks.append(lambda v: type(v) not in NUMBERS or v >= low)
-    if "maximum" in node:
-        high = node["maximum"]
-        checks.append(lambda v: type(v) not in NUMBERS or v <= high)
-    if "minLength" in node:
-        n = node["minLength"]
-        checks.append(lambda v: type(v) is not str or len(v) >= n)
-    if "pattern" in node:
-        rx = re.compile(node["pattern"])
-        checks.append(lambda v: type(v) is not str or rx.search(v) is not None)
-    if "minItems" in node:
-        n = node["minItems"]
-        checks.append(lambda v: type(v) is not list or len(v) >= n)
-    if node.get("uniqueItems"):
-        checks.append(lambda v: type(v) is not list or (all(type(x) is str for x in v) and len(set(v)) == len(v)))
-    if "items" in node:
-        if node["items"] == {"type": "number"}:
-            checks.append(lambda v: type(v) is not list or finite_numbers(v))
-        elif node["items"] == {"type": "array", "items": {"type": "number"}}:  # a matrix: rows of numbers
-            checks.append(lambda v: type(v) is not list or finite_matrix(v))
-        else:
-            item = compile_schema(node["items"])
-            checks.append(lambda v: type(v) is not list or all(map(item, v)))
-    elif kinds is None or "array" in kinds:
-        checks.append(lambda v: type(v) is not list or finite(v))
-    if kinds is None or "object" in kinds:
-        checks.append(_object(node))
-    elif {"properties", "required", "additionalProperties"} & set(node):
-        raise ValueError("object keywords in a schema whose type is not object")
-    if "oneOf" in node:
-        branches = node["oneOf"]
-        kinds = [_types_of(b) for b in branches]
-        if None in kinds or sum(map(len, kinds)) != len(frozenset().union(*kinds)):
-            raise ValueError("oneOf: only branches of distinct JSON types are compiled (so at most one can match)")
-        subs = [compile_schema(b) for b in branches]
-        checks.append(lambda v: any(sub(v) for sub in subs))
-    if "if" in node:
-        checks.append(_if_then(node))
-    elif "then" in node:
-        raise ValueError("then without if")
-    return checks
-
-
-SCALAR_KEYWORDS = ANNOTATIONS | {"type", "const", "enum", "minimum", "maximum", "minLength"}
-
-
-def _scalar(node: dict) -> Check | None:
-    """One closure for a leaf (a string, number, boolean or null schema): most of a message's fields.
-
-    None when ``node`` is not such a leaf; the general path then compiles it.
-    """
-    if not set(node) <= SCALAR_KEYWORDS or "type" not in node and "const" not in node and "enum" not in node:
-        return None
-    names = ([node["type"]] if isinstance(node["type"], str) else node["type"]) if "type" in node else None
-    if names is not None and not set(names) <= {"string", "integer", "number", "boolean", "null"}:
-        return None
-    allowed = frozenset(t for name in names for t in TYPES[name]) if names is not None else JSON_TYPES
-    members = _hashable([node["const"]] if "const" in node else node["enum"]) if "const" in node or "enum" in node \
-        else None
-    low, high = node.get("minimum", -math.inf), node.get("maximum", math.inf)
-    length = node.get("minLength", 0)
-    if members is None and float not in allowed and low == -math.inf and high == math.inf and not length:
-        return lambda v: type(v) in allowed  # a boolean, null, integer without bounds or string without length
-
-    def leaf(v: Any) -> bool:
-        t = type(v)
-        if t not in allowed:
-            return False
-        if t is float and v - v != 0.0:
-            return False
-        if members is not None and (t not in (str, int, bool, type(None)) or (t, v) not in members):
-            return False
-        if (t is int or t is float) and not low <= v <= high:
-            return False
-        return t is not str or len(v) >= length
-
-    return leaf
-
-
-def _object(node: dict) -> Check:
-    """``properties``, ``required`` and ``additionalProperties`` (their checks apply to objects only)."""
-    props = {key: compile_schema(sub) for key, sub in node.get("properties", {}).items()}
-    required = tuple(node.get("required", ()))
-    extra = node.get("additionalProperties", True)
-    if extra is False:
-        known = props.keys()
-
-        def closed(v: Any) -> bool:
-            if type(v) is not dict:
-                return True
-            if not v.keys() <= known:
-                return False
-            for key in required:
-                if key not in v:
-                    return False
-            for key, value in v.items():
-                if not props[key](value):
-                    return False
-            return True
-
-        return closed
-    rest: Check = finite if extra is True else compile_schema(extra)
-
-    def open_(v: Any) -> bool:
-        return type(v) is not dict or (all(key in v for key in required)
-                                       and all(props.get(key, rest)(value) for key, value in v.items()))
-
-    return open_
-
-
-SUPPORTED = ANNOTATIONS | {"type", "const", "enum", "minimum", "maximum", "minLength", "pattern", "minItems",
-                           "uniqueItems", "items", "properties", "required", "additionalProperties", "oneOf",
-                           "if", "then"}
-
-
-def compile_schema(node: dict) -> Check:
-    """The predicate of ``node`` (a JSON Schema object); ``ValueError`` for what it cannot compile exactly."""
+def _node(w: _Writer, node: dict, v: str, pad: str) -> None:
+    """Statements that ``return False`` unless ``v`` is valid for ``node`` and finite."""
     if not isinstance(node, dict):
         raise ValueError(f"a schema must be an object, got {node!r}")
     unknown = set(node) - SUPPORTED
     if unknown:
         raise ValueError(f"schema keywords {sorted(unknown)} are not compiled")
-    leaf = _scalar(node)
-    if leaf is not None:
-        return leaf
-    checks = tuple(_keywords(node))
+    kinds = _python_types(node)
+    if "type" in node:
+        allowed = sorted(kinds, key=lambda t: t.__name__)
+        w.fail_if(pad, f"type({v}) is not {allowed[0].__name__}" if len(allowed) == 1
+                  else f"type({v}) not in {w.const(frozenset(allowed))}")
+    else:
+        w.fail_if(pad, f"type({v}) not in JSON_TYPES")
+    if kinds is None or float in kinds:
+        w.fail_if(pad, f"type({v}) is float and {v} - {v} != 0.0")
+    if "const" in node or "enum" in node:
+        values = [node["const"]] if "const" in node else node["enum"]
+        if not all(type(x) in SCALARS for x in values):
+            raise ValueError(f"const / enum of {values!r}: only strings, integers, booleans and null are compiled")
+        members = w.const(frozenset((type(x), x) for x in values))
+        w.fail_if(pad, f"type({v}) not in SCALARS or (type({v}), {v}) not in {members}")
+    if "minimum" in node:
+        w.fail_if(pad, f"type({v}) in NUMBERS and {v} < {w.const(node['minimum'])}")
+    if "maximum" in node:
+        w.fail_if(pad, f"type({v}) in NUMBERS and {v} > {w.const(node['maximum'])}")
+    if "minLength" in node:
+        w.fail_if(pad, f"type({v}) is str and len({v}) < {int(node['minLength'])}")
+    if "pattern" in node:
+        w.fail_if(pad, f"type({v}) is str and {w.const(re.compile(node['pattern']))}.search({v}) is None")
+    if kinds is None or list in kinds:
+        _array(w, node, v, pad, guard=kinds != {list})
+    if kinds is None or dict in kinds:
+        _object(w, node, v, pad, guard=kinds != {dict})
+    elif {"properties", "required", "additionalProperties"} & set(node):
+        raise ValueError("object keywords in a schema whose type is not object")
+    if "oneOf" in node:
+        _one_of(w, node["oneOf"], v, pad)
+    if "if" in node:
+        _if_then(w, node, v, pad)
+    elif "then" in node:
+        raise ValueError("then without if")
 
-    def check(v: Any) -> bool:
-        t = type(v)
-        if t not in JSON_TYPES or (t is float and v - v != 0.0):
-            return False
-        for c in checks:
-            if not c(v):
-                return False
-        return True
 
-    return check
+def _array(w: _Writer, node: dict, v: str, pad: str, guard: bool) -> None:
+    """``guard``: ``v`` may be other than a list (the checks apply to lists only)."""
+    inner = pad + "    " if guard else pad
+    if guard:
+        w.lines.append(f"{pad}if type({v}) is list:")
+    if "minItems" in node:
+        w.fail_if(inner, f"len({v}) < {int(node['minItems'])}")
+    items = node.get("items")
+    if items == NUMBER_ROW:
+        w.fail_if(inner, f"not finite_numbers({v})")
+    elif items == MATRIX:
+        w.fail_if(inner, f"not finite_matrix({v})")
+    elif items is not None:
+        x = w.var()
+        w.lines.append(f"{inner}for {x} in {v}:")
+        _node(w, items, x, inner + "    ")
+    else:
+        w.fail_if(inner, f"not finite({v})")
+    if node.get("uniqueItems"):
+        w.fail_if(inner, f"not all(type(x) is str for x in {v}) or len(set({v})) != len({v})")
+
+
+def _object(w: _Writer, node: dict, v: str, pad: str, guard: bool) -> None:
+    props = node.get("properties", {})
+    required = node.get("required", [])
+    extra = node.get("additionalProperties", True)
+    inner = pad + "    " if guard else pad
+    if guard:
+        w.lines.append(f"{pad}if type({v}) is dict:")
+    if extra is False:
+        w.fail_if(inner, f"not {v}.keys() <= {w.const(frozenset(props))}")
+    if required:
+        w.fail_if(inner, f"not {w.const(frozenset(required))} <= {v}.keys()")
+    for key, sub in props.items():
+        x = w.var()
+        w.lines.append(f"{inner}if {key!r} in {v}:")
+        w.lines.append(f"{inner}    {x} = {v}[{key!r}]")
+        _node(w, sub, x, inner + "    ")
+    if extra is not False:
+        key, x = w.var(), w.var()
+        w.lines.append(f"{inner}for {key}, {x} in {v}.items():")
+        w.lines.append(f"{inner}    if {key} in {w.const(frozenset(props))}:")
+        w.lines.append(f"{inner}        continue")
+        if extra is True:
+            w.fail_if(inner + "    ", f"not finite({x})")
+        else:
+            _node(w, extra, x, inner + "    ")
+
+
+def _one_of(w: _Writer, branches: list[dict], v: str, pad: str) -> None:
+    """Branches of disjoint types: the one whose types admit ``v`` must hold, and no other can."""
+    kinds = [_python_types(b) for b in branches]
+    if None in kinds or sum(map(len, kinds)) != len(frozenset().union(*kinds)):
+        raise ValueError("oneOf: only branches of distinct JSON types are compiled (so at most one can match)")
+    for i, (branch, types) in enumerate(zip(branches, kinds)):
+        w.lines.append(f"{pad}{'if' if i == 0 else 'elif'} type({v}) in {w.const(types)}:")
+        _node(w, branch, v, pad + "    ")
+    w.lines.append(f"{pad}else:")
+    w.lines.append(f"{pad}    return False")
+
+
+def _if_then(w: _Writer, node: dict, v: str, pad: str) -> None:
+    """``if: {properties: {key: {const: "text"}}}, then: ...``: the one form of ``if`` decided exactly here."""
+    cond = node["if"]
+    props = cond.get("properties") if set(cond) == {"properties"} else None
+    if not props or not all(set(p) == {"const"} and isinstance(p["const"], str) for p in props.values()):
+        raise ValueError(f"if {cond!r}: only properties with string consts are compiled")
+    holds = " and ".join(f"({key!r} not in {v} or {v}[{key!r}] == {p['const']!r})" for key, p in props.items())
+    w.lines.append(f"{pad}if type({v}) is not dict or ({holds}):")
+    _node(w, node["then"], v, pad + "    ")
+
+
+def source(schema: dict) -> tuple[str, dict[str, Any]]:
+    """The Python source of the predicate of ``schema``, and the constants it names."""
+    w = _Writer()
+    w.lines.append("def check(v0):")
+    _node(w, schema, "v0", "    ")
+    w.lines.append("    return True")
+    return "\n".join(w.lines) + "\n", w.names
+
+
+def compile_schema(schema: dict) -> Check:
+    """The predicate of ``schema`` (a JSON Schema object); ``ValueError`` for what it cannot compile exactly."""
+    text, names = source(schema)
+    namespace = dict(names)
+    exec(compile(text, f"<schema {schema.get('$id', '')}>", "exec"), namespace)
+    return namespace["check"]
