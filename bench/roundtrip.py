@@ -9,13 +9,17 @@ see the same load: the decision node (``mtd-decide``, policy ``constant``, whose
 raw rclpy echo (``rclpy.spin``, a subscription whose callback publishes a fixed
 action document of the same size), in namespaces ``/rt_ours`` and ``/rt_raw``.
 Both get the same bytes (a real observation, 10 vehicles; step numbers count up,
-as the node drops repeats) over the same reliable QoS. Prints p50 / p99 of each
-and the node's overhead over the raw pair.
+as the node drops repeats) over the same reliable QoS; which side goes first
+alternates trip by trip. Prints p50 / p99 of each and the node's overhead over the
+raw pair, and the node's own ``latency_ms`` (from taking the observation to
+publishing the action, read from its answers), which the load beside it distorts
+less than a round trip through two scheduled processes.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import time
@@ -81,12 +85,19 @@ def measure(trips: int, warmup: int) -> dict[str, list[float]]:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     got: dict[str, float | None] = {"raw": None, "ours": None}
+    answers: list[str] = []
+
+    def answered(side: str, text: str) -> None:
+        got[side] = time.perf_counter()
+        if side == "ours":
+            answers.append(text)
+
     pubs, subs = {}, {}
     for side in procs:
         pubs[side] = node.create_publisher(String, f"/rt_{side}/mtd/observation", reliable_qos(QOS_DEPTH))
         subs[side] = node.create_subscription(String, f"/rt_{side}/mtd/action",
-                                              lambda _msg, s=side: got.__setitem__(s, time.perf_counter()),
-                                              reliable_qos(QOS_DEPTH))
+                                              lambda msg, s=side: answered(s, msg.data), reliable_qos(QOS_DEPTH))
+
     ms: dict[str, list[float]] = {side: [] for side in procs}
     try:
         deadline = time.monotonic() + 120
@@ -95,7 +106,7 @@ def measure(trips: int, warmup: int) -> dict[str, list[float]]:
                 raise RuntimeError("the echo peers did not come up")
             executor.spin_once(timeout_sec=0.05)
         for i, text in enumerate(texts):
-            for side in procs:
+            for side in (("raw", "ours") if i % 2 else ("ours", "raw")):
                 got[side] = None
                 start = time.perf_counter()
                 pubs[side].publish(String(data=text))
@@ -113,6 +124,7 @@ def measure(trips: int, warmup: int) -> dict[str, list[float]]:
             p.wait(30)
         node.destroy_node()
         rclpy.try_shutdown()
+    ms["node latency_ms"] = [json.loads(a)["latency_ms"] for a in answers[warmup:]]
     return ms
 
 
@@ -132,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [
         Row("observation -> action round trip p50", p50["ours"], p50["raw"], "ms", p50["ours"] / p50["raw"],
             f"≤ {P50_GOAL:.2f}x raw rclpy", p50["ours"] / p50["raw"] <= P50_GOAL,
-            note=f"{trips} trips each, alternating"),
+            note=f"{trips} trips each, alternating; the node's own latency_ms p50 "
+                 f"{median(ms['node latency_ms']):.3f} ms, p99 {percentile(ms['node latency_ms'], 99):.3f} ms"),
         Row("observation -> action round trip p99", p99["ours"], p99["raw"], "ms", p99["ours"] / p99["raw"],
             f"≤ {P50_GOAL:.2f}x raw rclpy and ≤ {P99_GOAL_MS:g} ms",
             p99["ours"] / p99["raw"] <= P50_GOAL and p99["ours"] <= P99_GOAL_MS),
