@@ -32,7 +32,7 @@ BENCHES: dict[str, tuple[str, list[str]]] = {
     "roundtrip": ("roundtrip.py", []),
     "lockstep": ("stack_overhead.py", ["--policy", "random:seed=1"]),
     "pairs": ("collect_throughput.py", ["--policy", "random:seed=1"]),
-    "recorder": ("recorder_throughput.py", ["--max"]),
+    "recorder": ("recorder_throughput.py", ["--max", "--confirm", "60"]),
     "startup": ("startup.py", []),
     "gpt": ("gpt_latency.py", ["--episodes", "3"]),
 }

@@ -1,7 +1,7 @@
 """Can mtd-record keep up? The recorder against a subscriber that only counts, on the same traffic.
 
     .venv/bin/python bench/recorder_throughput.py --rate 1000 --seconds 10
-    .venv/bin/python bench/recorder_throughput.py --max --seconds 60 [--json out.json]
+    .venv/bin/python bench/recorder_throughput.py --max --confirm 60 [--json out.json]
 
 Publishes real Observation documents (10 vehicles x 6 features, fixed random
 values) on /mtd/observation at ``--rate`` msg/s from this process, twice, one run
@@ -17,7 +17,8 @@ launch (it reads each message's run_id to keep other runs out of the bag).
 
 ``--max`` climbs a ladder of rates (``--rates``), each run for ``--seconds`` on
 each side, and reports the highest rate each sustains with zero loss (and the
-publisher keeping within 3 % of the rate): the recorder's against the counter's.
+publisher keeping within 3 % of the rate): the recorder's against the counter's;
+``--confirm 60`` then runs both at 5,000 msg/s for 60 s (the goal's duration).
 Runs on loopback in a DDS domain of its own.
 """
 
@@ -192,6 +193,8 @@ def main() -> int:
                                                                     "--max: 5, quick 1)")
     parser.add_argument("--max", action="store_true", help="the highest rate each side sustains without loss")
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES), help="--max: the ladder of rates")
+    parser.add_argument("--confirm", type=float, default=0.0, metavar="SECONDS",
+                        help=f"--max: then run both sides at {MIN_RATE} msg/s for this long (the goal: 60)")
     parser.add_argument("--quick", action="store_true", help="--max over 1000 and 5000 msg/s, 1 s each")
     parser.add_argument("--keep", action="store_true", help="keep the bag (it is removed by default)")
     parser.add_argument("--json", help="--max: write the table rows to this file")
@@ -248,6 +251,7 @@ def ladder(args: argparse.Namespace) -> int:
                     best[side] = rate
             if not any(sustained(r, rate) for r in rows.values()):
                 break
+        confirmed = one_rate(pub, texts, MIN_RATE, args.confirm, work) if args.confirm and not args.quick else None
     finally:
         node.destroy_node()
         rclpy.shutdown()
@@ -255,12 +259,17 @@ def ladder(args: argparse.Namespace) -> int:
     ratio = best["recorder"] / best["baseline"] if best["baseline"] else float("nan")
     top = max(rates)
     ceiling = " (the top of the ladder: the limit is higher)" if best["baseline"] == top else ""
+    held = confirmed is not None and sustained(confirmed["recorder"], MIN_RATE)
+    confirm_note = "" if confirmed is None else (
+        f"; {args.confirm:g} s at {MIN_RATE} msg/s: recorder lost {confirmed['recorder']['lost']:.0f}, counter lost "
+        f"{confirmed['baseline']['lost']:.0f}")
     rows = [Row("recorder: highest sustained rate with zero loss, observation-sized", best["recorder"],
-                best["baseline"], "msg/s", ratio, f"≥ {RATE_GOAL:g}x counter and ≥ {MIN_RATE} msg/s",
-                ratio >= RATE_GOAL and best["recorder"] >= MIN_RATE,
+                best["baseline"], "msg/s", ratio, f"≥ {RATE_GOAL:g}x counter and ≥ {MIN_RATE} msg/s for 60 s",
+                ratio >= RATE_GOAL and best["recorder"] >= MIN_RATE and held and args.confirm >= 60,
                 note=f"{seconds:g} s per rate, ladder {', '.join(f'{r:g}' for r in rates)}; counter's best{ceiling}; "
-                     f"{sum(len(t) for t in texts) / len(texts):.0f} B documents")]
-    write_rows(args.json, rows, {"rates": {str(k): v for k, v in seen.items()}, "seconds": seconds})
+                     f"{sum(len(t) for t in texts) / len(texts):.0f} B documents{confirm_note}")]
+    write_rows(args.json, rows, {"rates": {str(k): v for k, v in seen.items()}, "seconds": seconds,
+                                 "confirm": confirmed})
     return 0
 
 
