@@ -101,3 +101,39 @@ def test_garbage_is_rejected_clearly(text):
 def test_decode_checks_the_expected_schema():
     with pytest.raises(m.MessageError, match="expected"):
         m.decode(m.encode(good_action()), expected=m.OBSERVATION)
+
+
+def _too_deep_by_regex(text: str, limit: int) -> bool:
+    """The pre-scan as it was written first (regex passes over str): the reference for the byte passes."""
+    if text.count("[") + text.count("{") <= limit:
+        return False
+    brackets = m._NOT_BRACKET.sub("", m._STRING.sub("", text))
+    for _ in range(limit):
+        shorter = brackets.replace("[]", "").replace("{}", "")
+        if len(shorter) == len(brackets):
+            return False
+        brackets = shorter
+    return "[]" in brackets or "{}" in brackets
+
+
+def test_the_depth_pre_scan_agrees_with_the_regex_reference():
+    import random
+
+    rng = random.Random(0)
+    alphabet = '[]{}"\\ab:,\n\u00e9'
+
+    def value(depth: int):
+        r = rng.random()
+        if depth > 5 or r < 0.3:
+            return "".join(rng.choice(alphabet) for _ in range(rng.randint(0, 8)))
+        if r < 0.6:
+            return [value(depth + 1) for _ in range(rng.randint(0, 3))]
+        return {"".join(rng.choice(alphabet) for _ in range(rng.randint(0, 4))): value(depth + 1)
+                for _ in range(rng.randint(0, 3))}
+
+    for _ in range(3000):
+        text = json.dumps(value(0), ensure_ascii=rng.random() < 0.5)
+        for limit in (1, 2, 3, 4, 5):
+            expected = _too_deep_by_regex(text, limit)
+            assert m._too_deep(text, limit) == expected, (text, limit)
+            assert m._too_deep(text.encode(), limit) == expected, (text, limit)
