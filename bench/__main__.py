@@ -70,12 +70,12 @@ def gpt_rows(figures: dict) -> list[Row]:
                 ours["p99"] / hf["p99"] if hf else None, f"≤ {GPT_P99_MS:g} ms", ours["p99"] <= GPT_P99_MS)]
 
 
-def cell(value: float | None, digits: int = 3) -> str:
+def cell(value: float | None) -> str:
     if value is None:
         return "-"
     if value != value:
         return "n/a"
-    return f"{value:.{digits}g}"
+    return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.3g}"
 
 
 def markdown(rows: list[Row], header: str) -> str:
@@ -103,17 +103,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="write the rows to this file")
     parser.add_argument("--markdown", help="write the table as markdown to this file")
     parser.add_argument("--docs", help="write the table into this markdown file, between its bench:table markers")
+    parser.add_argument("--from-json", metavar="PATH", help="run nothing: the table of the rows a --json run wrote")
     args = parser.parse_args(argv)
     names = args.only or list(BENCHES)
-    start_load = load()
-    with tempfile.TemporaryDirectory(prefix="mtd_bench_") as tmp:
-        rows = [row for name in names for row in run_bench(name, args.quick, Path(tmp))]
-    header = (f"`python -m bench{' --quick' if args.quick else ''}"
-              f"{' --only ' + ' '.join(names) if args.only else ''}` on {machine()}; "
-              f"load at the start {start_load}")
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        rows, header = [Row(**r) for r in saved["rows"]], saved["header"]
+    else:
+        start_load = load()
+        with tempfile.TemporaryDirectory(prefix="mtd_bench_") as tmp:
+            rows = [row for name in names for row in run_bench(name, args.quick, Path(tmp))]
+        header = (f"`python -m bench{' --quick' if args.quick else ''}"
+                  f"{' --only ' + ' '.join(names) if args.only else ''}` on {machine()}; "
+                  f"load at the start {start_load}")
     table = markdown(rows, header)
     print("\n" + table)
-    if args.json:
+    if args.json and not args.from_json:
         Path(args.json).write_text(json.dumps({"header": header, "rows": [r.__dict__ for r in rows]}, indent=1) + "\n")
     if args.markdown:
         Path(args.markdown).write_text(table)
