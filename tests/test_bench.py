@@ -34,3 +34,7 @@ def test_the_bench_command_writes_its_table(tmp_path):
     assert rows[0]["ours"] > 0 and rows[0]["baseline"] > 0 and "cores" in rows[0]["load"]
     text = doc.read_text()
     assert "stale table" not in text and text.endswith("<!-- /bench:table -->\n\nafter\n") and "| what | ours |" in text
+    again = subprocess.run([sys.executable, "-m", "bench", "--from-json", str(tmp_path / "b.json"), "--markdown",
+                            str(tmp_path / "t.md")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "t.md").read_text() in text  # the same table, rendered from the saved rows
