@@ -149,7 +149,8 @@ class SimulatorNode(StackNode):
         self.poll = self.create_timer(0.02, self.on_poll)
         self.clock_timer = None
         # highway-env is imported here, after the endpoints exist: DDS discovery runs meanwhile
-        self.sim.prepare(list(dict.fromkeys(spec.task for spec in self.plan)))
+        # (the first episode's env only: the others are made at their first episode, as in-process)
+        self.sim.prepare([self.plan[0].task])
         self.get_logger().info(
             f"{self.mode}: {len(self.plan)} episodes ({', '.join(p['tasks'])} x {p['episodes']}), seed {p['seed']}, "
             f"{self.config.policy_frequency} Hz decisions, observations on {self.obs_pub.topic_name}")
