@@ -6,14 +6,15 @@ Runs the plan (``--episodes`` per task, seeds from ``--seed``) several ways, one
 after the other: in this process exactly as ``mtd evaluate --workers 1`` does
 (``run_episode`` over ``episode_plan``), then ``mtd-launch drive --no-record``
 and ``mtd-launch drive`` with a bag, then in-process once more (the baseline is
-the mean of the two in-process runs, so that a change of load during the run
-shows in both sides). ``--quick``: one episode of ``left``, in-process and with a
+the in-process runs before and after each launch, so that a change of load during
+the run shows on both sides; ``--repeats`` launches with a bag, each followed by
+an in-process run). ``--quick``: one episode of ``left``, in-process and with a
 bag only. The launcher runs its recorder either way
 (``--no-record`` only puts the bag in a temporary folder), so the two launch
 columns differ by where the bag goes. A launch run is timed by the simulator's
 own log stamps, from "peers connected, starting" to "done" (process start-up is
 shown apart as wall time). Prints episodes/s and decision steps/s with their
-ratio to in-process, checks that the three runs gave the same episodes, and the
+ratio to in-process, checks that every run gave the same episodes, and the
 decision node's median and p99 ``latency_ms`` from the bag next to the
 in-process ``policy.act`` time. CPU time is shown beside wall time: this
 process's for in-process, every launched process's (start-up included) for a
@@ -40,7 +41,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bench.common import LOG_FORMAT, Row, child_env, children_cpu, write_rows  # noqa: E402
+from bench.common import Row, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros import bag  # noqa: E402
 from mtd_ros.scenario import ScenarioConfig  # noqa: E402
 from mtd_ros.evaluation import PolicySpec, run_episode  # noqa: E402
@@ -63,10 +64,12 @@ class Run:
     cpu: float = float("nan")
     """CPU seconds: this process's (in-process) or every launched process's, start-up included"""
     latency_ms: list[float] = field(default_factory=list)
+    times: int = 1
+    """runs of the plan this one adds up (``merged``)"""
 
     @property
     def steps(self) -> int:
-        return sum(e[-1] for e in self.episodes)
+        return sum(e[-1] for e in self.episodes) * self.times
 
 
 class TimedPolicy:
@@ -126,6 +129,13 @@ def launch(policy: str, tasks: list[str], episodes: int, seed: int, folder: Path
     return run
 
 
+def merged(runs: list[Run]) -> Run:
+    """Repeated runs of one plan as one: seconds and CPU time added, latencies pooled (episodes must agree)."""
+    episodes = runs[0].episodes if all(r.episodes == runs[0].episodes for r in runs) else []
+    return Run(sum(r.seconds for r in runs), episodes, sum(r.wall for r in runs), sum(r.cpu for r in runs),
+               [x for r in runs for x in r.latency_ms], len(runs))
+
+
 def percentiles(values: list[float]) -> str:
     if not values:
         return "-"
@@ -140,7 +150,8 @@ def format_table(runs: dict[str, Run]) -> str:
     def row(label: str, cell) -> None:
         lines.append("".join([f"{label:<24}", *(f"{cell(run):>{width}}" for run in runs.values())]))
 
-    row("episodes", lambda r: str(len(r.episodes)))
+    row("runs of the plan", lambda r: str(r.times))
+    row("episodes", lambda r: str(len(r.episodes) * r.times))
     row("decision steps", lambda r: str(r.steps))
     row("run s", lambda r: f"{r.seconds:.2f}")
     row("wall s (with start-up)", lambda r: "-" if np.isnan(r.wall) else f"{r.wall:.1f}")
@@ -159,37 +170,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=None, help="episodes per task (default 3, quick 1)")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
     parser.add_argument("--quick", action="store_true", help="one episode of left; in-process and with a bag only")
-    parser.add_argument("--keep", action="store_true", help="keep the bag (it is removed by default)")
+    parser.add_argument("--repeats", type=int, help="launches with a bag, each followed by an in-process run "
+                                                     "(default 2, quick 1)")
+    parser.add_argument("--keep", action="store_true", help="keep the bags (they are removed by default)")
     parser.add_argument("--json", help="write the table rows to this file")
     args = parser.parse_args(argv)
     tasks = args.tasks or (["left"] if args.quick else list(TASKS))
     episodes = args.episodes or (1 if args.quick else 3)
     work = Path(tempfile.mkdtemp(prefix="mtd_bench_"))
     plan = (args.policy, tasks, episodes, args.seed)
-    runs = {"in-process": in_process(*plan)}
+    sides: dict[str, list[Run]] = {"in-process": [in_process(*plan)], "launch + bag": []}
     if not args.quick:
-        runs["launch --no-record"] = launch(*plan, None)
-    runs["launch + bag"] = launch(*plan, work / "bag")
-    again = in_process(*plan)
-    first = runs["in-process"]
-    runs["in-process"] = Run((first.seconds + again.seconds) / 2, first.episodes, cpu=(first.cpu + again.cpu) / 2,
-                             latency_ms=first.latency_ms + again.latency_ms)
+        sides["launch --no-record"] = [launch(*plan, None)]
+    for i in range(args.repeats or (1 if args.quick else 2)):
+        sides["launch + bag"].append(launch(*plan, work / f"bag{i}"))
+        sides["in-process"].append(in_process(*plan))
+    runs = {name: merged(side) for name, side in sides.items()}
     print(f"{args.policy}, {episodes} episodes x {', '.join(tasks)}, seeds from {args.seed}, lockstep")
     print(format_table(runs))
     node, own = runs["launch + bag"].latency_ms, runs["in-process"].latency_ms
     print(f"decision node latency_ms (bag): {percentiles(node)}; in-process policy.act: {percentiles(own)}; "
           f"median ratio {np.median(node) / np.median(own):.1f}")
     if args.keep:
-        print(f"bag: {work / 'bag'}")
+        print(f"bags: {work}")
     else:
         shutil.rmtree(work)
     base, ours = runs["in-process"], runs["launch + bag"]
     ratio = (ours.steps / ours.seconds) / (base.steps / base.seconds)
-    same = all(r.episodes == base.episodes for r in runs.values())
+    same = bool(base.episodes) and all(r.episodes == base.episodes for r in runs.values())
     rows = [Row("lockstep stack decision steps/s (sim + decision + recorder)", ours.steps / ours.seconds,
                 base.steps / base.seconds, "steps/s", ratio, f"≥ {GOAL:.2f}x in-process", ratio >= GOAL,
                 note=f"{ours.steps} steps, same episodes: {'yes' if same else 'NO'}; per-step overhead "
-                     f"{(ours.seconds - base.seconds) / ours.steps * 1e3:.1f} ms; decision node latency_ms "
+                     f"{(ours.seconds / ours.steps - base.seconds / base.steps) * 1e3:.1f} ms; decision node latency_ms "
                      f"{percentiles(node)}; CPU s/step stack {ours.cpu / ours.steps * 1e3:.1f} ms (all processes, "
                      f"start-up included) vs in-process {base.cpu / base.steps * 1e3:.1f} ms")]
     write_rows(args.json, rows, {"runs": {k: {"seconds": r.seconds, "steps": r.steps, "wall": r.wall, "cpu": r.cpu}

@@ -45,6 +45,7 @@ from mtd_ros.messages import (
 )
 from mtd_ros.params import UsageError, parse_assignments
 from mtd_ros.policies import PolicyError
+from mtd_ros.provenance import code_identity
 from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan, start_event
 from mtd_ros.tasks import SLOW_DOWN, TASKS
@@ -151,6 +152,7 @@ class SimulatorNode(StackNode):
         # highway-env is imported here, after the endpoints exist: DDS discovery runs meanwhile
         # (the first episode's env only: the others are made at their first episode, as in-process)
         self.sim.prepare([self.plan[0].task])
+        code_identity()  # cached: the first start event does not wait for git (a subprocess) in the run
         self.get_logger().info(
             f"{self.mode}: {len(self.plan)} episodes ({', '.join(p['tasks'])} x {p['episodes']}), seed {p['seed']}, "
             f"{self.config.policy_frequency} Hz decisions, observations on {self.obs_pub.topic_name}")
