@@ -91,7 +91,7 @@ class TimedPolicy:
 def in_process(policy: str, tasks: list[str], episodes: int, seed: int) -> Run:
     sim = Simulation(ScenarioConfig())
     timed = TimedPolicy(PolicySpec.parse(policy).build(sim))
-    sim.prepare(tasks)
+    sim.prepare(tasks[:1])  # as the simulator node: the first env before its run, the others in it
     start, cpu = time.perf_counter(), time.process_time()
     results = [run_episode(timed, sim, spec) for spec in episode_plan(tasks, episodes, seed)]
     seconds = time.perf_counter() - start
