@@ -44,6 +44,7 @@ def env_hash() -> str:
     return hashlib.sha256(b"".join((here / name).read_bytes() for name in ("env.py", "scenario.py"))).hexdigest()[:16]
 
 
+@lru_cache(maxsize=1)
 def package_version() -> str:
     try:
         return version("mtd-ros")

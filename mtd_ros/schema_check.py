@@ -39,11 +39,15 @@ MATRIX = {"type": "array", "items": NUMBER_ROW}
 
 
 def finite(value: Any) -> bool:
-    """No float in ``value`` (a JSON value: nested lists and dicts) is NaN or infinite."""
+    """No float in ``value`` (a JSON value: nested lists, tuples and dicts) is NaN or infinite.
+
+    Tuples count as arrays only here, where the schema leaves a value free (a start
+    event's ``scenario`` holds some): jsonschema takes anything there.
+    """
     t = type(value)
     if t is float:
         return value - value == 0.0
-    if t is list:
+    if t is list or t is tuple:
         return all(map(finite, value))
     if t is dict:
         return all(map(finite, value.values()))

@@ -33,7 +33,7 @@ def teacher() -> dict:
 
 
 def start_event() -> dict:
-    return m.episode_event_doc("start", 0, "left", 1, scenario={"w_c": 1.0, "style_weights": [0.3, 0.4]},
+    return m.episode_event_doc("start", 0, "left", 1, scenario={"w_c": 1.0, "style_weights": (0.3, 0.4)},
                                code={"git_commit": "abc", "extra": [1.0]}, schemas=list(m.SCHEMAS),
                                mode="lockstep", teacher=None)
 
@@ -48,7 +48,7 @@ TEMPLATES = {
 }
 VALUES = [None, True, False, 0, 1, -1, 2, 3, 1.0, -0.0, 0.5, -3.5, 1e308, 10**400, math.nan, math.inf, -math.inf,
           "", "x", "left", "end", "arrived", "slow_down", "mtd_ros/Action/1", [], [1], [1.0, "x"], ["a", "a"],
-          {}, {"a": 1}, {"a": math.nan}, [[math.inf]], np.float64(1.0), np.int64(1), "0" * 64]
+          {}, {"a": 1}, {"a": math.nan}, [[math.inf]], np.float64(1.0), np.int64(1), "0" * 64, (1, 2), (math.nan,)]
 
 
 @pytest.mark.parametrize("name", sorted(TEMPLATES))
