@@ -47,20 +47,12 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.env import FEATURES, ScenarioConfig
 from mtd_ros.evaluation import PolicySpec, parse_assignments
-from mtd_ros.messages import (
-    OBSERVATION,
-    POLICY_INFO,
-    MessageError,
-    Observation,
-    action_doc,
-    decode,
-    encode,
-)
+from mtd_ros.messages import POLICY_INFO, MessageError, action_doc, decode_observation, encode
 from mtd_ros.params import UsageError
 from mtd_ros.policies import PolicyError, check_params, known_policies, make_policy, needs_simulator
 from mtd_ros.provenance import checkpoint_hashes, code_identity
+from mtd_ros.scenario import FEATURES, ScenarioConfig
 from mtd_ros.tasks import check_action
 
 
@@ -68,11 +60,16 @@ ANSWERED_EPISODES = 16
 MAX_STEPS = 10_000
 
 
-def parameters() -> list[Param]:
-    """The decision node's ROS parameters (declared by the node, listed by ``--help``)."""
-    names = ", ".join(n for n in known_policies() if not needs_simulator(n))
+def parameters(list_policies: bool = False) -> list[Param]:
+    """The decision node's ROS parameters (declared by the node, listed by ``--help``).
+
+    ``list_policies`` (``--help``) names the policies it can host: that imports every
+    policy's module (torch for the expert and gpt ones), so the node and the
+    launcher's checks do without it.
+    """
+    names = ": " + ", ".join(n for n in known_policies() if not needs_simulator(n)) if list_policies else ""
     return [
-        Param("policy", "constant", f"policy from the registry, as name[:key=value,...]: {names}"),
+        Param("policy", "constant", f"policy from the registry, as name[:key=value,...]{names}"),
         Param("policy_params", "{}", "JSON object of further keyword arguments for the policy"),
         Param("scenario", [""], "the simulator's ScenarioConfig overrides as key=value (max_speed, "
                                 "policy_frequency, ...): a policy that models the ego (the rule) needs them", str),
@@ -167,8 +164,7 @@ class DecisionNode(StackNode):
     def on_observation(self, msg: String) -> None:
         start = time.perf_counter()
         try:
-            doc = decode(msg.data, OBSERVATION)
-            obs = Observation.from_doc(doc)
+            doc, obs = decode_observation(msg.data)
         except MessageError as exc:
             self.drop(str(exc), exc.kind)
             return
@@ -219,7 +215,7 @@ class DecisionNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(DecisionNode, args, name="decision", help=lambda: help_text("mtd-decide", __doc__, parameters()))
+    return run(DecisionNode, args, name="decision", help=lambda: help_text("mtd-decide", __doc__, parameters(list_policies=True)))
 
 
 if __name__ == "__main__":

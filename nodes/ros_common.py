@@ -18,6 +18,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,6 +45,21 @@ def shadow_topic(name: str, topic: str = ACTION_TOPIC) -> str:
 def nested(inner: str, outer: str) -> bool:
     """Namespace ``inner`` is ``outer`` or below it (``/car1/shadow/gpt`` is below ``/car1`` and ``/``)."""
     return inner == outer or outer == "/" or inner.startswith(outer.rstrip("/") + "/")
+
+
+def take_queued(sub: Subscription) -> tuple | None:
+    """The next message already queued on ``sub``, as its callback would get it, or None.
+
+    What the executor does before each callback (rclpy's own ``take_message``), so a
+    callback can take a burst of queued messages in one go instead of one executor
+    round each, which costs more than the recorder's own work per message
+    (bench/recorder_throughput.py).
+    """
+    try:
+        with sub.handle:
+            return sub.handle.take_message(sub.msg_type, sub.raw)
+    except InvalidHandle:  # destroyed meanwhile
+        return None
 
 
 class StartupError(RuntimeError):
