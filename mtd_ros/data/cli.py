@@ -27,8 +27,13 @@ def cmd_build(args: argparse.Namespace) -> int:
     except (DatasetError, BagError, ValueError, OSError) as exc:
         print(f"mtd dataset build: {exc}", file=sys.stderr)
         return 2
-    print(format_manifest(data.manifest))
-    print(f"wrote {args.output} in {time.perf_counter() - start:.1f} s   (mtd dataset info {args.output})")
+    return print_written(data.manifest, args.output, time.perf_counter() - start)
+
+
+def print_written(manifest: dict, output: str, seconds: float) -> int:
+    """What a command wrote: the dataset's counts, where and how fast (exit status 0)."""
+    print(format_manifest(manifest))
+    print(f"wrote {output} in {seconds:.1f} s   (mtd dataset info {output})")
     return 0
 
 

@@ -94,7 +94,7 @@ def record(run: dict[str, Any], output: Path, workers: int, progress: bool = Tru
 
 def cmd_record(args: argparse.Namespace) -> int:
     from mtd_ros.cli import scenario_from_args
-    from mtd_ros.data.cli import format_manifest
+    from mtd_ros.data.cli import print_written
     from mtd_ros.evaluation import PolicySpec
     from mtd_ros.policies.base import PolicyError
     from mtd_ros.simulation import Simulation
@@ -117,9 +117,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     except (PolicyError, DatasetError, ValueError, OSError) as exc:
         print(f"mtd dataset record: {exc}", file=sys.stderr)
         return 2
-    print(format_manifest(data.manifest))
-    print(f"wrote {args.output} in {time.perf_counter() - start:.0f} s   (mtd dataset info {args.output})")
-    return 0
+    return print_written(data.manifest, args.output, time.perf_counter() - start)
 
 
 def add_arguments(r: argparse.ArgumentParser) -> None:
