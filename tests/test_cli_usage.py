@@ -43,8 +43,9 @@ def test_node_help_lists_the_parameters_and_starts_nothing(node, flags, tmp_path
 
 def test_decision_help_lists_the_deployable_policies_of_the_registry(tmp_path):
     text = run("mtd-decide", "--help", cwd=tmp_path).stdout
-    line = next(line for line in text.splitlines() if "policy from the registry" in line)
-    assert line.split(": ", 1)[1].split(", ") == [n for n in known_policies() if not needs_simulator(n)]
+    listed = text.split("policy from the registry", 1)[1].split("\n  policy_params", 1)[0]  # may wrap
+    assert " ".join(listed.split(": ", 1)[1].split()).split(", ") == [n for n in known_policies()
+                                                                    if not needs_simulator(n)]
     assert "gpt" not in text or "gpt" in known_policies()
 
 
