@@ -82,3 +82,23 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
     bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "nope",
                           "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr and not (tmp_path / "x").exists()
+
+
+def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate():
+    from mtd_ros.data.deviations import arrival_base_rate, deviation_outcomes
+    from mtd_ros.env import FEATURES
+
+    def ep(i: int, executed: list[int], teacher: list[int], outcome: str) -> Episode:
+        n = len(executed)
+        return Episode("left", i, i, "p", outcome, np.zeros((n, 2, len(FEATURES)), np.float32),
+                       np.array(executed, np.int8), np.zeros(n, np.float32), np.array(teacher, np.int8))
+
+    data = Dataset.from_episodes([ep(0, [2, 2], [2, 0], "crashed"), ep(1, [0, 1], [1, 1], "arrived"),
+                                  ep(2, [1, 1, 1], [1, 1, 1], "arrived"), ep(3, [2], [2], "timeout")])
+    left = deviation_outcomes(data)["left"]
+    assert left["speed_up"] == {"episodes": 1, "arrived": 0.0}
+    assert left["slow_down"] == {"episodes": 1, "arrived": 1.0}
+    assert left["none"] == {"episodes": 2, "arrived": 0.5}
+    assert left["all"]["episodes"] == 4 and deviation_outcomes(data)["right"]["all"]["arrived"] is None
+    share, entropy = arrival_base_rate([data])
+    assert share == 5 / 8 and abs(entropy - 0.6616) < 1e-3

@@ -47,6 +47,23 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_deviations(args: argparse.Namespace) -> int:
+    from mtd_ros.data.dataset import Dataset
+    from mtd_ros.data.deviations import arrival_base_rate, deviation_outcomes, format_deviations
+
+    try:
+        datasets = [Dataset.load(folder) for folder in args.datasets]
+    except DatasetError as exc:
+        print(f"mtd dataset deviations: {exc}", file=sys.stderr)
+        return 2
+    for folder, data in zip(args.datasets, datasets):
+        print(format_deviations(folder, deviation_outcomes(data)))
+    share, entropy = arrival_base_rate(datasets)
+    print(f"all {sum(d.steps for d in datasets)} steps: {100 * share:.1f} % belong to an arrived episode; "
+          f"predicting that share costs {entropy:.3f} nats (binary cross-entropy)")
+    return 0
+
+
 def format_manifest(m: dict) -> str:
     c = m["counts"]
     lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label; "
@@ -96,6 +113,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_arguments(r)
     r.set_defaults(func=cmd_record)
+    dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
+                           "teacher labels), and the arrival base rate of the steps")
+    dv.add_argument("datasets", nargs="+", help="dataset folders")
+    dv.set_defaults(func=cmd_deviations)
     i = ds_sub.add_parser("info", help="what a dataset holds (its manifest)")
     i.add_argument("dataset", help="dataset folder")
     i.add_argument("--json", action="store_true", help="print the whole manifest as JSON")

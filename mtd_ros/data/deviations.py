@@ -1,0 +1,66 @@
+"""How episodes in which the driver left the teacher's action ended, against those in which it never did.
+
+Reads datasets whose steps carry teacher labels (``mtd dataset record --teacher``):
+per task, the arrival share of the episodes that executed a speed-up where the
+teacher did not, of those that executed a slow-down where the teacher did not, and
+of those that followed the teacher on every step; and, over all the steps, the
+share that belongs to an arrived episode with its binary entropy (the
+cross-entropy of always predicting that share: the floor an outcome head must get
+under to have learned anything).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from mtd_ros.data.dataset import NO_LABEL, Dataset
+from mtd_ros.tasks import ACTIONS, OUTCOMES, TASKS
+
+SLOW_DOWN, SPEED_UP = 0, len(ACTIONS) - 1
+
+
+def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
+    """Per task: {group: {"episodes": n, "arrived": share}} for speed_up, slow_down, none, all."""
+    a = data.arrays
+    out: dict[str, dict[str, Any]] = {}
+    for k, task in enumerate(TASKS):
+        groups: dict[str, list[bool]] = {"speed_up": [], "slow_down": [], "none": [], "all": []}
+        for i in np.nonzero(a["episode_task"] == k)[0]:
+            s = data.episode_slice(int(i))
+            executed, teacher = a["actions"][s], a["teacher"][s]
+            labelled = teacher != NO_LABEL
+            arrived = bool(a["episode_outcome"][i] == OUTCOMES.index("arrived"))
+            groups["all"].append(arrived)
+            if ((executed == SPEED_UP) & (teacher != SPEED_UP) & labelled).any():
+                groups["speed_up"].append(arrived)
+            if ((executed == SLOW_DOWN) & (teacher != SLOW_DOWN) & labelled).any():
+                groups["slow_down"].append(arrived)
+            if labelled.all() and (executed == teacher).all():
+                groups["none"].append(arrived)
+        out[task] = {g: {"episodes": len(v), "arrived": float(np.mean(v)) if v else None} for g, v in groups.items()}
+    return out
+
+
+def arrival_base_rate(datasets: list[Dataset]) -> tuple[float, float]:
+    """The share of all steps that belong to an arrived episode, and its binary entropy in nats."""
+    arrived = steps = 0
+    for d in datasets:
+        a = d.arrays
+        arrived += int(a["episode_length"][a["episode_outcome"] == OUTCOMES.index("arrived")].sum())
+        steps += d.steps
+    p = arrived / steps if steps else 0.0
+    entropy = 0.0 if p in (0.0, 1.0) else -(p * math.log(p) + (1 - p) * math.log(1 - p))
+    return p, entropy
+
+
+def format_deviations(name: str, table: dict[str, dict[str, Any]]) -> str:
+    lines = [f"{name}: arrived % of the episodes that ... (episodes)",
+             f"{'task':<9} {'all':>13} {'sped up':>13} {'slowed':>13} {'never left':>13}"]
+    for task, row in table.items():
+        cells = [("-" if row[g]["arrived"] is None else f"{100 * row[g]['arrived']:.1f}") + f" ({row[g]['episodes']})"
+                 for g in ("all", "speed_up", "slow_down", "none")]
+        lines.append(f"{task:<9} " + " ".join(f"{c:>13}" for c in cells))
+    return "\n".join(lines)
