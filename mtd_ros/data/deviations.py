@@ -17,9 +17,7 @@ from typing import Any
 import numpy as np
 
 from mtd_ros.data.dataset import NO_LABEL, Dataset
-from mtd_ros.tasks import ACTIONS, OUTCOMES, TASKS
-
-SLOW_DOWN, SPEED_UP = 0, len(ACTIONS) - 1
+from mtd_ros.tasks import OUTCOMES, SLOW_DOWN, SPEED_UP, TASKS
 
 
 def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
