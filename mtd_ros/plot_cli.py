@@ -3,6 +3,7 @@
     mtd plot outcomes runs/baselines.json runs/gpt.json -o outcomes.png   # from `mtd evaluate --json`
     mtd plot curves runs/experts -o curves.png                            # experts' run.json + curve.csv
     mtd plot training runs/gpt/1.2M -o training.png                       # the GPT trainer's log.csv
+    mtd plot sweep sparse.json default.json dense.json -o density.png     # one `mtd evaluate --json` per condition
 """
 
 from __future__ import annotations
@@ -48,6 +49,36 @@ def cmd_outcomes(args: argparse.Namespace) -> int:
                   (ValueError, KeyError))
 
 
+def read_conditions(paths: list[str], labels: list[str] | None, group: int = 1) -> list[tuple[str, dict]]:
+    """One (label, summaries) per ``group`` consecutive files, in order (a condition's policies may come in
+    several files); a condition's label defaults to where its scenario differs from the default one."""
+    from dataclasses import asdict
+
+    from mtd_ros.scenario import ScenarioConfig
+
+    if group < 1 or len(paths) % group:
+        raise ValueError(f"--group {group}: {len(paths)} files do not split into groups of {group}")
+    groups = [paths[i:i + group] for i in range(0, len(paths), group)]
+    if labels and len(labels) != len(groups):
+        raise ValueError(f"--labels gives {len(labels)} labels for {len(groups)} conditions: give one per condition")
+    defaults = json.loads(json.dumps(asdict(ScenarioConfig())))
+    conditions = []
+    for i, files in enumerate(groups):
+        summaries = read_summaries(files)
+        scenario = json.loads(Path(files[0]).read_text()).get("scenario") or {}
+        overrides = {k: v for k, v in scenario.items() if defaults.get(k) != v}
+        label = labels[i] if labels else (", ".join(f"{k}={v}" for k, v in overrides.items()) or "default")
+        conditions.append((label, summaries))
+    return conditions
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from mtd_ros.plots import sweep_lines
+
+    return _write("sweep", lambda: sweep_lines(read_conditions(args.results, args.labels, args.group), args.output,
+                                               title=args.title, xlabel=args.xlabel), (ValueError, KeyError))
+
+
 def cmd_curves(args: argparse.Namespace) -> int:
     from mtd_ros.experts.curves import plot_curves
 
@@ -82,6 +113,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     outcomes.add_argument("-o", "--output", required=True, help="PNG to write")
     outcomes.add_argument("--title", default="")
     outcomes.set_defaults(func=cmd_outcomes)
+
+    sweep = plots.add_parser("sweep", help="success per task as a condition varies (traffic density, driver "
+                             "styles, target return): one line per policy, one `mtd evaluate --json` file per condition")
+    sweep.add_argument("results", nargs="+", help="JSON files written by `mtd evaluate --json`, in x order")
+    sweep.add_argument("-o", "--output", required=True, help="PNG to write")
+    sweep.add_argument("--labels", nargs="+", help="one x label per condition (default: its scenario overrides)")
+    sweep.add_argument("--group", type=int, default=1, help="files per condition (its policies in several files)")
+    sweep.add_argument("--xlabel", default="")
+    sweep.add_argument("--title", default="")
+    sweep.set_defaults(func=cmd_sweep)
 
     curves = plots.add_parser(
         "curves", help="experts' training curves: mean return vs env steps, one panel per task (paper Fig. RL_compare)")

@@ -75,6 +75,36 @@ def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Pa
     return save_figure(fig, path, title)
 
 
+def sweep_lines(conditions: list[tuple[str, dict[str, dict[str, dict[str, Any]]]]], path: str | Path,
+                title: str = "", xlabel: str = "") -> Path:
+    """Success per task as a condition varies: one panel per task, one line per policy, a 95 % CI band.
+
+    ``conditions`` is ``[(condition label, {policy: per-task summary}), ...]`` in x order; a policy missing
+    from a condition leaves a gap in its line.
+    """
+    tasks = [t for t in ("left", "straight", "right") if any(t in s for _, c in conditions for s in c.values())]
+    policies = list(dict.fromkeys(p for _, c in conditions for p in c))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.8), sharey=True, squeeze=False,
+                             layout="constrained")
+    x = np.arange(len(conditions))
+    for ax, task in zip(axes[0], tasks):
+        for policy in policies:
+            rows = [c.get(policy, {}).get(task) for _, c in conditions]
+            mid = np.array([100 * r["arrived"]["rate"] if r else np.nan for r in rows])
+            lo = np.array([100 * r["arrived"]["ci95"][0] if r else np.nan for r in rows])
+            hi = np.array([100 * r["arrived"]["ci95"][1] if r else np.nan for r in rows])
+            (line,) = ax.plot(x, mid, marker="o", label=policy)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+        ax.set_xticks(x, [label for label, _ in conditions], rotation=20, ha="right")
+        ax.set_title(task)
+        ax.set_ylim(0, 102)
+        if xlabel:
+            ax.set_xlabel(xlabel)
+    axes[0][0].set_ylabel("success % (95 % CI)")
+    legend_outside(fig, axes[0][:1])
+    return save_figure(fig, path, title)
+
+
 def save_figure(fig: plt.Figure, path: str | Path, title: str = "") -> Path:
     """Title, lay out and write ``fig`` as PNG (making its folder), then free it."""
     if title:

@@ -265,6 +265,20 @@ def test_resume_after_a_stop_continues_the_same_run(dataset_dir, tmp_path):
     assert [r["loss"] for r in _log(tmp_path / "straight")] == [r["loss"] for r in _log(tmp_path / "resumed")]
 
 
+def test_init_starts_from_a_checkpoint_and_refuses_one_of_another_shape(dataset_dir, tmp_path):
+    train(_config(dataset_dir, tmp_path / "a", steps=6, log_every=6, lr=3e-3), progress=False)
+    frozen = _config(dataset_dir, tmp_path / "b", steps=2, log_every=2, lr=0.0, min_lr=0.0,
+                     init=str(tmp_path / "a" / "gpt.json"))
+    train(frozen, progress=False)
+    a = load_file(str(tmp_path / "a" / "gpt.safetensors"))
+    b = load_file(str(tmp_path / "b" / "gpt.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a)  # learning rate 0: the start is the init checkpoint itself
+    meta = json.loads((tmp_path / "b" / "gpt.json").read_text())
+    assert meta["init"]["weights_sha256"] == json.loads((tmp_path / "a" / "gpt.json").read_text())["weights_sha256"]
+    with pytest.raises(ValueError, match="--init .*n_embd: 32 there, 16 here"):
+        train(replace(frozen, output=str(tmp_path / "c"), n_embd=16), progress=False)
+
+
 def test_mtd_evaluate_drives_the_gpt(tmp_path, capsys):
     from mtd_ros.cli import main
 

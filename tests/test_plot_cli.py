@@ -1,7 +1,9 @@
-"""`mtd plot outcomes | curves | training`: each writes a non-empty PNG from the committed sample data."""
+"""`mtd plot outcomes | sweep | curves | training`: each writes a non-empty PNG from the committed sample data."""
 
 from __future__ import annotations
 
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +11,8 @@ import pytest
 from PIL import Image
 
 from mtd_ros.cli import main
-from mtd_ros.plot_cli import read_summaries
+from mtd_ros.plot_cli import read_conditions, read_summaries
+from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.training_curves import read_log
 
 DATA = Path(__file__).parent / "data" / "plots"
@@ -23,6 +26,7 @@ def assert_png(path: Path) -> None:
 
 @pytest.mark.parametrize("argv", [
     ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")],
+    ["sweep", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"), "--labels", "a", "b"],
     ["curves", str(DATA / "experts"), "--window", "10"],
     ["training", str(DATA / "gpt")],
     ["training", str(DATA / "gpt" / "600K")],  # no success columns: that panel says so
@@ -39,6 +43,20 @@ def test_outcomes_merge_files_and_keep_repeated_labels_apart():
     assert list(read_summaries([rule, str(DATA / "outcomes" / "baselines.json")])) == [
         "rule", "constant:action=2", "oracle"]
     assert list(read_summaries([rule, rule])) == ["rule", "rule (rule)"]
+
+
+def test_sweep_conditions_group_files_and_are_labelled_by_their_scenario(tmp_path):
+    rule, both = str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")
+    dense = tmp_path / "dense.json"
+    doc = json.loads(Path(rule).read_text())
+    dense.write_text(json.dumps({**doc, "scenario": asdict(ScenarioConfig(spawn_probability=0.9))}))
+    conditions = read_conditions([rule, both, str(dense), rule], None, group=2)
+    assert [label for label, _ in conditions] == ["default", "spawn_probability=0.9"]
+    assert list(conditions[0][1]) == ["rule", "constant:action=2", "oracle"]
+    with pytest.raises(ValueError, match="groups of 3"):
+        read_conditions([rule, both], None, group=3)
+    with pytest.raises(ValueError, match="one per condition"):
+        read_conditions([rule, both], ["x"], group=1)
 
 
 def test_training_log_tolerates_missing_and_empty_cells():

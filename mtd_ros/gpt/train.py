@@ -106,6 +106,8 @@ class TrainConfig:
     threads: int = _f(0, "torch threads (0: all cores); on a machine other jobs load, 1 can be much faster "
                     "(measured here under load 10: 0.55 steps/s on 1 thread, 0.06 on 2)")
     resume: bool = _f(False, "continue the run in OUT from OUT/last/")
+    init: str = _f("", "start from the weights of this GPT checkpoint instead of a random initialisation "
+                   "(fine-tuning, e.g. the shipped model on your own bags); the model flags must describe it")
 
     def __post_init__(self) -> None:
         if self.value_head and self.rtg_input:
@@ -363,6 +365,20 @@ def _scenario(data: Dataset, vehicles: int) -> Any:
     return scenario if scenario.vehicles_count == vehicles else scenario.replace(vehicles_count=vehicles)
 
 
+def init_from(model: GPT, path: str) -> dict[str, Any]:
+    """Copy a checkpoint's weights into ``model``; its architecture must be the one the flags describe."""
+    start = checkpoint.load(path)
+    ours, theirs = model.config.to_dict(), start.model.config.to_dict()
+    differ = [f"{k}: {theirs.get(k)!r} there, {v!r} here" for k, v in ours.items()
+              if k != "dropout" and theirs.get(k) != v]
+    if differ:
+        raise ValueError(f"--init {path}: that model is not the one these flags describe ({'; '.join(differ)}); "
+                         "pass the flags it was trained with (its gpt.json 'train' holds them)")
+    model.load_state_dict(start.model.state_dict(), strict=True)
+    return {"checkpoint": str(start.path), "weights_sha256": start.meta.get("weights_sha256"),
+            "step": start.meta.get("step")}
+
+
 def train(config: TrainConfig, command: str | None = None, progress: bool = True,
           stop_at: int | None = None) -> dict[str, Any]:
     """Train as ``config`` says; ``stop_at`` stops after that step as a kill would (after writing OUT/last/)."""
@@ -390,6 +406,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
                         layout=config.layout, task_input=config.task_input, rtg_scale=config.rtg_scale,
                         rtg_input=config.rtg_input, value_head=config.value_head)
     model = GPT(gpt_config).to(device)
+    started_from = init_from(model, config.init) if config.init else None
     opt = model.configure_optimizer(config.lr, config.weight_decay, device_type=device.split(":")[0])
     rng = np.random.default_rng([config.seed, 1])
     run_config = {k: v for k, v in asdict(config).items() if k != "resume"}
@@ -405,6 +422,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     meta_common = {"target_returns": targets, "return_stats": stats, "target_rule": f"{config.target} of the "
                    "returns of the data's arrived episodes per task", "target_notes": notes, "data": sources,
                    "train": run_config}
+    if started_from:
+        meta_common["init"] = started_from
     if config.value_head:
         meta_common["decode"] = {"rule": "value", "margin": config.margin}
     scenario = _scenario(data, windows.vehicles)

@@ -1,0 +1,30 @@
+#!/bin/bash
+# The studies of docs/study.md, one `mtd evaluate --json` file per condition (a file that exists is kept: rerun
+# after deleting it). Seeds 6000+ are the study's: no training or selection used them.
+# usage: docs/study.sh [generalisation]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
+set -euo pipefail
+cd "$(dirname "$0")/.."  # the repository root
+M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
+mkdir -p $R
+run() {  # run FILE ARGS...: `mtd evaluate ARGS --json FILE` unless FILE exists
+  local out=$1; shift
+  [ -f "$out" ] || $M evaluate "$@" --workers "$W" --quiet --json "$out"
+}
+generalisation() {  # 100 episodes per task, seeds 6100-6199, five traffic conditions
+  local -A scen=([default]="" [sparse]="spawn_probability=0.3" [dense]="spawn_probability=0.9"
+                 [aggressive]="style_weights=1,0,0" [defensive]="style_weights=0,0,1")
+  for name in sparse default dense aggressive defensive; do
+    for who in ${WHO:-baselines oracle gpt}; do
+      case $who in baselines) p="expert rule";; oracle) p=oracle;; gpt) p=$GPT;; esac
+      # shellcheck disable=SC2086
+      run $R/generalisation_${name}_$who.json --policy $p --episodes 100 --seed 6100 ${scen[$name]:+--scenario ${scen[$name]}}
+    done
+  done
+  for kind in density styles; do
+    case $kind in density) names="sparse default dense";; styles) names="aggressive default defensive";; esac
+    files=(); for name in $names; do files+=($R/generalisation_${name}_{baselines,oracle,gpt}.json); done
+    # one x point per condition: the three files of a condition are merged by `mtd plot sweep --group 3`
+    $M plot sweep "${files[@]}" --group 3 --labels $names -o docs/figures/study_generalisation_$kind.png
+  done
+}
+"${@:-generalisation}"
