@@ -132,7 +132,8 @@ def _subcommand_hooks() -> list:
     """
     hooks = []
     for module in ("mtd_ros.bag_cli", "mtd_ros.data.cli", "mtd_ros.experts.cli", "mtd_ros.gpt.cli",
-                   "mtd_ros.plot_cli", "mtd_ros_nodes.swap"):
+                   "mtd_ros.plot_cli", "mtd_ros.case_cli",
+                   "mtd_ros_nodes.swap"):
         try:
             mod = __import__(module, fromlist=["add_parser"])
         except ModuleNotFoundError as exc:

@@ -10,6 +10,7 @@ from typing import Any, Iterable
 
 from tqdm import tqdm
 
+from mtd_ros.messages import Observation
 from mtd_ros.params import parse_assignments
 from mtd_ros.policies import make_policy, needs_simulator
 from mtd_ros.policies.base import Policy
@@ -53,14 +54,19 @@ class PolicySpec:
         return make_policy(self.name, scenario=sim.config, **self.params)
 
 
-def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec) -> EpisodeResult:
+def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec,
+                observations: list[Observation] | None = None) -> EpisodeResult:
+    """One episode; ``observations``, if given, gets every observation, the final one included."""
+    keep = observations.append if observations is not None else (lambda _: None)
     policy.reset(spec.task, spec.seed)
     obs = sim.start(spec.episode, spec.task, spec.seed)
+    keep(obs)
     actions = []
     while not obs.done:
         action = int(policy.act(obs))
         actions.append(action)
         obs = sim.step(action)
+        keep(obs)
     return EpisodeResult(spec.episode, spec.task, spec.seed, str(obs.outcome), sim.ret, sim.step_index,
                          tuple(actions), sim.background_crashes)
 
