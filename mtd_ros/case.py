@@ -182,6 +182,8 @@ def run_legend(run: PolicyRun) -> str:
 def plot_case(case: Case, path: str | Path) -> Path:
     """Speed, distance to the stop line and action against the step, one line per policy; a dotted line where
     each enters the junction, a grey band where the policies first disagree."""
+    from matplotlib.ticker import MaxNLocator
+
     from mtd_ros.plots import legend_outside, plt, save_figure
 
     fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.5), sharex=True, layout="constrained",
@@ -211,6 +213,7 @@ def plot_case(case: Case, path: str | Path) -> Path:
     action.set_ylim(-0.5, len(ACTIONS) - 0.5)
     action.set_ylabel("action")
     action.set_xlabel(f"decision step ({1 / case.scenario.policy_frequency:g} s)")
+    action.xaxis.set_major_locator(MaxNLocator(integer=True))
     legend_outside(fig, [speed], ncol=1)
     return save_figure(fig, path, f"{case.task}, seed {case.seed}")
 
@@ -254,7 +257,9 @@ def draw_frames(case: Case, path: str | Path, width: int = 360) -> Path:
             ax.set_axis_off()
             shown = title if title != "end" else run.outcome
             if tile is None:
-                ax.text(0.5, 0.5, f"{run.label}\nnever {shown}", ha="center", va="center", transform=ax.transAxes)
+                note = "never enters the junction" if title == "enters the junction" else (
+                    f"ended at step {run.end_step}, before it")
+                ax.text(0.5, 0.5, f"{run.label}: {title}\n{note}", ha="center", va="center", transform=ax.transAxes)
                 continue
             ax.imshow(tile)
             ax.set_title(f"{run.label}: {shown} (step {step})", fontsize=9)
@@ -277,15 +282,15 @@ def read_results(path: str | Path) -> dict[str, Any]:
 
 
 def failed_seeds(results: dict[str, Any], policy: str, task: str,
-                 source: str = "the results") -> list[tuple[int, str]]:
+                 source: str = "the results file") -> list[tuple[int, str]]:
     """(seed, outcome) of the episodes of ``task`` that ``policy`` (a label of the file) failed, by seed."""
     check_task(task)
     label = PolicySpec.parse(policy).label
     detail = results["episodes_detail"]
     if label not in detail:
-        raise CaseError(f"{source} hold no policy {label!r}; they hold {', '.join(detail) or 'none'}")
+        raise CaseError(f"{source} has no policy {label!r}; it has {', '.join(detail) or 'none'}")
     episodes = [e for e in detail[label] if e.get("task") == task]
     if not episodes:
         held = sorted({e.get("task") for e in detail[label]})
-        raise CaseError(f"{source} hold no {task} episodes of {label}; tasks there: {', '.join(held) or 'none'}")
+        raise CaseError(f"{source} has no {task} episodes of {label}; its tasks: {', '.join(held) or 'none'}")
     return sorted((int(e["seed"]), str(e["outcome"])) for e in episodes if e["outcome"] in FAILURES)

@@ -2,6 +2,13 @@
 
     mtd case --task left --seed 6003 --policy expert rule oracle gpt -o runs/case
     mtd case --failures runs/gpt.json --task left --limit 3 --policy gpt oracle -o runs/gpt_failures
+
+Writes OUTPUT/case.json (every step of every policy: speed, distance to the stop
+line, action, inside the junction or not; the outcomes), OUTPUT/case.png (speed,
+distance and action against the step) and OUTPUT/frames.png (top-down frames where
+the policies first disagree, where each enters the junction, where each ends). The
+episode is the one ``mtd evaluate`` drives for that task and seed. With --failures:
+one sub-folder seed_SEED per episode the focus policy failed in the results file.
 """
 
 from __future__ import annotations
@@ -84,17 +91,11 @@ def cmd_case(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from mtd_ros.cli import HelpFormatter
+    from mtd_ros.cli import HelpFormatter, plain
 
     case = sub.add_parser("case", help="drive one situation with several policies and draw what each did, "
                                        "step by step (speed, distance, action, key frames)",
-                          formatter_class=HelpFormatter, description=__doc__.split("\n\n")[0] + "\n\n"
-                          "Writes OUTPUT/case.json (every step of every policy: speed, distance to the stop line, "
-                          "action, inside the junction; the outcomes), OUTPUT/case.png (speed, distance and action "
-                          "against the step) and OUTPUT/frames.png (top-down frames where the policies first "
-                          "disagree, where each enters the junction, where each ends). The episode is the one "
-                          "`mtd evaluate` drives for that task and seed. With --failures: one sub-folder "
-                          "seed_SEED per episode the focus policy failed in the results file.")
+                          formatter_class=HelpFormatter, description=plain(__doc__))
     case.add_argument("--policy", nargs="+", required=True,
                       help="policy specs 'name[:key=value,...]' to drive; policies: %(policies)s")
     case.add_argument("--task", required=True, choices=TASKS, help="the task")
