@@ -88,6 +88,23 @@ def test_the_task_input_can_be_switched_off():
         assert torch.equal(a, b) != task_input
 
 
+def test_the_previous_action_input_can_be_switched_off(tmp_path):
+    for action_input in (True, False):
+        torch.manual_seed(0)
+        model = GPT(preset("600K", **TINY, action_input=action_input)).eval()
+        args = [torch.randn(1, 4, 110), torch.randn(1, 4)]
+        a, _ = model(*args, torch.tensor([[START, 0, 1, 2]]), torch.arange(4)[None], torch.tensor([0]))
+        b, _ = model(*args, torch.tensor([[START, 2, 2, 0]]), torch.arange(4)[None], torch.tensor([0]))
+        assert torch.equal(a, b) != action_input
+    with pytest.raises(ValueError, match="step layout"):
+        preset("600K", layout="interleaved", action_input=False)
+    path = tiny_checkpoint(tmp_path / "gpt.json", action_input=False)
+    fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
+    for o in observations(8, seed=3):
+        assert fast.act(o) == slow.act(o)
+        assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
+
+
 @pytest.mark.parametrize("layout, value_head", [(layout, False) for layout in LAYOUTS] + [("step", True)])
 def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head):
     path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head)

@@ -58,10 +58,13 @@ class GPTConfig:
     bias: bool = True
     rtg_input: bool = True
     value_head: bool = False
+    action_input: bool = True  # off: every step's previous action reads START (the copycat ablation)
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ValueError(f"unknown layout {self.layout!r}; known: {', '.join(LAYOUTS)}")
+        if not self.action_input and self.layout != "step":
+            raise ValueError("action_input=False is for the step layout: the interleaved one has action tokens")
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd {self.n_embd} is not a multiple of n_head {self.n_head}")
 
@@ -182,6 +185,8 @@ class GPT(nn.Module):
         c = self.config
         B, T = prev_actions.shape
         g = (rtg / c.rtg_scale if c.rtg_input else torch.zeros_like(rtg)).unsqueeze(-1)
+        if not c.action_input:
+            prev_actions = torch.full_like(prev_actions, START)
         time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
         if c.layout == "step":
             parts = [states, g, F.one_hot(prev_actions, N_ACTIONS + 1).to(states.dtype)]

@@ -157,7 +157,7 @@ class GPTPolicy:
             raise PolicyError(f"gpt: the checkpoint was trained on {expected}-vehicle observations, got "
                               f"{obs.matrix.shape[0]}: run the scenario with vehicles_count={expected}")
         state = normalise(obs.matrix).reshape(-1)
-        prev = len(ACTIONS) if self.prev_action is None else self.prev_action
+        prev = len(ACTIONS) if self.prev_action is None or not self.config.action_input else self.prev_action
         timestep = min(int(obs.step), self.config.max_timestep - 1)
         self.window.append((state, self.rtg, prev, timestep))
         with self._torch.inference_mode():

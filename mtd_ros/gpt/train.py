@@ -68,6 +68,7 @@ class TrainConfig:
     layout: str = _f("step", "token layout: step = one token <s_t, a_t-1, g_t> per step (paper), "
                      "interleaved = (g_t, s_t, a_t) tokens (Decision Transformer)", choices=("step", "interleaved"))
     task_input: bool = _f(True, "give the model the task (off: the ablation)")
+    action_input: bool = _f(True, "give the model the previous action (off: the copycat ablation; step layout)")
     context: int = _f(30, "K, steps per window")
     batch_size: int = _f(64, "windows per step")
     schedule: str = _f("cpu", "cpu: 1800 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",
@@ -403,8 +404,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     sizes = {k: getattr(config, k) for k in ("n_layer", "n_embd", "n_head") if getattr(config, k)}
     gpt_config = preset(config.preset, **sizes, dropout=config.dropout, context=config.context,
                         max_timestep=config.max_timestep, state_dim=windows.vehicles * len(NORM_FEATURES),
-                        layout=config.layout, task_input=config.task_input, rtg_scale=config.rtg_scale,
-                        rtg_input=config.rtg_input, value_head=config.value_head)
+                        layout=config.layout, task_input=config.task_input, action_input=config.action_input,
+                        rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head)
     model = GPT(gpt_config).to(device)
     started_from = init_from(model, config.init) if config.init else None
     opt = model.configure_optimizer(config.lr, config.weight_decay, device_type=device.split(":")[0])
