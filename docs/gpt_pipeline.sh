@@ -13,3 +13,11 @@ $M dataset record --policy explore:base=expert,epsilon=0.06,hold=4 --teacher exp
 $M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert --preset 1.2M -o runs/gpt_value --threads 1 --steps 3000 \
   --value-head --no-rtg-input --labels teacher-else-executed --eval-every 0 --snapshot-every 1000
 # 5. choose the step and the margin on tuning seeds 500-549, then report on seeds 5000-5199 (docs/gpt.md)
+# 6. DAgger with the experts labelling (docs/gpt.md, "DAgger"): the outcome-head GPT drives (round 1: the teacher's
+#    action executed on 20 % of the steps), every visited state labelled by the experts; fine-tune on all the data
+$M dataset record --policy "gpt:checkpoint=runs/gpt_value/gpt.json,margin=0.1" --teacher expert --beta 0.2 --episodes 300 --seed 50000 --chunk 25 -o $D/ds_dagger1
+$M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 --preset 1.2M -o runs/gpt_dagger1 --threads 1 --steps 1500 \
+  --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 --value-head --no-rtg-input --labels teacher-else-executed --margin 0.1 --eval-every 0 \
+  --snapshot-every 500 --init runs/gpt_value/gpt.json
+# 7. round 2: the round-1 model drives alone
+$M dataset record --policy "gpt:checkpoint=runs/gpt_dagger1/gpt.json,margin=0.1" --teacher expert --episodes 300 --seed 50300 --chunk 25 --workers 1 -o $D/ds_dagger2
