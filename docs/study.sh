@@ -1,7 +1,7 @@
 #!/bin/bash
 # The studies of docs/study.md, one `mtd evaluate --json` file per condition (a file that exists is kept: rerun
 # after deleting it). Seeds 6000+ are the study's: no training or selection used them.
-# usage: docs/study.sh [generalisation]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
+# usage: docs/study.sh [generalisation] [ablations]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
 M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
@@ -25,6 +25,22 @@ generalisation() {  # 100 episodes per task, seeds 6100-6199, five traffic condi
     files=(); for name in $names; do files+=($R/generalisation_${name}_{baselines,oracle,gpt}.json); done
     # one x point per condition: the three files of a condition are merged by `mtd plot sweep --group 3`
     $M plot sweep "${files[@]}" --group 3 --labels $names -o docs/figures/study_generalisation_$kind.png
+  done
+}
+train() {  # train NAME FLAGS...: one ablation model on the experts' drives, the shipped model's recipe otherwise
+  local name=$1; shift
+  [ -f runs/study/$name/gpt.json ] || $M train-gpt --data runs/data/ds_expert --preset 1.2M -o runs/study/$name \
+    --threads 1 --steps 2000 --eval-every 0 --quiet "$@"
+}
+ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shipped model on the same seeds
+  run $R/ablation_shipped.json --policy gpt --episodes 100 --seed 6200
+  # the shipped model (trained with K = 30) run with a shorter context
+  run $R/ablation_context_inference.json --policy gpt:context=1 gpt:context=10 gpt:context=20 --episodes 100 --seed 6200
+  # trained without the previous action (the copycat ablation), and with K = 1 as well (no history at all)
+  train no_action --no-action-input
+  train k1_no_action --context 1 --no-action-input
+  for name in no_action k1_no_action; do
+    run $R/ablation_$name.json --policy gpt:checkpoint=runs/study/$name/gpt.json --episodes 100 --seed 6200
   done
 }
 "${@:-generalisation}"

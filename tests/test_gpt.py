@@ -257,6 +257,9 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
     arrive = torch.sigmoid(policy.last_logits[3:])
     assert arrive[2] > arrive[0] + 0.3  # speeding up arrives, slowing down does not
     assert make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="policy").decode == "policy"
+    product = make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="product")
+    chosen, logits = product.act(o), product.last_logits
+    assert chosen == int((torch.softmax(logits[:3], 0) * torch.sigmoid(logits[3:])).argmax())
     with pytest.raises(PolicyError, match="outcome head"):
         make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="value")
     with pytest.raises(PolicyError, match="decode"):

@@ -17,6 +17,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:decode=value,margin=0.05          ... follow the action head unless another action's predicted chance
                                           of arriving is higher by more than ``margin`` (the checkpoint's
                                           default, where it has an outcome head)
+    gpt:decode=product                    ... the action of most p(action) x p(arrive | action): the data's
+                                          policy kept only where it arrived (success-filtered cloning)
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.tasks import ACTIONS, TASKS
 
-DECODES = ("policy", "value")
+DECODES = ("policy", "value", "product")
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
 
@@ -100,8 +102,8 @@ class GPTPolicy:
         decode = decode or default.get("rule") or ("value" if self.config.value_head else "policy")
         if decode not in DECODES:
             raise PolicyError(f"gpt: decode must be one of {', '.join(DECODES)}, got {decode!r}")
-        if decode == "value" and not self.config.value_head:
-            raise PolicyError("gpt: decode=value needs a model with an outcome head (mtd train-gpt --value-head); "
+        if decode != "policy" and not self.config.value_head:
+            raise PolicyError(f"gpt: decode={decode} needs a model with an outcome head (mtd train-gpt --value-head); "
                               "this checkpoint has none")
         margin = float(default.get("margin", 0.0) if margin is None else margin)
         if not 0.0 <= margin <= 1.0:
@@ -169,6 +171,9 @@ class GPTPolicy:
 
     def _choose(self, logits) -> int:
         action = int(logits[:len(ACTIONS)].argmax())
+        if self.decode == "product":
+            policy = self._torch.softmax(logits[:len(ACTIONS)], 0)
+            return int((policy * self._torch.sigmoid(logits[len(ACTIONS):])).argmax())
         if self.decode == "value":
             arrive = self._torch.sigmoid(logits[len(ACTIONS):])
             best = int(arrive.argmax())
