@@ -21,3 +21,6 @@ $M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 --preset
   --snapshot-every 500 --init runs/gpt_value/gpt.json
 # 7. round 2: the round-1 model drives alone
 $M dataset record --policy "gpt:checkpoint=runs/gpt_dagger1/gpt.json,margin=0.1" --teacher expert --episodes 300 --seed 50300 --chunk 25 --workers 1 -o $D/ds_dagger2
+# 8. K = 1 without the previous action on all of it (docs/gpt.md, "History matters"; the experts'-data one: docs/study.sh)
+$M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_dagger2 --preset 1.2M -o runs/gpt_k1_all --threads 1 \
+  --steps 4000 --eval-every 0 --context 1 --no-action-input --value-head --no-rtg-input --labels teacher-else-executed
