@@ -1,7 +1,7 @@
 #!/bin/bash
 # The studies of docs/study.md, one `mtd evaluate --json` file per condition (a file that exists is kept: rerun
 # after deleting it). Seeds 6000+ are the study's: no training or selection used them.
-# usage: docs/study.sh [generalisation] [ablations]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
+# usage: docs/study.sh [generalisation] [ablations] [scaling]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
 M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
@@ -42,5 +42,15 @@ ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shippe
   for name in no_action k1_no_action; do
     run $R/ablation_$name.json --policy gpt:checkpoint=runs/study/$name/gpt.json --episodes 100 --seed 6200
   done
+}
+scaling() {  # the presets on the shipped model's data, seed and schedule; 100 episodes per task, seeds 6300-6399
+  # the 1.2M run is the shipped model's own (mtd_ros/gpt/shipped/PROVENANCE.md): runs/study/1.2M is that run's folder
+  for size in 600K 2.4M; do
+    [ -f runs/study/$size/gpt.json ] || $M train-gpt --data runs/data/ds_expert --preset $size -o runs/study/$size \
+      --threads 1 --steps 2000 --eval-every 500 --quiet $([ -d runs/study/$size/last ] && echo --resume)
+  done
+  run $R/scaling.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt gpt:checkpoint=runs/study/2.4M/gpt.json \
+    --episodes 100 --seed 6300
+  $M plot training runs/study/600K runs/study/1.2M runs/study/2.4M -o docs/figures/study_scaling_training.png
 }
 "${@:-generalisation}"
