@@ -271,14 +271,12 @@ def draw_frames(case: Case, path: str | Path, width: int = 360) -> Path:
 
 def read_results(path: str | Path) -> dict[str, Any]:
     """A ``mtd evaluate --json`` document, with its ``episodes_detail``."""
-    path = Path(path)
+    from mtd_ros import evaluation
+
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise CaseError(f"{path}: cannot read it as JSON ({exc})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("episodes_detail"), dict):
-        raise CaseError(f"{path}: no 'episodes_detail' of policies; write the file with `mtd evaluate --json FILE`")
-    return doc
+        return evaluation.read_results(path, "episodes_detail")
+    except ValueError as exc:
+        raise CaseError(str(exc)) from None
 
 
 def failed_seeds(results: dict[str, Any], policy: str, task: str,

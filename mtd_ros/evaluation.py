@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Iterable
 
 from tqdm import tqdm
@@ -182,6 +184,19 @@ def format_table(summaries: dict[str, dict[str, dict[str, Any]]], ceiling: str |
 
 def results_to_json(results: list[EpisodeResult]) -> list[dict[str, Any]]:
     return [asdict(r) for r in results]
+
+
+def read_results(path: str | Path, part: str = "summary") -> dict[str, Any]:
+    """A ``mtd evaluate --json`` document whose ``part`` (``summary`` or ``episodes_detail``) holds policies;
+    anything else raises ``ValueError`` saying what the file is not."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: cannot read it as JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get(part), dict) or not doc[part]:
+        raise ValueError(f"{path}: no {part!r} of policies; write the file with `mtd evaluate --json FILE`")
+    return doc
 
 
 def default_workers() -> int:

@@ -15,18 +15,14 @@ from pathlib import Path
 from typing import Callable
 
 
-def read_summaries(paths: list[str]) -> dict[str, dict]:
-    """Policy label -> per-task summary from ``mtd evaluate --json`` files (a repeated label gets its file's name)."""
+def read_summaries(paths: list[str], docs: list[dict] | None = None) -> dict[str, dict]:
+    """Policy label -> per-task summary from ``mtd evaluate --json`` files (a repeated label gets its file's name);
+    ``docs``: the files already read."""
+    from mtd_ros.evaluation import read_results
+
     summaries: dict[str, dict] = {}
-    for path in map(Path, paths):
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{path}: cannot read it as JSON ({exc})") from None
-        summary = doc.get("summary") if isinstance(doc, dict) else None
-        if not isinstance(summary, dict) or not summary:
-            raise ValueError(f"{path}: no 'summary' of policies; write the file with `mtd evaluate --json FILE`")
-        for label, tasks in summary.items():
+    for path, doc in zip(map(Path, paths), docs or [read_results(p) for p in paths]):
+        for label, tasks in doc["summary"].items():
             summaries[label if label not in summaries else f"{label} ({path.stem})"] = tasks
     return summaries
 
@@ -54,6 +50,7 @@ def read_conditions(paths: list[str], labels: list[str] | None, group: int = 1) 
     several files); a condition's label defaults to where its scenario differs from the default one."""
     from dataclasses import asdict
 
+    from mtd_ros.evaluation import read_results
     from mtd_ros.scenario import ScenarioConfig
 
     if group < 1 or len(paths) % group:
@@ -64,8 +61,9 @@ def read_conditions(paths: list[str], labels: list[str] | None, group: int = 1) 
     defaults = json.loads(json.dumps(asdict(ScenarioConfig())))
     conditions = []
     for i, files in enumerate(groups):
-        summaries = read_summaries(files)
-        scenario = json.loads(Path(files[0]).read_text()).get("scenario") or {}
+        docs = [read_results(f) for f in files]
+        summaries = read_summaries(files, docs)
+        scenario = docs[0].get("scenario") or {}
         overrides = {k: v for k, v in scenario.items() if defaults.get(k) != v}
         label = labels[i] if labels else (", ".join(f"{k}={v}" for k, v in overrides.items()) or "default")
         conditions.append((label, summaries))

@@ -260,6 +260,8 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
     product = make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="product")
     chosen, logits = product.act(o), product.last_logits
     assert chosen == int((torch.softmax(logits[:3], 0) * torch.sigmoid(logits[3:])).argmax())
+    # the action head alone picks 0, the outcome head alone 1, their product 2
+    assert product._choose(torch.tensor([2.0, 0.0, 1.5, -3.0, 3.0, 2.0])) == 2
     with pytest.raises(PolicyError, match="outcome head"):
         make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="value")
     with pytest.raises(PolicyError, match="decode"):
