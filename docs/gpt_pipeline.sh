@@ -24,3 +24,11 @@ $M dataset record --policy "gpt:checkpoint=runs/gpt_dagger1/gpt.json,margin=0.1"
 # 8. K = 1 without the previous action on all of it (docs/gpt.md, "History matters"; the experts'-data one: docs/study.sh)
 $M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_dagger2 --preset 1.2M -o runs/gpt_k1_all --threads 1 \
   --steps 4000 --eval-every 0 --context 1 --no-action-input --value-head --no-rtg-input --labels teacher-else-executed
+# 9. counterfactual outcomes (docs/gpt.md, "Counterfactual outcomes"): the round-1 model drives, the experts label each
+#    state, and each of the three actions is taken on a copy of the env with the experts driving on from there
+$M dataset record --policy "gpt:checkpoint=runs/gpt_dagger1/gpt.json,margin=0.1" --teacher expert --counterfactual expert \
+  --episodes "${CF_EPISODES:-30}" --seed 50600 --chunk 5 -o $D/ds_cf1
+# 10. fine-tune: the action head on all the experts' labels, the outcome head on the counterfactual outcomes only
+$M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_dagger2 $D/ds_cf1 --preset 1.2M -o runs/gpt_cf1 \
+  --threads 1 --steps 1000 --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 --value-head --no-rtg-input --labels teacher-else-executed \
+  --value-targets counterfactual --margin 0 --eval-every 0 --snapshot-every 500 --init runs/gpt_dagger1/gpt.json

@@ -102,3 +102,27 @@ def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate()
     assert left["all"]["episodes"] == 4 and deviation_outcomes(data)["right"]["all"]["arrived"] is None
     share, entropy = arrival_base_rate([data])
     assert share == 5 / 8 and abs(entropy - 0.6616) < 1e-3
+
+
+def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp_path):
+    """The driver is also the continuation, so the executed action's counterfactual outcome is the episode's own;
+    branching never touches the live episode; the array round-trips and mixes with data that lacks it."""
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.dataset import NO_OUTCOME
+
+    plain = record_episodes("rule", ["right"], 1, 7)[0]
+    got = record_episodes("rule", ["right"], 1, 7, counterfactual="rule")[0]
+    assert np.array_equal(got.obs, plain.obs) and np.array_equal(got.actions, plain.actions)
+    assert got.action_outcomes.shape == (got.length, 3)
+    assert (got.action_outcomes[np.arange(got.length), got.actions] == (got.outcome == "arrived")).all()
+    data = Dataset.from_episodes([got, _episode("left", 4)])
+    assert data.counts()["counterfactual_steps"] == got.length
+    data.save(tmp_path / "d")
+    back = Dataset.load(tmp_path / "d")
+    assert np.array_equal(back.episode(0).action_outcomes, got.action_outcomes)
+    assert back.episode(1).action_outcomes is None
+    assert (back.arrays["action_outcomes"][got.length:] == NO_OUTCOME).all()
+    assert "action_outcomes" not in Dataset.from_episodes([_episode("left", 4)]).arrays
+    back.arrays["action_outcomes"][0, 0] = 5
+    with pytest.raises(DatasetError, match="action_outcomes"):
+        back.check()

@@ -268,6 +268,34 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
         make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="greedy")
 
 
+def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_showed(tmp_path):
+    """Every episode speeds up and arrives; only the counterfactual rows say that slowing down would not have (and
+    that cruising would have): the head trained on them must tell the actions apart."""
+    from mtd_ros.gpt.train import value_targets
+
+    episodes = record_episodes("constant:action=2", tasks=["right"], episodes=4, seed=2)
+    assert {e.outcome for e in episodes} == {"arrived"}
+    for e in episodes:
+        e.action_outcomes = np.tile(np.array([0, 1, 1], np.int8), (e.length, 1))
+    data = Dataset.from_episodes(episodes + [replace(episodes[0], action_outcomes=None)])
+    targets = value_targets(data, "both")
+    n = episodes[0].length
+    assert targets[:n].tolist() == [[0, 1, 1]] * n
+    assert targets[-n:].tolist() == [[-1, -1, 1]] * n  # the last episode has no rows: its own outcome only
+    assert (value_targets(data, "counterfactual")[-n:] == -1).all()
+    assert (value_targets(data, "outcome")[:n] == [-1, -1, 1]).all()
+    with pytest.raises(ValueError, match="no action_outcomes"):
+        value_targets(Dataset.from_episodes([replace(episodes[0], action_outcomes=None)]), "counterfactual")
+    folder = data.save(tmp_path / "d")
+    o = Observation(0, 0, "right", 2, FEATURES, episodes[0].obs[0].astype(np.float64), reward=0.0, done=False)
+    train(_config(folder, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
+                  value_targets="counterfactual"), progress=False)
+    policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))
+    policy.act(o)
+    arrive = torch.sigmoid(policy.last_logits[3:])
+    assert arrive[1] > arrive[0] + 0.3 and arrive[2] > arrive[0] + 0.3
+
+
 def test_teacher_labels_and_success_only(dataset_dir, tmp_path):
     train(_config(dataset_dir, tmp_path / "t", steps=5, log_every=5, labels="teacher", success_only=True),
           progress=False)

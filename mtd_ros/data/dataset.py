@@ -29,6 +29,7 @@ from mtd_ros.tasks import OUTCOMES, TASKS
 
 FORMAT = "mtd_ros/Dataset/1"
 NO_LABEL = -1
+NO_OUTCOME = -1
 DATA_FILE = "data.safetensors"
 MANIFEST_FILE = "manifest.json"
 MAX_DATA_BYTES = 8 << 30
@@ -38,6 +39,9 @@ STEP_ARRAYS: dict[str, str] = {
     "obs": "float32", "actions": "int8", "teacher": "int8", "rewards": "float32", "rtg": "float32",
     "timesteps": "int32",
 }
+OPTIONAL_STEP_ARRAYS: dict[str, str] = {"action_outcomes": "int8"}
+"""``action_outcomes`` (steps, 3): 1 / 0 whether taking each action at that step, then the continuation policy,
+arrives (``mtd dataset counterfactual``); ``NO_OUTCOME`` where not computed. Absent in data recorded without it."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",
@@ -63,6 +67,7 @@ class Episode:
     rewards: np.ndarray  # (T,) reward of each step
     teacher: np.ndarray | None = None  # (T,) teacher labels, NO_LABEL where none
     source: str = ""
+    action_outcomes: np.ndarray | None = None  # (T, 3) counterfactual outcomes, NO_OUTCOME where none
 
     @property
     def length(self) -> int:
@@ -102,6 +107,8 @@ class Dataset:
             **{k: np.zeros(steps, dt) for k, dt in STEP_ARRAYS.items() if k != "obs"},
             **{k: np.zeros(len(episodes), dt) for k, dt in EPISODE_ARRAYS.items()},
         }
+        if any(e.action_outcomes is not None for e in episodes):
+            a["action_outcomes"] = np.full((steps, 3), NO_OUTCOME, np.int8)
         start = 0
         for i, e in enumerate(episodes):
             if e.obs.shape[0] != e.length or len(e.rewards) != e.length:
@@ -114,6 +121,8 @@ class Dataset:
             a["rewards"][s] = e.rewards
             a["rtg"][s] = returns_to_go(e.rewards)
             a["timesteps"][s] = np.arange(e.length)
+            if e.action_outcomes is not None:
+                a["action_outcomes"][s] = e.action_outcomes
             a["episode_start"][i], a["episode_length"][i] = start, e.length
             a["episode_task"][i] = TASKS.index(e.task)
             a["episode_seed"][i], a["episode_id"][i] = e.seed, e.episode
@@ -154,10 +163,12 @@ class Dataset:
     def episode(self, i: int) -> Episode:
         s = self.episode_slice(i)
         teacher = self.arrays["teacher"][s]
+        outcomes = self.arrays["action_outcomes"][s] if "action_outcomes" in self.arrays else None
         return Episode(self.task_of(i), int(self.arrays["episode_seed"][i]), int(self.arrays["episode_id"][i]),
                        self.policy_of(i), self.outcome_of(i), self.arrays["obs"][s], self.arrays["actions"][s],
                        self.arrays["rewards"][s], None if (teacher == NO_LABEL).all() else teacher,
-                       self.manifest["source_names"][int(self.arrays["episode_source"][i])])
+                       self.manifest["source_names"][int(self.arrays["episode_source"][i])],
+                       None if outcomes is None or (outcomes == NO_OUTCOME).all() else outcomes)
 
     def iter_episodes(self) -> Iterator[Episode]:
         for i in range(self.episodes):
@@ -184,6 +195,8 @@ class Dataset:
             "episodes": self.episodes,
             "steps": self.steps,
             "teacher_labelled_steps": int((a["teacher"] != NO_LABEL).sum()),
+            **({"counterfactual_steps": int((a["action_outcomes"] != NO_OUTCOME).all(-1).sum())}
+               if "action_outcomes" in a else {}),
             "per_task": per_task,
             "per_policy": {p: int((a["episode_policy"] == j).sum()) for j, p in enumerate(policies)},
         }
@@ -231,7 +244,10 @@ class Dataset:
         for name, dtype in want.items():
             if str(arrays[name].dtype) != dtype:
                 raise DatasetError(f"{data_path}: array {name} is {arrays[name].dtype}, expected {dtype}")
-        data = cls({k: arrays[k] for k in want}, manifest)
+        for name, dtype in OPTIONAL_STEP_ARRAYS.items():
+            if name in arrays and str(arrays[name].dtype) != dtype:
+                raise DatasetError(f"{data_path}: array {name} is {arrays[name].dtype}, expected {dtype}")
+        data = cls({k: arrays[k] for k in [*want, *OPTIONAL_STEP_ARRAYS] if k in arrays}, manifest)
         data.check()
         return data
 
@@ -243,6 +259,11 @@ class Dataset:
         for k in STEP_ARRAYS:
             if len(a[k]) != n:
                 raise DatasetError(f"{k} has {len(a[k])} rows, expected {n} (one per step)")
+        if "action_outcomes" in a:
+            o = a["action_outcomes"]
+            if o.shape != (n, 3) or (n and (o.min() < NO_OUTCOME or o.max() > 1)):
+                raise DatasetError(f"action_outcomes has shape {o.shape} or values outside {NO_OUTCOME}..1, "
+                                   f"expected ({n}, 3)")
         for k in EPISODE_ARRAYS:
             if len(a[k]) != e:
                 raise DatasetError(f"{k} has {len(a[k])} rows, expected {e} (one per episode)")

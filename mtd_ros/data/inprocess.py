@@ -14,6 +14,7 @@ from typing import Iterable
 import numpy as np
 from tqdm import tqdm
 
+from mtd_ros.data.counterfactual import action_outcomes
 from mtd_ros.data.dataset import Episode
 from mtd_ros.env import ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
@@ -24,8 +25,11 @@ from mtd_ros.teacher import Teacher
 
 def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, episodes: int = 10, seed: int = 0,
                     config: ScenarioConfig | None = None, teacher: PolicySpec | str | None = None,
-                    beta: float = 0.0, progress: bool = False) -> list[Episode]:
-    """``episodes`` per task (seeds ``seed..``, as ``episode_plan``) driven by ``policy``, labelled by ``teacher``."""
+                    beta: float = 0.0, progress: bool = False,
+                    counterfactual: PolicySpec | str | None = None) -> list[Episode]:
+    """``episodes`` per task (seeds ``seed..``, as ``episode_plan``) driven by ``policy``, labelled by ``teacher``;
+    with ``counterfactual`` every state also gets each action's outcome with that policy continuing
+    (``mtd_ros.data.counterfactual``)."""
     if not 0.0 <= beta <= 1.0:
         raise ValueError(f"beta is a probability, got {beta}")
     if beta and teacher is None:
@@ -34,6 +38,9 @@ def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, epis
     sim = Simulation(config or ScenarioConfig())
     driver = policy.build(sim)
     labeller = Teacher(teacher, sim) if teacher is not None else None
+    follower = None
+    if counterfactual is not None:
+        follower = (PolicySpec.parse(counterfactual) if isinstance(counterfactual, str) else counterfactual).build(sim)
     rng = np.random.default_rng(seed)
     plan = episode_plan(tuple(tasks), episodes, seed)
     label = policy.label + (f" labelled by {labeller.name}" if labeller else "")
@@ -43,9 +50,11 @@ def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, epis
         if labeller:
             labeller.reset(spec.task, spec.seed)
         obs = sim.start(spec.episode, spec.task, spec.seed)
-        rows, actions, labels, rewards = [], [], [], []
+        rows, actions, labels, rewards, outcomes = [], [], [], [], []
         while not obs.done:
             rows.append(obs.matrix)
+            if follower is not None:
+                outcomes.append(action_outcomes(sim, follower))
             action = int(driver.act(obs))
             if labeller:
                 labels.append(labeller.label(obs).action)
@@ -57,5 +66,6 @@ def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, epis
         out.append(Episode(spec.task, spec.seed, spec.episode, driver.name, str(obs.outcome),
                            np.asarray(rows, dtype=np.float32), np.asarray(actions, dtype=np.int8),
                            np.asarray(rewards, dtype=np.float32),
-                           np.asarray(labels, dtype=np.int8) if labeller else None, "in-process"))
+                           np.asarray(labels, dtype=np.int8) if labeller else None, "in-process",
+                           np.asarray(outcomes, dtype=np.int8) if follower is not None else None))
     return out

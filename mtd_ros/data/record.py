@@ -39,12 +39,14 @@ def _record_chunk(job: dict[str, Any]) -> str:
 
     _set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
-                               ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"])
+                               ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"],
+                               counterfactual=job.get("counterfactual"))
     for e in episodes:
         e.source = f"in-process seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
     folder = Path(job["folder"])
     tmp = folder.with_name(folder.name + ".tmp")
-    Dataset.from_episodes(episodes, {"recorded": {k: job[k] for k in ("policy", "teacher", "beta", "seed")}}).save(tmp)
+    Dataset.from_episodes(episodes, {"recorded": {k: job.get(k) for k in ("policy", "teacher", "beta", "seed",
+                                                                          "counterfactual")}}).save(tmp)
     tmp.rename(folder)
     return str(folder)
 
@@ -102,7 +104,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     try:
         config = scenario_from_args(args.scenario)
         sim = Simulation(config)
-        for spec in (args.policy, args.teacher):
+        for spec in (args.policy, args.teacher, args.counterfactual):
             if spec:
                 PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails before any worker starts
         if args.episodes < 1 or args.chunk < 1:
@@ -110,7 +112,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
             raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
         run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
-               "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": config.to_dict(),
+               "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": config.to_dict(),
                "command": " ".join(["mtd", *sys.argv[1:]])}
         start = time.perf_counter()
         data = record(run, Path(args.output), args.workers, progress=not args.quiet)
@@ -126,6 +128,10 @@ def add_arguments(r: argparse.ArgumentParser) -> None:
     r.add_argument("--beta", type=float, default=0.0,
                    help="chance the teacher's action is executed instead of the driver's, per step (exploration "
                         "around the teacher: --policy random --teacher expert --beta 0.85)")
+    r.add_argument("--counterfactual", metavar="POLICY",
+                   help="also take each action at every state on a copy of the env, this policy driving on from "
+                        "there, and record whether it arrives (action_outcomes: targets for --value-head; "
+                        "~3 rollouts per step, so ~30x slower)")
     r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     r.add_argument("--episodes", type=int, required=True, help="episodes per task")
     r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")

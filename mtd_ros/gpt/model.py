@@ -202,13 +202,13 @@ class GPT(nn.Module):
         return tokens.reshape(B, 3 * T, c.n_embd)
 
     def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
-                tasks: torch.Tensor, targets: torch.Tensor | None = None, value_actions: torch.Tensor | None = None,
-                arrived: torch.Tensor | None = None, value_weight: float = 1.0,
-                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+                tasks: torch.Tensor, targets: torch.Tensor | None = None, value_targets: torch.Tensor | None = None,
+                value_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Logits (B, T, ``config.outputs``) for every step; with ``targets`` (IGNORE where none) also the loss.
 
         The loss is the mean cross-entropy of the actions, plus (``value_head``) ``value_weight`` times the
-        binary cross-entropy of the arrival logit of ``value_actions`` (IGNORE where none) against ``arrived``.
+        binary cross-entropy of each action's arrival logit against ``value_targets`` (B, T, 3): 1 / 0 whether
+        taking that action there arrived, negative where unknown.
         """
         x = self.drop(self.embed(states, rtg, prev_actions, timesteps, tasks))
         for block in self.h:
@@ -222,10 +222,9 @@ class GPT(nn.Module):
             loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS), targets.reshape(-1), ignore_index=IGNORE)
         if self.config.value_head:
             values = self.value(x)
-            if loss is not None and value_actions is not None and arrived is not None:
-                mask = value_actions != IGNORE
-                taken = values.gather(-1, value_actions.clamp(min=0).unsqueeze(-1)).squeeze(-1)
-                loss = loss + value_weight * F.binary_cross_entropy_with_logits(taken[mask], arrived[mask])
+            if loss is not None and value_targets is not None:
+                mask = value_targets >= 0
+                loss = loss + value_weight * F.binary_cross_entropy_with_logits(values[mask], value_targets[mask])
             logits = torch.cat([logits, values], dim=-1)
         return logits, loss
 

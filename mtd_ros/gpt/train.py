@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from mtd_ros.data.dataset import NO_LABEL, Dataset
+from mtd_ros.data.dataset import NO_LABEL, NO_OUTCOME, Dataset
 from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, START, preset
@@ -44,6 +44,7 @@ from mtd_ros.provenance import file_sha256, provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
 
 LABELS = ("executed", "teacher", "teacher-else-executed")
+VALUE_TARGETS = ("outcome", "counterfactual", "both")
 # cpu: 1.2M (step layout) ran 0.55 steps/s at batch 64, K = 30 on one thread of this 2-core machine under load
 # (others' jobs: load average 9-11); 1,800 steps and 3 closed-loop evaluations fit an hour there.
 SCHEDULES = {"cpu": 1800, "paper": 100 * 10_000}
@@ -86,6 +87,10 @@ class TrainConfig:
     value_head: bool = _f(False, "also learn each action's chance of arriving from the outcomes of the executed "
                           "actions (needs --no-rtg-input: the return-to-go would tell the outcome)")
     value_weight: float = _f(1.0, "weight of the outcome head's loss against the action loss")
+    value_targets: str = _f("both", "what the outcome head learns from: outcome = whether the episode of each "
+                            "executed action arrived; counterfactual = each action's outcome where the data has "
+                            "them (`mtd dataset record --counterfactual`), other steps masked; both = those where "
+                            "there, the episode's outcome elsewhere", choices=VALUE_TARGETS)
     margin: float = _f(0.0, "the checkpoint's default decision margin with --value-head (gpt:margin=)")
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
@@ -111,6 +116,8 @@ class TrainConfig:
                    "(fine-tuning, e.g. the shipped model on your own bags); the model flags must describe it")
 
     def __post_init__(self) -> None:
+        if self.value_targets not in VALUE_TARGETS:
+            raise ValueError(f"--value-targets must be one of {', '.join(VALUE_TARGETS)}, got {self.value_targets!r}")
         if self.value_head and self.rtg_input:
             raise ValueError("--value-head needs --no-rtg-input: the return-to-go of a training window tells the "
                              "outcome the head must predict")
@@ -175,7 +182,7 @@ class Windows:
         step_task = np.repeat(self.task, self.length)
         actions = a["actions"].astype(np.int64)
         self.actions = actions
-        self.arrived = np.repeat(a["episode_outcome"] == OUTCOMES.index("arrived"), self.length).astype(np.float32)
+        self.value_targets = value_targets(data, config.value_targets) if config.value_head else None
         self.prev = np.concatenate([[START], actions[:-1]])
         self.prev[self.start] = START
         teacher = a["teacher"].astype(np.int64)
@@ -221,7 +228,8 @@ class Windows:
         return {"states": self.states[idx], "rtg": self.rtg[idx], "prev_actions": self.prev[idx],
                 "timesteps": self.timesteps[idx], "tasks": self.task[episodes],
                 "targets": np.where(asked, self.targets[idx], IGNORE),
-                "value_actions": np.where(asked, self.actions[idx], IGNORE), "arrived": self.arrived[idx]}
+                **({} if self.value_targets is None else
+                   {"value_targets": np.where(asked[..., None], self.value_targets[idx], np.float32(-1))})}
 
     def holdout_windows(self, limit: int, seed: int) -> dict[str, np.ndarray] | None:
         """The held-out steps, each predicted from the window the policy would have: the first K steps from the
@@ -235,6 +243,25 @@ class Windows:
             return None
         pick = np.sort(np.random.default_rng(seed).permutation(len(eps))[:limit])
         return self.windows(np.array(eps)[pick], np.array(offs)[pick], np.array(first)[pick])
+
+
+def value_targets(data: Dataset, source: str) -> np.ndarray:
+    """(steps, 3) float32 targets of the outcome head: 1 / 0 whether taking the action there arrived, -1 where
+    unknown. ``outcome``: the episode's outcome, for the executed action only; ``counterfactual``: the data's
+    ``action_outcomes`` rows; ``both``: those rows where the data has them, the episode's outcome elsewhere."""
+    a = data.arrays
+    out = np.full((data.steps, N_ACTIONS), -1.0, np.float32)
+    arrived = np.repeat(a["episode_outcome"] == OUTCOMES.index("arrived"), a["episode_length"]).astype(np.float32)
+    if source in ("outcome", "both"):
+        out[np.arange(data.steps), a["actions"].astype(np.int64)] = arrived
+    if source in ("counterfactual", "both"):
+        known = (a["action_outcomes"] != NO_OUTCOME).all(-1) if "action_outcomes" in a else np.zeros(data.steps, bool)
+        if source == "counterfactual" and not known.any():
+            raise ValueError("--value-targets counterfactual: the data has no action_outcomes (record them with "
+                             "`mtd dataset record --counterfactual POLICY`)")
+        if known.any():
+            out[known] = a["action_outcomes"][known]
+    return out
 
 
 def target_returns(data: Dataset, stat: str) -> tuple[dict[str, float], dict[str, dict[str, float]], list[str]]:
@@ -285,15 +312,15 @@ def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
     bce, counted = 0.0, 0
     for i in range(0, len(batch["tasks"]), chunk):
         b = _tensors({k: v[i:i + chunk] for k, v in batch.items()}, device)
-        targets, value_actions, arrived = b.pop("targets"), b.pop("value_actions"), b.pop("arrived")
+        targets, values = b.pop("targets"), b.pop("value_targets", None)
         logits, _ = model(**b)
         mask = targets != IGNORE
         wrong += int((logits[..., :N_ACTIONS].argmax(-1) != targets)[mask].sum())
         total += int(mask.sum())
-        if model.config.value_head:
-            vmask = value_actions != IGNORE
-            taken = logits[..., N_ACTIONS:].gather(-1, value_actions.clamp(min=0).unsqueeze(-1)).squeeze(-1)
-            bce += float(F.binary_cross_entropy_with_logits(taken[vmask], arrived[vmask], reduction="sum"))
+        if values is not None:
+            vmask = values >= 0
+            bce += float(F.binary_cross_entropy_with_logits(logits[..., N_ACTIONS:][vmask], values[vmask],
+                                                            reduction="sum"))
             counted += int(vmask.sum())
     model.train()
     return (wrong / total if total else None), (bce / counted if counted else None)
