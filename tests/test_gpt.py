@@ -271,7 +271,8 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
 def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_showed(tmp_path):
     """Every episode speeds up and arrives; only the counterfactual rows say that slowing down would not have (and
     that cruising would have): the head trained on them must tell the actions apart."""
-    from mtd_ros.gpt.train import value_targets
+    from mtd_ros.gpt.model import IGNORE
+    from mtd_ros.gpt.train import Windows, value_targets
 
     episodes = record_episodes("constant:action=2", tasks=["right"], episodes=4, seed=2)
     assert {e.outcome for e in episodes} == {"arrived"}
@@ -287,9 +288,13 @@ def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_show
     with pytest.raises(ValueError, match="no action_outcomes"):
         value_targets(Dataset.from_episodes([replace(episodes[0], action_outcomes=None)]), "counterfactual")
     folder = data.save(tmp_path / "d")
+    windows = Windows(data, _config(folder, tmp_path / "w", value_head=True, rtg_input=False, holdout=0.0,
+                                    counterfactual_share=1.0))
+    batch = windows.sample(np.random.default_rng(0), 16)
+    assert ((batch["value_targets"] >= 0).all(-1) | (batch["targets"] == IGNORE)).all()  # every window from a row
     o = Observation(0, 0, "right", 2, FEATURES, episodes[0].obs[0].astype(np.float64), reward=0.0, done=False)
     train(_config(folder, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
-                  value_targets="counterfactual"), progress=False)
+                  value_targets="counterfactual", counterfactual_share=0.5), progress=False)
     policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))
     policy.act(o)
     arrive = torch.sigmoid(policy.last_logits[3:])

@@ -66,7 +66,8 @@ def cmd_deviations(args: argparse.Namespace) -> int:
 
 def format_manifest(m: dict) -> str:
     c = m["counts"]
-    lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label; "
+    cf = f", {c['counterfactual_steps']} with counterfactual outcomes" if "counterfactual_steps" in c else ""
+    lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label{cf}; "
              f"policies: {', '.join(f'{p} ({n})' for p, n in c['per_policy'].items()) or '-'}",
              f"{'task':<9} {'episodes':>8} {'steps':>6} {'success':>8}  " + " ".join(f"{o:>8}" for o in OUTCOMES[1:])
              + "  return mean [min, max]"]

@@ -224,7 +224,8 @@ class GPT(nn.Module):
             values = self.value(x)
             if loss is not None and value_targets is not None:
                 mask = value_targets >= 0
-                loss = loss + value_weight * F.binary_cross_entropy_with_logits(values[mask], value_targets[mask])
+                if mask.any():  # a batch may hold no step with a known outcome
+                    loss = loss + value_weight * F.binary_cross_entropy_with_logits(values[mask], value_targets[mask])
             logits = torch.cat([logits, values], dim=-1)
         return logits, loss
 

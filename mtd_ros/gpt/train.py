@@ -87,6 +87,8 @@ class TrainConfig:
     value_head: bool = _f(False, "also learn each action's chance of arriving from the outcomes of the executed "
                           "actions (needs --no-rtg-input: the return-to-go would tell the outcome)")
     value_weight: float = _f(1.0, "weight of the outcome head's loss against the action loss")
+    counterfactual_share: float = _f(0.0, "share of each batch's windows drawn from the episodes that have "
+                                     "counterfactual outcomes (0: as the task mix draws them)")
     value_targets: str = _f("both", "what the outcome head learns from: outcome = whether the episode of each "
                             "executed action arrived; counterfactual = each action's outcome where the data has "
                             "them (`mtd dataset record --counterfactual`), other steps masked; both = those where "
@@ -116,6 +118,8 @@ class TrainConfig:
                    "(fine-tuning, e.g. the shipped model on your own bags); the model flags must describe it")
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.counterfactual_share <= 1.0:
+            raise ValueError(f"--counterfactual-share is a share of the batch, 0..1, got {self.counterfactual_share}")
         if self.value_targets not in VALUE_TARGETS:
             raise ValueError(f"--value-targets must be one of {', '.join(VALUE_TARGETS)}, got {self.value_targets!r}")
         if self.value_head and self.rtg_input:
@@ -211,10 +215,21 @@ class Windows:
                           if len(p)]
         else:
             self.pools = [self.train_episodes]
+        self.counterfactual_share = config.counterfactual_share
+        if self.counterfactual_share:
+            known = (a["action_outcomes"] != NO_OUTCOME).all(-1) if "action_outcomes" in a else np.zeros(data.steps, bool)
+            per_episode = np.add.reduceat(known, self.start) if data.steps else np.zeros(0, np.int64)
+            self.counterfactual_episodes = self.train_episodes[per_episode[self.train_episodes] > 0]
+            if not len(self.counterfactual_episodes):
+                raise ValueError("--counterfactual-share: no training episode has counterfactual outcomes")
 
     def sample(self, rng: np.random.Generator, batch: int) -> dict[str, np.ndarray]:
-        pools = rng.integers(len(self.pools), size=batch)
-        episodes = np.array([self.pools[p][rng.integers(len(self.pools[p]))] for p in pools])
+        n_cf = int(round(self.counterfactual_share * batch))
+        pools = rng.integers(len(self.pools), size=batch - n_cf)
+        episodes = np.array([self.pools[p][rng.integers(len(self.pools[p]))] for p in pools], dtype=np.int64)
+        if n_cf:
+            cf = self.counterfactual_episodes
+            episodes = np.concatenate([episodes, cf[rng.integers(len(cf), size=n_cf)]])
         offsets = (rng.random(batch) * self.length[episodes]).astype(np.int64)
         return self.windows(episodes, offsets, predict_from=np.zeros(batch, np.int64))
 
