@@ -1,7 +1,7 @@
 #!/bin/bash
 # The studies of docs/study.md, one `mtd evaluate --json` file per condition (a file that exists is kept: rerun
 # after deleting it). Seeds 6000+ are the study's: no training or selection used them.
-# usage: docs/study.sh [generalisation] [ablations] [scaling]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
+# usage: docs/study.sh [generalisation] [ablations] [scaling] [step_cost]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
 M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
@@ -52,5 +52,13 @@ scaling() {  # the presets on the shipped model's data, seed and schedule; 100 e
   run $R/scaling.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt gpt:checkpoint=runs/study/2.4M/gpt.json \
     --episodes 100 --seed 6300
   $M plot training runs/study/600K runs/study/1.2M runs/study/2.4M -o docs/figures/study_scaling_training.png
+}
+step_cost() {  # seconds per training step of every preset (batch 64, K = 30, CPU): 6 steps each, the last 4 timed
+  for size in 600K 1.2M 2.4M 38M 75M; do
+    rm -rf runs/study/cost_$size
+    $M train-gpt --data runs/data/ds_expert --preset $size -o runs/study/cost_$size --threads "$W" --steps 6 --log-every 2 \
+      --eval-every 0 --checkpoint-every 1000 --holdout 0 --quiet > /dev/null
+    awk -F, -v s=$size 'NR==2 {t0=$9} NR==4 {printf "%s: %.2f s per step\n", s, ($9 - t0) / 4}' runs/study/cost_$size/log.csv
+  done
 }
 "${@:-generalisation}"
