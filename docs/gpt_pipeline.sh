@@ -27,8 +27,12 @@ $M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_da
 # 9. counterfactual outcomes (docs/gpt.md, "Counterfactual outcomes"): the round-1 model drives, the experts label each
 #    state, and each of the three actions is taken on a copy of the env with the experts driving on from there
 $M dataset record --policy "gpt:checkpoint=runs/gpt_dagger1/gpt.json,margin=0.1" --teacher expert --counterfactual expert \
-  --episodes "${CF_EPISODES:-30}" --seed 50600 --chunk 5 -o $D/ds_cf1
+  --episodes "${CF_EPISODES:-20}" --seed 50600 --chunk 5 -o $D/ds_cf1
 # 10. fine-tune: the action head on all the experts' labels, the outcome head on the counterfactual outcomes only
-$M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_dagger2 $D/ds_cf1 --preset 1.2M -o runs/gpt_cf1 \
-  --threads 1 --steps 1000 --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 --value-head --no-rtg-input --labels teacher-else-executed \
-  --value-targets counterfactual --margin 0 --eval-every 0 --snapshot-every 500 --init runs/gpt_dagger1/gpt.json
+#     (gpt_cf1) or on them and the episodes' outcomes elsewhere (gpt_cf1_both); an eighth of each batch from ds_cf1
+for targets in counterfactual both; do
+  $M train-gpt --data $D/ds_hold $D/ds_explore $D/ds_expert $D/ds_dagger1 $D/ds_dagger2 $D/ds_cf1 --preset 1.2M \
+    -o runs/gpt_cf1$([ $targets = both ] && echo _both) --threads 1 --steps 1000 --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 \
+    --value-head --no-rtg-input --labels teacher-else-executed --value-targets $targets --counterfactual-share 0.125 \
+    --margin 0 --eval-every 0 --snapshot-every 500 --init runs/gpt_dagger1/gpt.json
+done
