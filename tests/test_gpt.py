@@ -318,6 +318,21 @@ def test_resume_after_a_stop_continues_the_same_run(dataset_dir, tmp_path):
     b = load_file(str(tmp_path / "resumed" / "gpt.safetensors"))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert [r["loss"] for r in _log(tmp_path / "straight")] == [r["loss"] for r in _log(tmp_path / "resumed")]
+    with pytest.raises(ValueError, match="other settings \\(lr\\)"):
+        train(replace(config, resume=True, lr=1e-3), progress=False)
+
+
+def test_resume_accepts_a_moved_run_a_linked_data_folder_and_settings_it_predates(dataset_dir, tmp_path):
+    from dataclasses import asdict
+
+    from mtd_ros.gpt.train import resume_changes
+
+    now = {k: v for k, v in asdict(_config(dataset_dir, tmp_path / "a")).items() if k != "resume"}
+    (tmp_path / "link").symlink_to(dataset_dir)
+    saved = {**now, "output": str(tmp_path / "b"), "data": [str(tmp_path / "link")]}
+    del saved["counterfactual_share"]  # a run saved before the setting existed: its default
+    assert resume_changes(saved, now) == []
+    assert resume_changes({**saved, "counterfactual_share": 0.5, "steps": 3}, now) == ["counterfactual_share", "steps"]
 
 
 def test_init_starts_from_a_checkpoint_and_refuses_one_of_another_shape(dataset_dir, tmp_path):

@@ -304,6 +304,20 @@ def target_returns(data: Dataset, stat: str) -> tuple[dict[str, float], dict[str
 # ---- the loop ---------------------------------------------------------------
 
 
+def resume_changes(saved: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """The settings that differ between a saved run and the flags given to resume it. A setting the saved run
+    predates counts as its default; the output folder may have moved; data folders compare by where they lead."""
+    defaults = {f.name: f.default_factory() if f.default is MISSING else f.default for f in fields(TrainConfig)}
+
+    def same(k: str) -> bool:
+        a, b = saved.get(k, defaults.get(k)), now[k]
+        if k == "data":
+            return [str(Path(x).resolve()) for x in a] == [str(Path(x).resolve()) for x in b]
+        return a == b
+
+    return sorted(k for k in now if k != "output" and not same(k))
+
+
 def lr_at(step: int, config: TrainConfig) -> float:
     if step < config.warmup:
         return config.lr * (step + 1) / config.warmup
@@ -456,8 +470,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     state: dict[str, Any] = {"step": 0, "loss_sum": 0.0, "loss_count": 0, "best": None, "wall_s": 0.0}
     if config.resume:
         state = _load_last(last, model, opt, device)
-        if state["config"] != run_config:
-            changed = sorted(k for k in run_config if state["config"].get(k) != run_config[k])
+        changed = resume_changes(state["config"], run_config)
+        if changed:
             raise ValueError(f"--resume: the run in {out} was started with other settings ({', '.join(changed)}); "
                              "resume with the same flags")
         rng.bit_generator.state = state["rng_numpy"]
