@@ -49,8 +49,8 @@ scaling() {  # the presets on the shipped model's data, seed and schedule; 100 e
     [ -f runs/study/$size/gpt.json ] || $M train-gpt --data runs/data/ds_expert --preset $size -o runs/study/$size \
       --threads 1 --steps 2000 --eval-every 500 --quiet $([ -d runs/study/$size/last ] && echo --resume)
   done
-  run $R/scaling.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt gpt:checkpoint=runs/study/2.4M/gpt.json \
-    --episodes 100 --seed 6300
+  run $R/scaling_600K_1.2M.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt --episodes 100 --seed 6300
+  run $R/scaling_2.4M.json --policy gpt:checkpoint=runs/study/2.4M/gpt.json --episodes 100 --seed 6300
   $M plot training runs/study/600K runs/study/1.2M runs/study/2.4M -o docs/figures/study_scaling_training.png
 }
 step_cost() {  # seconds per training step of every preset (batch 64, K = 30, CPU): 6 steps each, the last 4 timed
