@@ -96,6 +96,20 @@ class Simulation:
             self.outcome = info["outcome"] or "timeout"
         return self._observation(matrix, float(reward), action, fallback)
 
+    def branch(self) -> "Simulation":
+        """This episode, as it stands, on a deep copy of the live env: stepping the copy leaves this one untouched
+        (the env is deterministic, so the copy plays what this one would)."""
+        import copy
+
+        if self.env is None or self.spec is None:
+            raise RuntimeError("start an episode before branching it")
+        clone = Simulation(self.config)
+        clone.env = copy.deepcopy(self.env)
+        clone._envs = {self.spec.task: clone.env}
+        clone.spec, clone.step_index, clone.ret, clone.outcome = self.spec, self.step_index, self.ret, self.outcome
+        clone.background_crashes = self.background_crashes
+        return clone
+
     def end(self, outcome: str) -> None:
         """End the running episode from outside (a decision that never came)."""
         self.outcome = outcome

@@ -126,3 +126,17 @@ def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp
     back.arrays["action_outcomes"][0, 0] = 5
     with pytest.raises(DatasetError, match="action_outcomes"):
         back.check()
+
+
+def test_counterfactual_summary_counts_where_the_action_matters_and_who_chose_a_losing_one():
+    from mtd_ros.data.counterfactual import counterfactual_summary, format_counterfactual
+
+    e = _episode("left", 4)
+    e.actions = np.array([0, 0, 0, 2], np.int8)
+    e.teacher = np.array([1, 1, 0, 2], np.int8)
+    e.action_outcomes = np.array([[1, 1, 1], [0, 0, 0], [0, 1, 1], [1, 0, 0]], np.int8)
+    table = counterfactual_summary(Dataset.from_episodes([e, _episode("right", 3)]))
+    assert list(table) == ["left"]  # the right episode has no outcomes
+    assert table["left"] == {"steps": 4, "all_arrive": 0.25, "none_arrives": 0.25, "action_matters": 0.5,
+                             "executed_fails": 0.5, "teacher_fails": 0.5}
+    assert "left" in format_counterfactual("d", table)

@@ -56,8 +56,12 @@ def cmd_deviations(args: argparse.Namespace) -> int:
     except DatasetError as exc:
         print(f"mtd dataset deviations: {exc}", file=sys.stderr)
         return 2
+    from mtd_ros.data.counterfactual import counterfactual_summary, format_counterfactual
+
     for folder, data in zip(args.datasets, datasets):
         print(format_deviations(folder, deviation_outcomes(data)))
+        if data.counterfactual_steps().any():
+            print(format_counterfactual(folder, counterfactual_summary(data)))
     share, entropy = arrival_base_rate(datasets)
     print(f"all {sum(d.steps for d in datasets)} steps: {100 * share:.1f} % belong to an arrived episode; "
           f"predicting that share costs {entropy:.3f} nats (binary cross-entropy)")
@@ -115,7 +119,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_arguments(r)
     r.set_defaults(func=cmd_record)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
-                           "teacher labels), and the arrival base rate of the steps")
+                           "teacher labels), what the counterfactual outcomes say (data with them), and the "
+                           "arrival base rate of the steps")
     dv.add_argument("datasets", nargs="+", help="dataset folders")
     dv.set_defaults(func=cmd_deviations)
     i = ds_sub.add_parser("info", help="what a dataset holds (its manifest)")

@@ -14,22 +14,10 @@ policy can act on (one step of policy improvement over the continuation).
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 
 from mtd_ros.simulation import Simulation
 from mtd_ros.tasks import ACTIONS
-
-
-def branch(sim: Simulation) -> Simulation:
-    """A ``Simulation`` on a deep copy of ``sim``'s live env: stepping it leaves ``sim`` untouched."""
-    assert sim.env is not None and sim.spec is not None
-    clone = Simulation(sim.config)
-    clone.env = copy.deepcopy(sim.env)
-    clone._envs = {sim.spec.task: clone.env}
-    clone.spec, clone.step_index, clone.ret = sim.spec, sim.step_index, sim.ret
-    return clone
 
 
 def action_outcomes(sim: Simulation, continuation) -> np.ndarray:
@@ -40,10 +28,52 @@ def action_outcomes(sim: Simulation, continuation) -> np.ndarray:
     assert sim.spec is not None
     out = np.zeros(len(ACTIONS), np.int8)
     for a in range(len(ACTIONS)):
-        clone = branch(sim)
+        clone = sim.branch()
         continuation.reset(sim.spec.task, sim.spec.seed)
         obs = clone.step(a)
         while not obs.done:
             obs = clone.step(int(continuation.act(obs)))
         out[a] = obs.outcome == "arrived"
     return out
+
+
+def counterfactual_summary(data) -> dict[str, dict[str, float | int]]:
+    """Per task, over the steps with known outcomes: the share where every action arrives, where none does, where
+    the action matters, and where the executed action (``executed_fails``) or the teacher's label
+    (``teacher_fails``, labelled steps only) fails while another action arrives."""
+    from mtd_ros.data.dataset import NO_LABEL
+    from mtd_ros.tasks import TASKS
+
+    a = data.arrays
+    known = data.counterfactual_steps()
+    step_task = np.repeat(a["episode_task"], a["episode_length"])
+    out: dict[str, dict[str, float | int]] = {}
+    for k, task in enumerate(TASKS):
+        rows = np.nonzero(known & (step_task == k))[0]
+        if not len(rows):
+            continue
+        o = a["action_outcomes"][rows].astype(np.int64)
+        arrive = o.sum(1)
+        some = arrive > 0
+        executed = o[np.arange(len(rows)), a["actions"][rows].astype(np.int64)]
+        teacher = a["teacher"][rows].astype(np.int64)
+        labelled = teacher != NO_LABEL
+        taught = o[np.arange(len(rows)), np.where(labelled, teacher, 0)]
+        every = arrive == len(ACTIONS)
+        out[task] = {"steps": int(len(rows)), "all_arrive": float(every.mean()),
+                     "none_arrives": float((arrive == 0).mean()), "action_matters": float((some & ~every).mean()),
+                     "executed_fails": float(((executed == 0) & some).mean()),
+                     "teacher_fails": float(((taught == 0) & some & labelled).sum() / labelled.sum())
+                     if labelled.any() else float("nan")}
+    return out
+
+
+def format_counterfactual(name: str, table: dict[str, dict[str, float | int]]) -> str:
+    lines = [f"{name}: counterfactual outcomes, % of the labelled steps",
+             f"{'task':<9} {'steps':>6} {'all arrive':>11} {'none':>6} {'matters':>8} {'executed fails':>15} "
+             f"{'teacher fails':>14}  (fails: while another action arrives)"]
+    for task, r in table.items():
+        lines.append(f"{task:<9} {r['steps']:>6} {100 * r['all_arrive']:>10.1f}% {100 * r['none_arrives']:>5.1f}% "
+                     f"{100 * r['action_matters']:>7.1f}% {100 * r['executed_fails']:>14.1f}% "
+                     f"{100 * r['teacher_fails']:>13.1f}%")
+    return "\n".join(lines)

@@ -41,7 +41,8 @@ STEP_ARRAYS: dict[str, str] = {
 }
 OPTIONAL_STEP_ARRAYS: dict[str, str] = {"action_outcomes": "int8"}
 """``action_outcomes`` (steps, 3): 1 / 0 whether taking each action at that step, then the continuation policy,
-arrives (``mtd dataset counterfactual``); ``NO_OUTCOME`` where not computed. Absent in data recorded without it."""
+arrives (``mtd dataset record --counterfactual``); ``NO_OUTCOME`` where not computed. Absent in data recorded
+without it."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",
@@ -147,6 +148,12 @@ class Dataset:
     def steps(self) -> int:
         return int(len(self.arrays["actions"]))
 
+    def counterfactual_steps(self) -> np.ndarray:
+        """(steps,) bool: the steps whose ``action_outcomes`` are known (none in data recorded without them)."""
+        if "action_outcomes" not in self.arrays:
+            return np.zeros(self.steps, bool)
+        return (self.arrays["action_outcomes"] != NO_OUTCOME).all(-1)
+
     def task_of(self, i: int) -> str:
         return TASKS[int(self.arrays["episode_task"][i])]
 
@@ -195,8 +202,7 @@ class Dataset:
             "episodes": self.episodes,
             "steps": self.steps,
             "teacher_labelled_steps": int((a["teacher"] != NO_LABEL).sum()),
-            **({"counterfactual_steps": int((a["action_outcomes"] != NO_OUTCOME).all(-1).sum())}
-               if "action_outcomes" in a else {}),
+            **({"counterfactual_steps": int(self.counterfactual_steps().sum())} if "action_outcomes" in a else {}),
             "per_task": per_task,
             "per_policy": {p: int((a["episode_policy"] == j).sum()) for j, p in enumerate(policies)},
         }

@@ -112,7 +112,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
             raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
         run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
-               "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": config.to_dict(),
+               "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed,
+               "chunk": args.chunk, "scenario": config.to_dict(),
                "command": " ".join(["mtd", *sys.argv[1:]])}
         start = time.perf_counter()
         data = record(run, Path(args.output), args.workers, progress=not args.quiet)

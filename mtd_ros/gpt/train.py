@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from mtd_ros.data.dataset import NO_LABEL, NO_OUTCOME, Dataset
+from mtd_ros.data.dataset import NO_LABEL, Dataset
 from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, START, preset
@@ -217,8 +217,7 @@ class Windows:
             self.pools = [self.train_episodes]
         self.counterfactual_share = config.counterfactual_share
         if self.counterfactual_share:
-            known = (a["action_outcomes"] != NO_OUTCOME).all(-1) if "action_outcomes" in a else np.zeros(data.steps, bool)
-            per_episode = np.add.reduceat(known, self.start) if data.steps else np.zeros(0, np.int64)
+            per_episode = np.add.reduceat(data.counterfactual_steps(), self.start) if data.steps else np.zeros(0)
             self.counterfactual_episodes = self.train_episodes[per_episode[self.train_episodes] > 0]
             if not len(self.counterfactual_episodes):
                 raise ValueError("--counterfactual-share: no training episode has counterfactual outcomes")
@@ -270,7 +269,7 @@ def value_targets(data: Dataset, source: str) -> np.ndarray:
     if source in ("outcome", "both"):
         out[np.arange(data.steps), a["actions"].astype(np.int64)] = arrived
     if source in ("counterfactual", "both"):
-        known = (a["action_outcomes"] != NO_OUTCOME).all(-1) if "action_outcomes" in a else np.zeros(data.steps, bool)
+        known = data.counterfactual_steps()
         if source == "counterfactual" and not known.any():
             raise ValueError("--value-targets counterfactual: the data has no action_outcomes (record them with "
                              "`mtd dataset record --counterfactual POLICY`)")
