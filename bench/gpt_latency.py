@@ -9,7 +9,9 @@ a randomly initialised 1.2M model: latency does not depend on the weights), its
 observations are recorded, then replayed step by step, round robin, to each
 implementation, so that all see the same load:
 
-- ``gpt`` (fast): the policy's ``act`` (cached keys / values, exact recompute after the slide);
+- ``gpt`` (fast): the policy's ``act`` (cached keys / values; after each answer ``prepare``
+  recomputes, off the decision's latency, the keys and values of a window that will slide,
+  as ``mtd-decide`` calls it; its time is printed on its own row);
 - ``gpt recompute``: the same policy with ``fast=false`` (``GPT.forward`` over the window each step);
 - ``hf``: ``DecisionTransformerModel`` of the same size and context, called as its
   example ``get_action`` does (window left-padded to K with an attention mask),
@@ -136,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     sides = {"gpt": fast, "gpt recompute": slow, **({"hf": hf} if hf else {})}
     times: dict[str, list[float]] = {k: [] for k in sides}
     cpu: dict[str, list[float]] = {k: [] for k in sides}
-    before, after = [], []
+    before, after, between = [], [], []
     for steps in episodes:
         for side in sides.values():
             side.reset(steps[0].task, steps[0].seed) if side is not hf else side.reset(steps[0].task)
@@ -149,11 +151,15 @@ def main(argv: list[str] | None = None) -> int:
                 times[name].append(ms)
                 if name == "gpt":
                     (before if obs.step < c.context else after).append(ms)
+                    t0 = time.perf_counter()
+                    side.prepare()  # as mtd-decide calls it: after the answer, off the decision's latency
+                    between.append((time.perf_counter() - t0) * 1e3)
     figures = {name: stats(ms) for name, ms in times.items()}
     figures.update({f"{name} (thread cpu time)": stats(ms) for name, ms in cpu.items()})
     figures["gpt, steps < K (cached)"] = stats(before)
     if after:
-        figures["gpt, steps >= K (recomputed)"] = stats(after)
+        figures["gpt, steps >= K (window slid)"] = stats(after)
+    figures["gpt prepare, between decisions"] = stats(between)
     print(f"{'':<34} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'mean ms':>8}")
     for name, s in figures.items():
         print(f"{name:<34} {s['n']:>6} {s['p50']:8.3f} {s['p99']:8.3f} {s['mean']:8.3f}")

@@ -30,17 +30,32 @@ generalisation() {  # 100 episodes per task, seeds 6100-6199, five traffic condi
 train() {  # train NAME FLAGS...: one ablation model on the experts' drives, the shipped model's recipe otherwise
   local name=$1; shift
   [ -f runs/study/$name/gpt.json ] || $M train-gpt --data runs/data/ds_expert --preset 1.2M -o runs/study/$name \
-    --threads 1 --steps 2000 --eval-every 0 --quiet "$@"
+    --threads 1 --steps 2000 --eval-every 0 --quiet $([ -d runs/study/$name/last ] && echo --resume) "$@"
+}
+ablate() {  # ablate NAME FLAGS...: train runs/study/NAME (train's recipe + FLAGS) and evaluate it, unless its result exists
+  local name=$1; shift
+  [ -f $R/ablation_$name.json ] && return
+  train "$name" "$@"
+  run $R/ablation_$name.json --policy gpt:checkpoint=runs/study/$name/gpt.json --episodes 100 --seed 6200
 }
 ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shipped model on the same seeds
   run $R/ablation_shipped.json --policy gpt --episodes 100 --seed 6200
   # the shipped model (trained with K = 30) run with a shorter context
   run $R/ablation_context_inference.json --policy gpt:context=1 gpt:context=10 gpt:context=20 --episodes 100 --seed 6200
-  # trained without the previous action (the copycat ablation), and with K = 1 as well (no history at all)
-  train no_action --no-action-input
-  train k1_no_action --context 1 --no-action-input
-  for name in no_action k1_no_action; do
-    run $R/ablation_$name.json --policy gpt:checkpoint=runs/study/$name/gpt.json --episodes 100 --seed 6200
+  ablate no_action --no-action-input  # the copycat ablation
+  ablate k1_no_action --context 1 --no-action-input  # no history at all
+  ablate no_task --no-task-input
+  ablate interleaved --layout interleaved
+  ablate k1_fair --context 1 --no-action-input --batch-size 1920  # as many predicted steps per batch as K = 30
+  ablate k10 --context 10
+  ablate k20 --context 20
+  ablate no_time --no-time-input
+  # one model per task, each trained on its task's episodes only with the same recipe (so 3x its task's windows)
+  for task in left straight right; do
+    [ -f $R/ablation_task_$task.json ] && continue
+    train task_$task --tasks $task
+    run $R/ablation_task_$task.json --policy gpt:checkpoint=runs/study/task_$task/gpt.json --tasks $task \
+      --episodes 100 --seed 6200
   done
 }
 scaling() {  # the presets on the shipped model's data, seed and schedule; 100 episodes per task, seeds 6300-6399

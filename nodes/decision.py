@@ -17,7 +17,9 @@ A policy with the ``observe_executed`` hook (``gpt``) is told the action the car
 executed on the step before, from the observation's ``executed``, whenever that is
 not what this node answered: a realtime fallback, or the driver's action while this
 node runs in shadow mode. Its context is then the car's real history, so a swap to
-it needs no warm-up.
+it needs no warm-up. After each answer is published the node calls the policy's
+``prepare`` hook where it has one (``gpt``: the keys and values of the window that
+slides at the next step), so that work is not in the next decision's latency.
 
 ``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
 them), so that a policy that models the ego (the rule) sees the same max speed and
@@ -205,6 +207,8 @@ class DecisionNode(StackNode):
         self.action_pub.publish(String(data=encode(answer)))
         self.last_answer = (obs.episode, obs.step, action)
         self.answered += 1
+        if hasattr(self.policy, "prepare"):
+            self.policy.prepare()  # work for the next decision that needs no new observation, after the answer
 
     def on_shutdown(self, executor) -> None:
         self.wait_acked([self.action_pub], timeout=2.0)

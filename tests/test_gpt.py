@@ -105,6 +105,22 @@ def test_the_previous_action_input_can_be_switched_off(tmp_path):
         assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
 
 
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_the_timestep_input_can_be_switched_off(tmp_path, layout):
+    for time_input in (True, False):
+        torch.manual_seed(0)
+        model = GPT(preset("600K", **TINY, layout=layout, time_input=time_input)).eval()
+        args = [torch.randn(1, 4, 110), torch.randn(1, 4), torch.tensor([[START, 0, 1, 2]])]
+        a, _ = model(*args, torch.arange(4)[None], torch.tensor([0]))
+        b, _ = model(*args, torch.arange(4)[None] + 7, torch.tensor([0]))
+        assert torch.equal(a, b) != time_input
+    path = tiny_checkpoint(tmp_path / "gpt.json", layout, time_input=False)
+    fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
+    for o in observations(8, seed=4):
+        assert fast.act(o) == slow.act(o)
+        assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
+
+
 @pytest.mark.parametrize("layout, value_head", [(layout, False) for layout in LAYOUTS] + [("step", True)])
 def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head):
     path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head)
@@ -115,6 +131,10 @@ def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, valu
         for o in obs:  # K = 5: steps 5..12 are after the slide
             assert fast.act(o) == slow.act(o)
             assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
+            if episode:  # as mtd-decide does: the slid window's keys and values prepared after each answer
+                fast.prepare()
+                if o.step % 3 == 0:  # and a fallback action executed now and then
+                    fast.observe_executed(0), slow.observe_executed(0)
 
 
 def test_the_context_rolls_at_k_resets_per_episode_and_holds_rtg_and_executed_actions(tmp_path):
@@ -261,7 +281,7 @@ def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path
     chosen, logits = product.act(o), product.last_logits
     assert chosen == int((torch.softmax(logits[:3], 0) * torch.sigmoid(logits[3:])).argmax())
     # the action head alone picks 0, the outcome head alone 1, their product 2
-    assert product._choose(torch.tensor([2.0, 0.0, 1.5, -3.0, 3.0, 2.0])) == 2
+    assert product._choose(np.array([2.0, 0.0, 1.5, -3.0, 3.0, 2.0], np.float32)) == 2
     with pytest.raises(PolicyError, match="outcome head"):
         make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="value")
     with pytest.raises(PolicyError, match="decode"):
@@ -299,6 +319,22 @@ def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_show
     policy.act(o)
     arrive = torch.sigmoid(policy.last_logits[3:])
     assert arrive[1] > arrive[0] + 0.3 and arrive[2] > arrive[0] + 0.3
+
+
+def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(dataset_dir, tmp_path):
+    from mtd_ros.gpt.train import Windows
+
+    config = _config(dataset_dir, tmp_path / "right", steps=4, log_every=4, tasks=["right"])
+    windows = Windows(Dataset.load(dataset_dir), config)
+    episodes = np.concatenate([windows.train_episodes, windows.holdout_episodes])
+    assert len(episodes) == 3 and set(windows.task[episodes]) == {TASKS.index("right")}
+    train(config, progress=False)
+    policy = GPTPolicy(checkpoint=str(tmp_path / "right"))
+    assert policy.act(observations(1, task="right")[0]) in (0, 1, 2)
+    with pytest.raises(PolicyError, match="trained on the right task.* only, not left: run it with --tasks right"):
+        policy.act(observations(1, episode=1, task="left")[0])
+    with pytest.raises(ValueError, match="--tasks: give one or more of left, straight, right, got north"):
+        _config(dataset_dir, tmp_path / "x", tasks=["north"])
 
 
 def test_teacher_labels_and_success_only(dataset_dir, tmp_path):

@@ -1,4 +1,4 @@
-"""Exact, fast decoding for one episode at a time: the GPT's blocks as plain tensor ops with a key/value cache.
+"""Exact, fast decoding for one episode at a time: the GPT's blocks as NumPy matrix products with a key/value cache.
 
 Every token embedding depends on its own step only (``GPT.embed``), and a token's
 keys and values in a layer depend on the tokens before it in the window. So while
@@ -10,14 +10,65 @@ the stored embeddings (``recompute``). In both, the last layer runs its attentio
 output and MLP for the last token only, the one whose logits are asked for.
 Dropout is off: this is the eval-mode forward of ``GPT``, checked against it in
 ``tests/test_gpt.py``.
+
+Why NumPy: at batch 1 and d = 128 a step is ~100 tiny operations, and their
+dispatch, not their arithmetic, is the cost. NumPy's matrix products and views cost
+a microsecond or two each where a torch op costs several. The LayerNorm gains and
+biases and the attention scale are folded into the linear maps that follow them
+(once, in float64), and GELU's erf is a polynomial accurate to float32 rounding, so
+the logits match ``GPT.forward`` to ~1e-6. Runs on the CPU whatever device the
+model is on.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
-import torch.nn.functional as F
 
 from mtd_ros.gpt.model import GPT
+
+
+# erf by Abramowitz & Stegun 7.1.26 (absolute error <= 1.5e-7, float32's own rounding): GELU within 5e-7 of torch's
+_ERF = tuple(np.float32(a) for a in (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429))
+_ERF_P, _SQRT_HALF = np.float32(0.3275911), np.float32(np.sqrt(0.5))
+
+
+def gelu(x: np.ndarray) -> np.ndarray:
+    """GELU, x * Phi(x), as torch's exact (erf) form: one polynomial and one exp, in place where it can be."""
+    z = np.abs(x)
+    z *= _SQRT_HALF
+    t = _ERF_P * z
+    t += 1.0
+    np.reciprocal(t, out=t)
+    a1, a2, a3, a4, a5 = _ERF
+    p = t * a5
+    for a in (a4, a3, a2, a1):
+        p += a
+        p *= t
+    np.square(z, out=z)
+    np.negative(z, out=z)
+    np.exp(z, out=z)
+    p *= z  # erfc(|x| / sqrt 2)
+    p *= -0.5
+    p += 0.5  # erf(|x| / sqrt 2) / 2 = Phi(|x|) - 1/2
+    np.copysign(p, x, out=p)  # Phi(x) - 1/2 has the sign of x
+    p += 0.5
+    return x * p
+
+
+def _np(p: torch.Tensor | None) -> np.ndarray | None:
+    return None if p is None else p.detach().to("cpu", torch.float64).numpy()
+
+
+def _folded(ln: torch.nn.LayerNorm, linear: torch.nn.Linear, scale: np.ndarray | None = None) -> tuple:
+    """``linear(ln(x))`` as ``normalised(x) @ w + b``: the LayerNorm's gain and bias folded into the linear map
+    (computed in float64, stored as float32), and ``scale`` (per output) folded in too."""
+    w = _np(linear.weight).T * _np(ln.weight)[:, None]
+    b = (0.0 if ln.bias is None else _np(ln.bias) @ _np(linear.weight).T)
+    b = b + (0.0 if linear.bias is None else _np(linear.bias))
+    if scale is not None:
+        w, b = w * scale, b * scale
+    return np.ascontiguousarray(w, np.float32), np.asarray(np.broadcast_to(b, w.shape[1:]), np.float32)
 
 
 class FastDecoder:
@@ -26,63 +77,78 @@ class FastDecoder:
         self.config = c
         self.d, self.n_head = c.n_embd, c.n_head
         self.hd = c.n_embd // c.n_head
+        self.eps = np.float32(model.h[0].ln_1.eps) if model.h else np.float32(1e-5)
+        self.mean = np.full(c.n_embd, 1.0 / c.n_embd, np.float32)
+        q_scale = np.concatenate([np.full(c.n_embd, 1.0 / np.sqrt(self.hd)), np.ones(2 * c.n_embd)])
 
-        def t(p: torch.Tensor | None) -> torch.Tensor | None:
-            return None if p is None else p.detach().clone()
+        def lin(linear: torch.nn.Linear) -> tuple:
+            b = np.zeros(linear.out_features) if linear.bias is None else _np(linear.bias)
+            return np.ascontiguousarray(_np(linear.weight).T, np.float32), b.astype(np.float32)
 
-        self.layers = [
-            (t(b.ln_1.weight), t(b.ln_1.bias), t(b.attn.c_attn.weight), t(b.attn.c_attn.bias),
-             t(b.attn.c_proj.weight), t(b.attn.c_proj.bias), t(b.ln_2.weight), t(b.ln_2.bias),
-             t(b.mlp.c_fc.weight), t(b.mlp.c_fc.bias), t(b.mlp.c_proj.weight), t(b.mlp.c_proj.bias))
-            for b in model.h
-        ]
-        self.ln_f = (t(model.ln_f.weight), t(model.ln_f.bias))
-        self.head = t(model.head.weight)
-        self.value = (t(model.value.weight), t(model.value.bias)) if c.value_head else None
-        device = self.head.device
+        # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out
+        self.layers = [(*_folded(b.ln_1, b.attn.c_attn, q_scale), *lin(b.attn.c_proj), *_folded(b.ln_2, b.mlp.c_fc),
+                        *lin(b.mlp.c_proj)) for b in model.h]
+        head = torch.nn.Linear(c.n_embd, c.outputs)
+        with torch.no_grad():
+            head.weight.copy_(torch.cat([model.head.weight] + ([model.value.weight] if c.value_head else [])))
+            head.bias.zero_()
+            if c.value_head:
+                head.bias[-model.value.out_features:] = model.value.bias
+        self.out = _folded(model.ln_f, head)
         self.max_tokens = c.context * c.tokens_per_step
-        self.kv = torch.zeros(len(self.layers), 2, self.n_head, self.max_tokens, self.hd, device=device,
-                              dtype=self.head.dtype)
+        self.kv = np.zeros((len(self.layers), 2, self.n_head, self.max_tokens, self.hd), np.float32)
         self.n = 0  # tokens in the cache
 
     def reset(self) -> None:
         self.n = 0
 
-    def extend(self, x: torch.Tensor) -> torch.Tensor:
+    def extend(self, x: np.ndarray) -> np.ndarray:
         """Append ``x`` (n, d) after the cached tokens; logits (``config.outputs``,) of the last one."""
         if self.n + x.shape[0] > self.max_tokens:
             raise ValueError(f"the cache holds {self.max_tokens} tokens; recompute the window instead")
         return self._forward(x, self.n)
 
-    def recompute(self, x: torch.Tensor) -> torch.Tensor:
+    def recompute(self, x: np.ndarray) -> np.ndarray:
         """Forget the cache and run the whole window ``x`` (N, d); logits (``config.outputs``,) of its last token."""
         return self._forward(x, 0)
 
-    def _forward(self, x: torch.Tensor, p: int) -> torch.Tensor:
+    def _normalised(self, x: np.ndarray) -> np.ndarray:
+        """LayerNorm without its gain and bias (those are folded into the next linear map)."""
+        if x.shape[0] == 1:  # the cached step: scalars cost less than (1,) arrays
+            xc = x - float(x[0] @ self.mean)
+            xc *= 1.0 / np.sqrt(float(xc[0] @ xc[0]) / self.d + self.eps)
+            return xc
+        xc = x - (x @ self.mean)[:, None]
+        return xc * ((xc * xc) @ self.mean + self.eps)[:, None] ** -0.5
+
+    def _forward(self, x: np.ndarray, p: int) -> np.ndarray:
+        x = np.asarray(x, np.float32)
         n, d, H, hd = x.shape[0], self.d, self.n_head, self.hd
         end = p + n
-        mask = None
-        causal = False
-        if n > 1 and p == 0:
-            causal = True
-        elif n > 1:
-            mask = torch.ones(n, end, dtype=torch.bool, device=x.device).tril(diagonal=p)
+        # query i (at position p + i) sees keys 0 .. p + i
+        hidden = None if n == 1 else np.arange(end)[None, :] > (p + np.arange(n))[:, None]
         last = len(self.layers) - 1
-        for i, (w1, b1, wa, ba, wp, bp, w2, b2, wf, bf, wf2, bf2) in enumerate(self.layers):
-            h = F.layer_norm(x, (d,), w1, b1)
-            qkv = F.linear(h, wa, ba).view(n, 3, H, hd).permute(1, 2, 0, 3)
+        for i, (wa, ba, wp, bp, wf, bf, wf2, bf2) in enumerate(self.layers):
+            qkv = self._normalised(x) @ wa
+            qkv += ba
+            qkv = qkv.reshape(n, 3, H, hd).transpose(1, 2, 0, 3)  # (3, H, n, hd)
             self.kv[i, :, :, p:end] = qkv[1:]
             q = qkv[0]
             if i == last and n > 1:
                 q, x = q[:, -1:], x[-1:]
-                mask = None if causal else mask[-1:]
-                causal = False
-            y = F.scaled_dot_product_attention(q, self.kv[i, 0, :, :end], self.kv[i, 1, :, :end], attn_mask=mask,
-                                               is_causal=causal)
-            x = x + F.linear(y.transpose(0, 1).reshape(-1, d), wp, bp)
-            x = x + F.linear(F.gelu(F.linear(F.layer_norm(x, (d,), w2, b2), wf, bf)), wf2, bf2)
+                hidden = None
+            scores = q @ self.kv[i, 0, :, :end].transpose(0, 2, 1)  # (H, n, end), already scaled by 1 / sqrt(hd)
+            if hidden is not None:
+                scores[:, hidden] = -np.inf
+            scores -= scores.max(-1, keepdims=True)
+            np.exp(scores, out=scores)
+            scores /= scores.sum(-1, keepdims=True)
+            x = x + (scores @ self.kv[i, 1, :, :end]).transpose(1, 0, 2).reshape(-1, d) @ wp
+            x += bp
+            h = self._normalised(x) @ wf
+            h += bf
+            x += gelu(h) @ wf2
+            x += bf2
         self.n = end
-        h = F.layer_norm(x[-1], (d,), *self.ln_f)
-        if self.value is None:
-            return F.linear(h, self.head)
-        return torch.cat([F.linear(h, self.head), F.linear(h, *self.value)])
+        w, b = self.out
+        return self._normalised(x[-1:])[0] @ w + b

@@ -59,6 +59,7 @@ class GPTConfig:
     rtg_input: bool = True
     value_head: bool = False
     action_input: bool = True  # off: every step's previous action reads START (the copycat ablation)
+    time_input: bool = True  # off: no timestep embedding; only the causal order tells positions (the ablation)
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
@@ -154,7 +155,8 @@ class GPT(nn.Module):
             self.embed_action = nn.Embedding(N_ACTIONS, d)
             if config.task_input:
                 self.embed_task = nn.Embedding(N_TASKS, d)
-        self.wte_time = nn.Embedding(config.max_timestep, d)
+        if config.time_input:
+            self.wte_time = nn.Embedding(config.max_timestep, d)
         self.drop = nn.Dropout(config.dropout)
         self.h = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
         self.ln_f = nn.LayerNorm(d, bias=config.bias)
@@ -187,7 +189,10 @@ class GPT(nn.Module):
         g = (rtg / c.rtg_scale if c.rtg_input else torch.zeros_like(rtg)).unsqueeze(-1)
         if not c.action_input:
             prev_actions = torch.full_like(prev_actions, START)
-        time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
+        if c.time_input:
+            time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
+        else:
+            time = states.new_zeros(B, T, c.n_embd)
         if c.layout == "step":
             parts = [states, g, F.one_hot(prev_actions, N_ACTIONS + 1).to(states.dtype)]
             if c.task_input:

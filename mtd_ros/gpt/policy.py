@@ -84,7 +84,8 @@ class GPTPolicy:
         self._decoder = FastDecoder(self.model)
         self._prepare_embedding()
         self._episode: int | None = None
-        self.reset(TASKS[0], 0)
+        self.trained_tasks = list((self.checkpoint.meta.get("train") or {}).get("tasks") or TASKS)
+        self.reset(self.trained_tasks[0], 0)
 
     def _target(self, task: str, value: float | str | None) -> float:
         if value is None:
@@ -111,38 +112,52 @@ class GPTPolicy:
         return decode, margin
 
     def _prepare_embedding(self) -> None:
-        """Per-token embedding weights as plain tensors, so one step costs a handful of ops."""
-        m, c, torch = self.model, self.config, self._torch
-        with torch.inference_mode():
-            self._time = m.wte_time.weight.detach().clone()
-            if c.layout == "step":
-                self._w_step = m.embed_step.weight.detach().clone()
-                self._b_step = m.embed_step.bias.detach().clone()
-                self._step_in = np.zeros(m.embed_step.in_features, np.float32)
-            else:
-                task = m.embed_task.weight.detach().clone() if c.task_input else torch.zeros(len(TASKS), c.n_embd)
-                self._task_vec = task.to(self._time.device)
-                self._w_state, self._b_state = m.embed_state.weight.detach().clone(), m.embed_state.bias.detach().clone()
-                self._w_rtg, self._b_rtg = m.embed_rtg.weight[:, 0].detach().clone(), m.embed_rtg.bias.detach().clone()
-                self._action = m.embed_action.weight.detach().clone()
+        """Per-token embedding weights as NumPy arrays, so one step's embedding costs a handful of operations."""
+        m, c = self.model, self.config
+
+        def a(p) -> np.ndarray:
+            return np.ascontiguousarray(p.detach().to("cpu", self._torch.float32).numpy())
+
+        self._time = a(m.wte_time.weight) if c.time_input else np.zeros((c.max_timestep, c.n_embd), np.float32)
+        if c.layout == "step":
+            self._w_step, self._b_step = np.ascontiguousarray(a(m.embed_step.weight).T), a(m.embed_step.bias)
+            self._step_in = np.zeros(m.embed_step.in_features, np.float32)
+        else:
+            self._task_vec = a(m.embed_task.weight) if c.task_input else np.zeros((len(TASKS), c.n_embd), np.float32)
+            self._w_state, self._b_state = np.ascontiguousarray(a(m.embed_state.weight).T), a(m.embed_state.bias)
+            self._w_rtg, self._b_rtg = a(m.embed_rtg.weight)[:, 0], a(m.embed_rtg.bias)
+            self._action = a(m.embed_action.weight)
 
     # ---- the Policy protocol ------------------------------------------------
 
     def reset(self, task: str, seed: int) -> None:
         if task not in TASKS:
             raise PolicyError(f"gpt: unknown task {task!r}; known: {', '.join(TASKS)}")
+        trained = self.trained_tasks
+        if task not in trained:
+            raise PolicyError(f"gpt: {self.checkpoint.path} was trained on the {', '.join(trained)} task(s) only, "
+                              f"not {task}: run it with --tasks {' '.join(trained)} (or give a multi-task checkpoint)")
         self.task = task
         self.rtg = self.targets[task]
         self.prev_action: int | None = None
         self.steps = 0
         self.window: deque[tuple[np.ndarray, float, int, int]] = deque(maxlen=self.context)
         self._tokens: deque[Any] = deque(maxlen=self.context)
-        self._slid = False
+        self._prepared = False
         self._decoder.reset()
 
     def observe_executed(self, action: int) -> None:
         """The action the car executed on the last step, where it differs from what ``act`` answered."""
         self.prev_action = int(action)
+
+    def prepare(self) -> None:
+        """Between decisions: once the window is full, the next step drops its oldest step, and every kept step's
+        keys and values change (each lost a predecessor). They do not depend on the next observation, so they are
+        recomputed here, after the answer is out, and the next ``act`` costs one cached step. Hosts call this after
+        sending the action (``mtd-decide`` does); ``act`` does it itself when they do not: the same numbers."""
+        if self.fast and len(self._tokens) == self.context and not self._prepared:
+            self._decoder.recompute(np.concatenate(list(self._tokens)[1:]))
+            self._prepared = True
 
     def act(self, obs: Observation) -> int:
         from mtd_ros.features import normalise
@@ -162,24 +177,27 @@ class GPTPolicy:
         prev = len(ACTIONS) if self.prev_action is None or not self.config.action_input else self.prev_action
         timestep = min(int(obs.step), self.config.max_timestep - 1)
         self.window.append((state, self.rtg, prev, timestep))
-        with self._torch.inference_mode():
-            logits = self._fast_logits() if self.fast else self.full_logits()
+        if self.fast:
+            logits = self._fast_logits()
+        else:
+            with self._torch.inference_mode():
+                logits = self.full_logits().cpu().numpy()
         self.steps += 1
-        self.last_logits = logits
+        self.last_logits = self._torch.from_numpy(logits)
         self.prev_action = self._choose(logits)
         return self.prev_action
 
-    def _choose(self, logits) -> int:
-        action = int(logits[:len(ACTIONS)].argmax())
+    def _choose(self, logits: np.ndarray) -> int:
+        n = len(ACTIONS)
+        action = int(logits[:n].argmax())
+        if self.decode == "policy":
+            return action
+        arrive = 1.0 / (1.0 + np.exp(-logits[n:].astype(np.float64)))
         if self.decode == "product":
-            policy = self._torch.softmax(logits[:len(ACTIONS)], 0)
-            return int((policy * self._torch.sigmoid(logits[len(ACTIONS):])).argmax())
-        if self.decode == "value":
-            arrive = self._torch.sigmoid(logits[len(ACTIONS):])
-            best = int(arrive.argmax())
-            if float(arrive[best] - arrive[action]) > self.margin:
-                action = best
-        return action
+            policy = np.exp(logits[:n] - logits[:n].max())
+            return int((policy / policy.sum() * arrive).argmax())
+        best = int(arrive.argmax())
+        return best if float(arrive[best] - arrive[action]) > self.margin else action
 
     # ---- the two ways to the logits ----------------------------------------
 
@@ -194,36 +212,32 @@ class GPTPolicy:
                                torch.tensor([TASKS.index(self.task)], device=dev))
         return logits[0, -1]
 
-    def _fast_logits(self):
-        torch = self._torch
+    def _fast_logits(self) -> np.ndarray:
+        self.prepare()  # a no-op unless the window is full and the host did not call it
         state, rtg, prev, timestep = self.window[-1]
         c, task = self.config, TASKS.index(self.task)
+        g = rtg / c.rtg_scale if c.rtg_input else 0.0
         if c.layout == "step":
             x = self._step_in
             n = c.state_dim
             x[:n] = state
-            x[n] = rtg / c.rtg_scale if c.rtg_input else 0.0
+            x[n] = g
             x[n + 1:] = 0.0
             x[n + 1 + prev] = 1.0
             if c.task_input:
                 x[n + 2 + len(ACTIONS) + task] = 1.0
-            new = (torch.addmv(self._b_step, self._w_step, torch.from_numpy(x).to(self.device))
-                   + self._time[timestep])[None]
-            group = new
+            group = (x @ self._w_step + self._b_step + self._time[timestep])[None]
+            new = group
         else:
             base = self._time[timestep] + self._task_vec[task]
-            g = self._b_rtg + self._w_rtg * (rtg / c.rtg_scale if c.rtg_input else 0.0) + base
-            s = torch.addmv(self._b_state, self._w_state, torch.from_numpy(state).to(self.device)) + base
-            group = torch.stack([g, s])
+            group = np.stack([self._b_rtg + self._w_rtg * np.float32(g) + base,
+                              state @ self._w_state + self._b_state + base])
             new = group
             if self._tokens:
                 last_t = self.window[-2][3] if len(self.window) > 1 else timestep - 1
                 a = self._action[prev] + self._time[last_t] + self._task_vec[task]
-                self._tokens[-1] = torch.cat([self._tokens[-1], a[None]])
-                new = torch.cat([a[None], group])
-        if len(self._tokens) == self.context:
-            self._slid = True
+                self._tokens[-1] = np.concatenate([self._tokens[-1], a[None]])
+                new = np.concatenate([a[None], group])
         self._tokens.append(group)
-        if self._slid:
-            return self._decoder.recompute(torch.cat(list(self._tokens)))
+        self._prepared = False
         return self._decoder.extend(new)

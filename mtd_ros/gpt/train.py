@@ -70,6 +70,8 @@ class TrainConfig:
                      "interleaved = (g_t, s_t, a_t) tokens (Decision Transformer)", choices=("step", "interleaved"))
     task_input: bool = _f(True, "give the model the task (off: the ablation)")
     action_input: bool = _f(True, "give the model the previous action (off: the copycat ablation; step layout)")
+    time_input: bool = _f(True, "give the model the episode timestep (off: the ablation; only the causal order "
+                          "then tells positions, the state tells where the car is)")
     context: int = _f(30, "K, steps per window")
     batch_size: int = _f(64, "windows per step")
     schedule: str = _f("cpu", "cpu: 1800 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",
@@ -97,6 +99,8 @@ class TrainConfig:
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
     success_only: bool = _f(False, "train on the arrived episodes only")
+    tasks: list[str] = _f(lambda: list(TASKS), "train on these tasks' episodes only (one model per task: the "
+                          "ablation); the checkpoint then refuses to drive the others", nargs="+", choices=TASKS)
     task_mix: str = _f("balanced", "balanced: a third of the windows per task; data: as the episodes come",
                        choices=("balanced", "data"))
     holdout: float = _f(0.05, "share of the episodes held out for the action error (chosen by seed)")
@@ -118,6 +122,9 @@ class TrainConfig:
                    "(fine-tuning, e.g. the shipped model on your own bags); the model flags must describe it")
 
     def __post_init__(self) -> None:
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if unknown or not self.tasks:
+            raise ValueError(f"--tasks: give one or more of {', '.join(TASKS)}, got {' '.join(self.tasks) or 'none'}")
         if not 0.0 <= self.counterfactual_share <= 1.0:
             raise ValueError(f"--counterfactual-share is a share of the batch, 0..1, got {self.counterfactual_share}")
         if self.value_targets not in VALUE_TARGETS:
@@ -200,9 +207,11 @@ class Windows:
             raise ValueError(f"--labels {config.labels}: the data has no teacher label at all")
         self.step_task = step_task
         self.context = config.context
-        keep = np.arange(data.episodes)
+        keep = np.flatnonzero(np.isin(self.task, [TASKS.index(t) for t in config.tasks]))
+        if not len(keep):
+            raise ValueError(f"--tasks {' '.join(config.tasks)}: the data has no episode of these tasks")
         if config.success_only:
-            keep = keep[a["episode_outcome"] == OUTCOMES.index("arrived")]
+            keep = keep[a["episode_outcome"][keep] == OUTCOMES.index("arrived")]
             if not len(keep):
                 raise ValueError("--success-only: the data has no arrived episode")
         rng = np.random.default_rng(config.seed)
@@ -360,12 +369,12 @@ def closed_loop_success(path: Path, config: TrainConfig, scenario: Any) -> dict[
 
     threads, rng = torch.get_num_threads(), torch.get_rng_state()
     try:
-        results = evaluate(PolicySpec("gpt", {"checkpoint": str(path)}), TASKS, config.eval_episodes,
+        results = evaluate(PolicySpec("gpt", {"checkpoint": str(path)}), tuple(config.tasks), config.eval_episodes,
                            config.eval_seed, scenario, workers=1, progress=False, threads=threads)
     finally:
         torch.set_num_threads(threads)
         torch.set_rng_state(rng)
-    return {t: float(np.mean([r.outcome == "arrived" for r in results if r.task == t])) for t in TASKS}
+    return {t: float(np.mean([r.outcome == "arrived" for r in results if r.task == t])) for t in config.tasks}
 
 
 def _save_last(folder: Path, model: GPT, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
@@ -460,6 +469,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     gpt_config = preset(config.preset, **sizes, dropout=config.dropout, context=config.context,
                         max_timestep=config.max_timestep, state_dim=windows.vehicles * len(NORM_FEATURES),
                         layout=config.layout, task_input=config.task_input, action_input=config.action_input,
+                        time_input=config.time_input,
                         rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head)
     model = GPT(gpt_config).to(device)
     started_from = init_from(model, config.init) if config.init else None
@@ -532,7 +542,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
             row = {"step": done, "loss": round(state["loss_sum"] / max(1, state["loss_count"]), 6),
                    "action_error": _round(error), "value_loss": _round(value_loss), "lr": f"{lr:.3g}",
                    "samples_per_s": round(rate, 1), "wall_s": round(time.perf_counter() - started, 1),
-                   **{f"success_{t}": ("" if success is None else success[t]) for t in TASKS}}
+                   **{f"success_{t}": ("" if success is None else success.get(t, "")) for t in TASKS}}
             with open(log_path, "a", newline="") as f:
                 csv.DictWriter(f, LOG_COLUMNS).writerow(row)
             bar.set_postfix(loss=row["loss"], err=row["action_error"], samples_s=row["samples_per_s"])

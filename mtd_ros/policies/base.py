@@ -10,6 +10,10 @@ that executes another action than the one ``act`` returned (a realtime fallback
 when the decision came late) calls it before the next ``act``, so that a policy
 whose context holds the executed actions (``gpt``) sees what the car really did.
 Without the call, the action ``act`` returned counts as executed (lockstep).
+Optional hook ``prepare() -> None``: work for the next decision that needs no new
+observation (``gpt``: the keys and values of a window that will slide). A host
+calls it after sending the action, so that the work is off the decision's
+latency (``mtd-decide`` does); a policy must give the same actions without it.
 
 Where policies come from: the entry points of group ``mtd_ros.policies``
 (``name = "module:Class"`` or ``name = "module"`` in a package's pyproject), this
