@@ -117,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=10, help="episodes per task")
     parser.add_argument("--seed", type=int, default=500)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--alone", action="store_true",
+                        help="replay to the fast policy alone: nothing runs between its decisions, so its weights stay "
+                             "in the CPU caches (the best case; the default round robin is the fair comparison)")
     parser.add_argument("--json", help="write the figures to this file")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -129,13 +132,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{fast.model.num_params():,} parameters; {args.threads} thread(s)")
     episodes = record(fast, args.episodes, args.seed)
     print(f"{len(episodes)} episodes, {sum(map(len, episodes))} steps recorded")
-    try:
-        hf = HFDecider(c.state_dim, c.n_embd, c.n_layer, c.n_head, c.context, fast.targets)
-        print(f"HF DecisionTransformerModel: {hf.num_params():,} parameters")
-    except ImportError:
-        hf = None
-        print("transformers is not installed: no HF side (pip install -e '.[bench]')")
-    sides = {"gpt": fast, "gpt recompute": slow, **({"hf": hf} if hf else {})}
+    hf = None
+    if not args.alone:
+        try:
+            hf = HFDecider(c.state_dim, c.n_embd, c.n_layer, c.n_head, c.context, fast.targets)
+            print(f"HF DecisionTransformerModel: {hf.num_params():,} parameters")
+        except ImportError:
+            print("transformers is not installed: no HF side (pip install -e '.[bench]')")
+    sides = {"gpt": fast} if args.alone else {"gpt": fast, "gpt recompute": slow, **({"hf": hf} if hf else {})}
     times: dict[str, list[float]] = {k: [] for k in sides}
     cpu: dict[str, list[float]] = {k: [] for k in sides}
     before, after, between = [], [], []

@@ -1,7 +1,7 @@
 #!/bin/bash
 # The studies of docs/study.md, one `mtd evaluate --json` file per condition (a file that exists is kept: rerun
 # after deleting it). Seeds 6000+ are the study's: no training or selection used them.
-# usage: docs/study.sh [generalisation] [ablations] [scaling] [step_cost]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
+# usage: docs/study.sh [generalisation] [ablations] [per_task] [scaling] [step_cost]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
 M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
@@ -40,6 +40,8 @@ ablate() {  # ablate NAME FLAGS...: train runs/study/NAME (train's recipe + FLAG
 }
 ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shipped model on the same seeds
   run $R/ablation_shipped.json --policy gpt --episodes 100 --seed 6200
+  # the shipped recipe retrained on the in-process recording of the shipped model's data (its bags are not kept)
+  ablate baseline
   # the shipped model (trained with K = 30) run with a shorter context
   run $R/ablation_context_inference.json --policy gpt:context=1 gpt:context=10 gpt:context=20 --episodes 100 --seed 6200
   ablate no_action --no-action-input  # the copycat ablation
@@ -50,7 +52,8 @@ ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shippe
   ablate k10 --context 10
   ablate k20 --context 20
   ablate no_time --no-time-input
-  # one model per task, each trained on its task's episodes only with the same recipe (so 3x its task's windows)
+}
+per_task() {  # one model per task, each trained on its task's episodes only with the same recipe (3x its task's windows)
   for task in left straight right; do
     [ -f $R/ablation_task_$task.json ] && continue
     train task_$task --tasks $task
