@@ -49,8 +49,6 @@ ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shippe
   ablate no_task --no-task-input
   ablate interleaved --layout interleaved
   ablate k1_fair --context 1 --no-action-input --batch-size 1920  # as many predicted steps per batch as K = 30
-  ablate k10 --context 10
-  ablate k20 --context 20
   ablate no_time --no-time-input
 }
 per_task() {  # one model per task, each trained on its task's episodes only with the same recipe (3x its task's windows)

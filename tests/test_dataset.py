@@ -140,3 +140,32 @@ def test_counterfactual_summary_counts_where_the_action_matters_and_who_chose_a_
     assert table["left"] == {"steps": 4, "all_arrive": 0.25, "none_arrives": 0.25, "action_matters": 0.5,
                              "executed_fails": 0.5, "teacher_fails": 0.5}
     assert "left" in format_counterfactual("d", table)
+
+
+def test_relabel_gives_the_experts_labels_and_probabilities_of_recorded_states(tmp_path):
+    """A memoryless teacher labels recorded states after the fact: on the expert's own drives, its labels are the
+    executed actions; the probabilities round-trip and a bad row is refused."""
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.relabel import relabel
+    from mtd_ros.policies import PolicyError
+
+    driven = record_episodes("expert", ["left", "right"], 1, 11)
+    data = Dataset.from_episodes(driven + [_episode("straight", 4)])
+    out = relabel(data, "expert", "src")
+    p = out.arrays["teacher_probs"]
+    assert p.shape == (data.steps, 3) and (np.abs(p.sum(1) - 1) < 1e-5).all()
+    assert (out.arrays["teacher"] == p.argmax(1)).all()
+    n = sum(e.length for e in driven)
+    assert (out.arrays["teacher"][:n] == out.arrays["actions"][:n]).all()
+    assert np.array_equal(out.arrays["actions"], data.arrays["actions"])
+    assert out.manifest["relabel"]["teacher"] == "expert" and out.manifest["relabel"]["checkpoints"]
+    out.save(tmp_path / "r")
+    back = Dataset.load(tmp_path / "r")
+    assert np.array_equal(back.episode(0).teacher_probs, p[:driven[0].length])
+    assert back.counts()["teacher_prob_steps"] == data.steps
+    assert Dataset.from_episodes([_episode("left", 3)]).teacher_prob_steps().sum() == 0
+    with pytest.raises(PolicyError, match="no action probabilities"):
+        relabel(data, "rule")
+    back.arrays["teacher_probs"][0] = [0.5, 0.5, 0.5]
+    with pytest.raises(DatasetError, match="teacher_probs"):
+        back.check()

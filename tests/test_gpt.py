@@ -337,6 +337,22 @@ def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(datas
         _config(dataset_dir, tmp_path / "x", tasks=["north"])
 
 
+def test_soft_labels_learn_the_teachers_probabilities(dataset_dir, tmp_path):
+    probs = np.array([0.7, 0.2, 0.1], np.float32)
+    episodes = [replace(e, teacher=np.zeros(e.length, np.int8), teacher_probs=np.tile(probs, (e.length, 1)))
+                for e in Dataset.load(dataset_dir).iter_episodes()]
+    Dataset.from_episodes(episodes).save(tmp_path / "d")
+    train(_config(tmp_path / "d", tmp_path / "run", steps=80, log_every=40, lr=3e-3, labels="teacher",
+                  soft_labels=True), progress=False)
+    policy = GPTPolicy(checkpoint=str(tmp_path / "run"))
+    policy.act(observations(1)[0])
+    assert np.allclose(torch.softmax(policy.last_logits[:3], 0).numpy(), probs, atol=0.08)
+    with pytest.raises(ValueError, match="no teacher action probabilities"):
+        train(_config(dataset_dir, tmp_path / "x", labels="teacher", soft_labels=True), progress=False)
+    with pytest.raises(ValueError, match="--labels teacher"):
+        train(_config(tmp_path / "d", tmp_path / "y", soft_labels=True), progress=False)
+
+
 def test_teacher_labels_and_success_only(dataset_dir, tmp_path):
     train(_config(dataset_dir, tmp_path / "t", steps=5, log_every=5, labels="teacher", success_only=True),
           progress=False)

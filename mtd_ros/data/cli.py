@@ -1,4 +1,5 @@
-"""``mtd dataset build`` and ``mtd dataset info``: bags -> an offline dataset, and what is in one."""
+"""``mtd dataset build`` and ``mtd dataset info``: bags -> an offline dataset, and what is in one (``record``,
+``relabel``, ``deviations``: their own modules)."""
 
 from __future__ import annotations
 
@@ -71,6 +72,7 @@ def cmd_deviations(args: argparse.Namespace) -> int:
 def format_manifest(m: dict) -> str:
     c = m["counts"]
     cf = f", {c['counterfactual_steps']} with counterfactual outcomes" if "counterfactual_steps" in c else ""
+    cf += f", {c['teacher_prob_steps']} with the teacher's action probabilities" if "teacher_prob_steps" in c else ""
     lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label{cf}; "
              f"policies: {', '.join(f'{p} ({n})' for p, n in c['per_policy'].items()) or '-'}",
              f"{'task':<9} {'episodes':>8} {'steps':>6} {'success':>8}  " + " ".join(f"{o:>8}" for o in OUTCOMES[1:])
@@ -118,6 +120,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_arguments(r)
     r.set_defaults(func=cmd_record)
+    from mtd_ros.data.relabel import add_parser as add_relabel
+
+    add_relabel(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
                            "teacher labels), what the counterfactual outcomes say (data with them), and the "
                            "arrival base rate of the steps")

@@ -39,10 +39,13 @@ STEP_ARRAYS: dict[str, str] = {
     "obs": "float32", "actions": "int8", "teacher": "int8", "rewards": "float32", "rtg": "float32",
     "timesteps": "int32",
 }
-OPTIONAL_STEP_ARRAYS: dict[str, str] = {"action_outcomes": "int8"}
-"""``action_outcomes`` (steps, 3): 1 / 0 whether taking each action at that step, then the continuation policy,
-arrives (``mtd dataset record --counterfactual``); ``NO_OUTCOME`` where not computed. Absent in data recorded
-without it."""
+NO_PROBS = -1.0
+OPTIONAL_STEP_ARRAYS: dict[str, tuple[str, float]] = {"action_outcomes": ("int8", NO_OUTCOME),
+                                                      "teacher_probs": ("float32", NO_PROBS)}
+"""(dtype, the value of a row not computed) of each step array a dataset may lack, each (steps, 3):
+``action_outcomes``, 1 / 0 whether taking each action at that step, then the continuation policy, arrives
+(``mtd dataset record --counterfactual``); ``teacher_probs``, the teacher's probability of each action
+(``mtd dataset relabel``: what distillation learns from). Data recorded without one still loads and mixes."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",
@@ -69,6 +72,7 @@ class Episode:
     teacher: np.ndarray | None = None  # (T,) teacher labels, NO_LABEL where none
     source: str = ""
     action_outcomes: np.ndarray | None = None  # (T, 3) counterfactual outcomes, NO_OUTCOME where none
+    teacher_probs: np.ndarray | None = None  # (T, 3) the teacher's action probabilities, NO_PROBS where none
 
     @property
     def length(self) -> int:
@@ -108,8 +112,9 @@ class Dataset:
             **{k: np.zeros(steps, dt) for k, dt in STEP_ARRAYS.items() if k != "obs"},
             **{k: np.zeros(len(episodes), dt) for k, dt in EPISODE_ARRAYS.items()},
         }
-        if any(e.action_outcomes is not None for e in episodes):
-            a["action_outcomes"] = np.full((steps, 3), NO_OUTCOME, np.int8)
+        for name, (dtype, missing) in OPTIONAL_STEP_ARRAYS.items():
+            if any(getattr(e, name) is not None for e in episodes):
+                a[name] = np.full((steps, 3), missing, dtype)
         start = 0
         for i, e in enumerate(episodes):
             if e.obs.shape[0] != e.length or len(e.rewards) != e.length:
@@ -122,8 +127,9 @@ class Dataset:
             a["rewards"][s] = e.rewards
             a["rtg"][s] = returns_to_go(e.rewards)
             a["timesteps"][s] = np.arange(e.length)
-            if e.action_outcomes is not None:
-                a["action_outcomes"][s] = e.action_outcomes
+            for name in OPTIONAL_STEP_ARRAYS:
+                if getattr(e, name) is not None:
+                    a[name][s] = getattr(e, name)
             a["episode_start"][i], a["episode_length"][i] = start, e.length
             a["episode_task"][i] = TASKS.index(e.task)
             a["episode_seed"][i], a["episode_id"][i] = e.seed, e.episode
@@ -154,6 +160,12 @@ class Dataset:
             return np.zeros(self.steps, bool)
         return (self.arrays["action_outcomes"] != NO_OUTCOME).all(-1)
 
+    def teacher_prob_steps(self) -> np.ndarray:
+        """(steps,) bool: the steps with the teacher's action probabilities (none in data without them)."""
+        if "teacher_probs" not in self.arrays:
+            return np.zeros(self.steps, bool)
+        return (self.arrays["teacher_probs"] != NO_PROBS).all(-1)
+
     def task_of(self, i: int) -> str:
         return TASKS[int(self.arrays["episode_task"][i])]
 
@@ -170,12 +182,14 @@ class Dataset:
     def episode(self, i: int) -> Episode:
         s = self.episode_slice(i)
         teacher = self.arrays["teacher"][s]
-        outcomes = self.arrays["action_outcomes"][s] if "action_outcomes" in self.arrays else None
+        optional = {}
+        for name, (_, missing) in OPTIONAL_STEP_ARRAYS.items():
+            rows = self.arrays[name][s] if name in self.arrays else None
+            optional[name] = None if rows is None or (rows == missing).all() else rows
         return Episode(self.task_of(i), int(self.arrays["episode_seed"][i]), int(self.arrays["episode_id"][i]),
                        self.policy_of(i), self.outcome_of(i), self.arrays["obs"][s], self.arrays["actions"][s],
                        self.arrays["rewards"][s], None if (teacher == NO_LABEL).all() else teacher,
-                       self.manifest["source_names"][int(self.arrays["episode_source"][i])],
-                       None if outcomes is None or (outcomes == NO_OUTCOME).all() else outcomes)
+                       self.manifest["source_names"][int(self.arrays["episode_source"][i])], **optional)
 
     def iter_episodes(self) -> Iterator[Episode]:
         for i in range(self.episodes):
@@ -203,6 +217,7 @@ class Dataset:
             "steps": self.steps,
             "teacher_labelled_steps": int((a["teacher"] != NO_LABEL).sum()),
             **({"counterfactual_steps": int(self.counterfactual_steps().sum())} if "action_outcomes" in a else {}),
+            **({"teacher_prob_steps": int(self.teacher_prob_steps().sum())} if "teacher_probs" in a else {}),
             "per_task": per_task,
             "per_policy": {p: int((a["episode_policy"] == j).sum()) for j, p in enumerate(policies)},
         }
@@ -250,7 +265,7 @@ class Dataset:
         for name, dtype in want.items():
             if str(arrays[name].dtype) != dtype:
                 raise DatasetError(f"{data_path}: array {name} is {arrays[name].dtype}, expected {dtype}")
-        for name, dtype in OPTIONAL_STEP_ARRAYS.items():
+        for name, (dtype, _) in OPTIONAL_STEP_ARRAYS.items():
             if name in arrays and str(arrays[name].dtype) != dtype:
                 raise DatasetError(f"{data_path}: array {name} is {arrays[name].dtype}, expected {dtype}")
         data = cls({k: arrays[k] for k in [*want, *OPTIONAL_STEP_ARRAYS] if k in arrays}, manifest)
@@ -270,6 +285,13 @@ class Dataset:
             if o.shape != (n, 3) or (n and (o.min() < NO_OUTCOME or o.max() > 1)):
                 raise DatasetError(f"action_outcomes has shape {o.shape} or values outside {NO_OUTCOME}..1, "
                                    f"expected ({n}, 3)")
+        if "teacher_probs" in a:
+            p = a["teacher_probs"]
+            known = (p != NO_PROBS).all(-1) if p.ndim == 2 else None
+            if (p.shape != (n, 3) or not np.isfinite(p).all() or not ((p == NO_PROBS).all(-1) | known).all()
+                    or (p[known] < 0).any() or (np.abs(p[known].sum(-1) - 1) > 1e-3).any()):
+                raise DatasetError(f"teacher_probs has shape {p.shape} or rows that are neither probabilities "
+                                   f"(summing to 1) nor all {NO_PROBS}, expected ({n}, 3)")
         for k in EPISODE_ARRAYS:
             if len(a[k]) != e:
                 raise DatasetError(f"{k} has {len(a[k])} rows, expected {e} (one per episode)")

@@ -145,6 +145,21 @@ class Expert:
         obs = torch.as_tensor(normalise(matrix))[None]
         return int(self.network._predict(obs, deterministic=True)[0])
 
+    @torch.no_grad()
+    def probs(self, matrices: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """(N, vehicles, features) physical matrices -> (N, 3) the policy's action probabilities; ``act`` is
+        their argmax. Only for experts with an action distribution (PPO); a DQN has none."""
+        matrices = np.asarray(matrices)
+        if matrices.ndim != 3:
+            raise ExpertLoadError(f"probs takes a batch of observation matrices, got shape {matrices.shape}")
+        for m in matrices[:1]:
+            self.check_observation(m)
+        if not hasattr(self.network, "get_distribution"):
+            raise ExpertLoadError(f"expert {self.path} ({self.algo}) has no action distribution, only values")
+        out = [self.network.get_distribution(torch.as_tensor(normalise(matrices[i:i + chunk]))).distribution.probs
+               for i in range(0, len(matrices), chunk)]
+        return torch.cat(out).numpy().astype(np.float32) if out else np.zeros((0, 3), np.float32)
+
 
 def resolve(path: str | Path) -> Path:
     """``NAME.json``, ``NAME.safetensors``, ``NAME`` or a run directory holding ``expert.json``."""

@@ -12,6 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.tasks import TASKS
@@ -76,5 +78,18 @@ class ExpertPolicy:
 
         try:
             return expert.act(obs.matrix)
+        except ExpertLoadError as exc:
+            raise PolicyError(str(exc)) from None
+
+    def action_probs(self, task: str, matrices: np.ndarray) -> np.ndarray:
+        """(N, 3) the action probabilities of ``task``'s expert at each of ``matrices`` (N recorded physical
+        observations); each row's argmax is what ``act`` answers there. A memoryless teacher's labels of recorded
+        states, computed after the fact (``mtd dataset relabel``)."""
+        from mtd_ros.experts.model import ExpertLoadError
+
+        if task not in self.experts:
+            raise PolicyError(f"expert: no expert loaded for task {task!r} (loaded: {', '.join(self.experts)})")
+        try:
+            return self.experts[task].probs(matrices)
         except ExpertLoadError as exc:
             raise PolicyError(str(exc)) from None

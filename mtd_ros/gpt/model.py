@@ -208,10 +208,12 @@ class GPT(nn.Module):
 
     def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
                 tasks: torch.Tensor, targets: torch.Tensor | None = None, value_targets: torch.Tensor | None = None,
-                value_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor | None]:
+                value_weight: float = 1.0, soft_targets: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Logits (B, T, ``config.outputs``) for every step; with ``targets`` (IGNORE where none) also the loss.
 
-        The loss is the mean cross-entropy of the actions, plus (``value_head``) ``value_weight`` times the
+        The loss is the mean cross-entropy of the actions (against ``soft_targets`` (B, T, 3), a teacher's
+        action probabilities, where given: negative rows where not), plus (``value_head``) ``value_weight`` times the
         binary cross-entropy of each action's arrival logit against ``value_targets`` (B, T, 3): 1 / 0 whether
         taking that action there arrived, negative where unknown.
         """
@@ -223,8 +225,13 @@ class GPT(nn.Module):
             x = x[:, 1::3]  # the s_t tokens
         logits = self.head(x)
         loss = None
-        if targets is not None:
+        if targets is not None and soft_targets is None:
             loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS), targets.reshape(-1), ignore_index=IGNORE)
+        elif targets is not None:
+            flat, asked = targets.reshape(-1), targets.reshape(-1) != IGNORE
+            soft = soft_targets.reshape(-1, N_ACTIONS)
+            dist = torch.where(soft[:, :1] >= 0, soft, F.one_hot(flat.clamp(min=0), N_ACTIONS).to(soft.dtype))
+            loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS)[asked], dist[asked])
         if self.config.value_head:
             values = self.value(x)
             if loss is not None and value_targets is not None:

@@ -98,6 +98,8 @@ class TrainConfig:
     margin: float = _f(0.0, "the checkpoint's default decision margin with --value-head (gpt:margin=)")
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
+    soft_labels: bool = _f(False, "where the data has the teacher's action probabilities (`mtd dataset relabel`), "
+                           "learn them (distillation) instead of its one label")
     success_only: bool = _f(False, "train on the arrived episodes only")
     tasks: list[str] = _f(lambda: list(TASKS), "train on these tasks' episodes only (one model per task: the "
                           "ablation); the checkpoint then refuses to drive the others", nargs="+", choices=TASKS)
@@ -205,6 +207,15 @@ class Windows:
             self.targets = np.where(teacher == NO_LABEL, actions, teacher)
         if (self.targets == IGNORE).all():
             raise ValueError(f"--labels {config.labels}: the data has no teacher label at all")
+        self.soft = None
+        if config.soft_labels:
+            if not data.teacher_prob_steps().any():
+                raise ValueError("--soft-labels: the data has no teacher action probabilities (add them with "
+                                 "`mtd dataset relabel DIR --teacher expert -o OUT`)")
+            if config.labels == "executed":
+                raise ValueError("--soft-labels learns the teacher's probabilities: use --labels teacher or "
+                                 "teacher-else-executed")
+            self.soft = a["teacher_probs"].astype(np.float32)
         self.step_task = step_task
         self.context = config.context
         keep = np.flatnonzero(np.isin(self.task, [TASKS.index(t) for t in config.tasks]))
@@ -251,6 +262,8 @@ class Windows:
         return {"states": self.states[idx], "rtg": self.rtg[idx], "prev_actions": self.prev[idx],
                 "timesteps": self.timesteps[idx], "tasks": self.task[episodes],
                 "targets": np.where(asked, self.targets[idx], IGNORE),
+                **({} if self.soft is None else
+                   {"soft_targets": np.where(asked[..., None], self.soft[idx], np.float32(-1))}),
                 **({} if self.value_targets is None else
                    {"value_targets": np.where(asked[..., None], self.value_targets[idx], np.float32(-1))})}
 
@@ -350,6 +363,7 @@ def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
     for i in range(0, len(batch["tasks"]), chunk):
         b = _tensors({k: v[i:i + chunk] for k, v in batch.items()}, device)
         targets, values = b.pop("targets"), b.pop("value_targets", None)
+        b.pop("soft_targets", None)
         logits, _ = model(**b)
         mask = targets != IGNORE
         wrong += int((logits[..., :N_ACTIONS].argmax(-1) != targets)[mask].sum())

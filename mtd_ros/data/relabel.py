@@ -1,0 +1,74 @@
+"""``mtd dataset relabel``: a dataset labelled again after the fact by a memoryless teacher, with its action
+probabilities at every step (what distillation learns from: ``train-gpt --soft-labels``).
+
+A teacher that decides from one observation at a time (the PPO experts) labels a recorded state exactly as it
+would have labelled it live, so no simulator is needed: one batched pass of its network per task, seconds for
+tens of thousands of steps, over any dataset (bags built by ``mtd dataset build`` or recorded in-process).
+Every step's ``teacher`` becomes the argmax of its ``teacher_probs``; the executed actions, rewards and
+outcomes stay what they were.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mtd_ros.data.dataset import Dataset, DatasetError
+from mtd_ros.evaluation import PolicySpec
+from mtd_ros.policies import PolicyError, make_policy
+from mtd_ros.provenance import file_sha256
+from mtd_ros.tasks import TASKS
+
+
+def relabel(data: Dataset, teacher: str, source: str = "", command: str | None = None) -> Dataset:
+    """``data`` with every step labelled by ``teacher`` (a policy spec whose policy has ``action_probs``)."""
+    spec = PolicySpec.parse(teacher)
+    policy = make_policy(spec.name, **spec.params)
+    if not hasattr(policy, "action_probs"):
+        raise PolicyError(f"teacher {teacher!r} gives no action probabilities for recorded observations: "
+                          "relabelling after the fact needs a memoryless teacher with action_probs (expert)")
+    a = data.arrays
+    step_task = np.repeat(a["episode_task"], a["episode_length"])
+    probs = np.zeros((data.steps, 3), np.float32)
+    for k, task in enumerate(TASKS):
+        rows = np.flatnonzero(step_task == k)
+        if len(rows):
+            probs[rows] = policy.action_probs(task, a["obs"][rows])
+    arrays = {**a, "teacher": probs.argmax(1).astype(np.int8), "teacher_probs": probs}
+    checkpoints = {str(p): file_sha256(p) for p in getattr(policy, "checkpoints", []) if Path(p).is_file()}
+    manifest = {k: v for k, v in data.manifest.items() if k not in ("counts", "data_sha256")}
+    manifest["relabel"] = {"teacher": spec.label, "policy": policy.name, "checkpoints": checkpoints,
+                           "source": source, "source_data_sha256": data.manifest.get("data_sha256"),
+                           "command": command}
+    out = Dataset(arrays, manifest)
+    out.check()
+    out.manifest["counts"] = out.counts()
+    return out
+
+
+def cmd_relabel(args: argparse.Namespace) -> int:
+    from mtd_ros.data.cli import print_written
+
+    start = time.perf_counter()
+    try:
+        data = Dataset.load(args.dataset)
+        out = relabel(data, args.teacher, str(Path(args.dataset).resolve()), " ".join(["mtd", *sys.argv[1:]]))
+        out.save(args.output)
+    except (DatasetError, PolicyError, ValueError, OSError) as exc:
+        print(f"mtd dataset relabel: {exc}", file=sys.stderr)
+        return 2
+    return print_written(out.manifest, args.output, time.perf_counter() - start)
+
+
+def add_parser(ds_sub: argparse._SubParsersAction) -> None:
+    r = ds_sub.add_parser("relabel", help="label every step of a dataset again with a memoryless teacher's action "
+                          "and action probabilities (for train-gpt --soft-labels), no simulator needed",
+                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("dataset", help="dataset folder")
+    r.add_argument("--teacher", default="expert", help="a policy spec with action probabilities (expert)")
+    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
+    r.set_defaults(func=cmd_relabel)
