@@ -169,3 +169,13 @@ def test_relabel_gives_the_experts_labels_and_probabilities_of_recorded_states(t
     back.arrays["teacher_probs"][0] = [0.5, 0.5, 0.5]
     with pytest.raises(DatasetError, match="teacher_probs"):
         back.check()
+
+
+def test_teacher_confidence_counts_the_unsure_steps_per_task():
+    from mtd_ros.data.deviations import teacher_confidence
+
+    e = _episode("left", 4)
+    e.teacher_probs = np.array([[0.95, 0.05, 0], [0.5, 0.3, 0.2], [0.1, 0.85, 0.05], [0, 0, 1]], np.float32)
+    got = teacher_confidence(Dataset.from_episodes([e, _episode("right", 3)]))
+    assert list(got) == ["left"] and got["left"]["steps"] == 4
+    assert got["left"]["below"] == 0.5 and abs(got["left"]["median"] - 0.9) < 1e-6

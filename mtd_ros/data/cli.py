@@ -50,7 +50,8 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_deviations(args: argparse.Namespace) -> int:
     from mtd_ros.data.dataset import Dataset
-    from mtd_ros.data.deviations import arrival_base_rate, deviation_outcomes, format_deviations
+    from mtd_ros.data.deviations import (arrival_base_rate, deviation_outcomes, format_confidence,
+                                         format_deviations, teacher_confidence)
 
     try:
         datasets = [Dataset.load(folder) for folder in args.datasets]
@@ -63,6 +64,8 @@ def cmd_deviations(args: argparse.Namespace) -> int:
         print(format_deviations(folder, deviation_outcomes(data)))
         if data.counterfactual_steps().any():
             print(format_counterfactual(folder, counterfactual_summary(data)))
+        if data.teacher_prob_steps().any():
+            print(format_confidence(folder, teacher_confidence(data)))
     share, entropy = arrival_base_rate(datasets)
     print(f"all {sum(d.steps for d in datasets)} steps: {100 * share:.1f} % belong to an arrived episode; "
           f"predicting that share costs {entropy:.3f} nats (binary cross-entropy)")
@@ -124,7 +127,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     add_relabel(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
-                           "teacher labels), what the counterfactual outcomes say (data with them), and the "
+                           "teacher labels), what the counterfactual outcomes say (data with them), how sure the teacher was "
+                           "(data with its action probabilities), and the "
                            "arrival base rate of the steps")
     dv.add_argument("datasets", nargs="+", help="dataset folders")
     dv.set_defaults(func=cmd_deviations)

@@ -62,3 +62,24 @@ def format_deviations(name: str, table: dict[str, dict[str, Any]]) -> str:
                  for g in ("all", "speed_up", "slow_down", "none")]
         lines.append(f"{task:<9} " + " ".join(f"{c:>13}" for c in cells))
     return "\n".join(lines)
+
+
+def teacher_confidence(data: Dataset, below: float = 0.9) -> dict[str, dict[str, float]]:
+    """Per task, over the steps with the teacher's action probabilities (``mtd dataset relabel``): how many,
+    the share whose most likely action has probability under ``below``, and the median of that probability."""
+    top = data.arrays["teacher_probs"].max(1) if "teacher_probs" in data.arrays else np.zeros(data.steps)
+    known = data.teacher_prob_steps()
+    step_task = np.repeat(data.arrays["episode_task"], data.arrays["episode_length"])
+    out = {}
+    for k, task in enumerate(TASKS):
+        p = top[known & (step_task == k)]
+        if len(p):
+            out[task] = {"steps": int(len(p)), "below": float((p < below).mean()), "median": float(np.median(p))}
+    return out
+
+
+def format_confidence(name: str, table: dict[str, dict[str, float]], below: float = 0.9) -> str:
+    lines = [f"{name}: the teacher's most likely action, over the steps with its probabilities",
+             f"{'task':<9} {'steps':>6} {'p < ' + str(below):>9} {'median p':>9}"]
+    lines += [f"{t:<9} {r['steps']:>6} {100 * r['below']:8.1f}% {r['median']:9.3f}" for t, r in table.items()]
+    return "\n".join(lines)
