@@ -1,11 +1,12 @@
 #!/bin/bash
-# MTD-GPT as a closer clone of its experts (docs/gpt.md, "More of the experts' data, and DAgger rounds"): the paper's
-# recipe (return-to-go input, one head) on 3x the experts' drives, then DAgger rounds in which the GPT drives and the
-# experts label every state it visits. Every step resumes after a kill (a finished step is skipped).
-# usage: docs/gpt_clone.sh [ROUNDS]   (ROUNDS default 3; EPISODES=200 per task and round; writes runs/data, runs/clone)
+# MTD-GPT as a closer clone of its experts (docs/gpt.md, "A closer clone"): the paper's recipe (return-to-go input,
+# one head) on 3x the experts' drives; then DAgger rounds in which the GPT drives and the experts label every state
+# it visits; distillation of the experts' action probabilities; and the arrived episodes only. Every step resumes
+# after a kill (a finished step is skipped).
+# usage: docs/gpt_clone.sh [ROUNDS]   (ROUNDS default 1; EPISODES=200 per task and round; writes runs/data, runs/clone)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
-M=.venv/bin/mtd; D=runs/data; O=runs/clone; ROUNDS=${1:-3}; EPISODES=${EPISODES:-200}
+M=.venv/bin/mtd; D=runs/data; O=runs/clone; ROUNDS=${1:-1}; EPISODES=${EPISODES:-200}
 mkdir -p $O docs/results/gpt/tuning
 train() {  # train OUT FLAGS...: resumable
   [ -f $1/gpt.json ] || $M train-gpt -o "$1" --preset 1.2M --threads 1 --eval-every 0 --quiet \
@@ -33,3 +34,13 @@ for r in $(seq 1 "$ROUNDS"); do
     --init $prev/gpt.json
   tune r$r $O/r$r/gpt.json
 done
+# 4. distillation: the same data relabelled with the experts' action probabilities, learned instead of the labels
+for d in ds_expert ds_expert_more; do
+  [ -f $D/${d}_soft/manifest.json ] || $M dataset relabel $D/$d --teacher expert -o $D/${d}_soft
+done
+train $O/soft_r0 --data $D/ds_expert_soft $D/ds_expert_more_soft --steps 3000 --labels teacher --soft-labels
+tune soft_r0 $O/soft_r0/gpt.json
+# 5. the 3x model fine-tuned on the arrived episodes only (filtered cloning)
+train $O/r0_success --data $D/ds_expert $D/ds_expert_more --steps 1000 --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 \
+  --success-only --init $O/r0/gpt.json
+tune r0_success $O/r0_success/gpt.json

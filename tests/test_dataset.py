@@ -179,3 +179,16 @@ def test_teacher_confidence_counts_the_unsure_steps_per_task():
     got = teacher_confidence(Dataset.from_episodes([e, _episode("right", 3)]))
     assert list(got) == ["left"] and got["left"]["steps"] == 4
     assert got["left"]["below"] == 0.5 and abs(got["left"]["median"] - 0.9) < 1e-6
+
+
+def test_standstill_labels_share_the_stopped_steps_and_their_labels():
+    from mtd_ros.data.deviations import standstill_labels
+    from mtd_ros.env import FEATURES
+
+    e = _episode("straight", 4, teacher=True)
+    e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 0.5, 3.0, 0.2], 0.0
+    e.teacher = np.array([1, 2, 0, -1], np.int8)
+    e.actions = np.array([0, 0, 0, 1], np.int8)
+    got = standstill_labels(Dataset.from_episodes([e]))["straight"]
+    assert got["steps"] == 4 and got["standstill"] == 0.75
+    assert abs(got["cruise"] - 2 / 3) < 1e-9 and abs(got["speed_up"] - 1 / 3) < 1e-9 and got["slow_down"] == 0

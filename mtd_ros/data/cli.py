@@ -51,7 +51,8 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_deviations(args: argparse.Namespace) -> int:
     from mtd_ros.data.dataset import Dataset
     from mtd_ros.data.deviations import (arrival_base_rate, deviation_outcomes, format_confidence,
-                                         format_deviations, teacher_confidence)
+                                         format_deviations, format_standstill, standstill_labels,
+                                         teacher_confidence)
 
     try:
         datasets = [Dataset.load(folder) for folder in args.datasets]
@@ -66,6 +67,7 @@ def cmd_deviations(args: argparse.Namespace) -> int:
             print(format_counterfactual(folder, counterfactual_summary(data)))
         if data.teacher_prob_steps().any():
             print(format_confidence(folder, teacher_confidence(data)))
+        print(format_standstill(folder, standstill_labels(data)))
     share, entropy = arrival_base_rate(datasets)
     print(f"all {sum(d.steps for d in datasets)} steps: {100 * share:.1f} % belong to an arrived episode; "
           f"predicting that share costs {entropy:.3f} nats (binary cross-entropy)")
@@ -128,7 +130,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_relabel(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
                            "teacher labels), what the counterfactual outcomes say (data with them), how sure the teacher was "
-                           "(data with its action probabilities), and the "
+                           "(data with its action probabilities), what stopped states were labelled, and the "
                            "arrival base rate of the steps")
     dv.add_argument("datasets", nargs="+", help="dataset folders")
     dv.set_defaults(func=cmd_deviations)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from mtd_ros.data.dataset import NO_LABEL, Dataset
-from mtd_ros.tasks import OUTCOMES, SLOW_DOWN, SPEED_UP, TASKS
+from mtd_ros.tasks import ACTIONS, OUTCOMES, SLOW_DOWN, SPEED_UP, TASKS
 
 
 def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
@@ -82,4 +82,33 @@ def format_confidence(name: str, table: dict[str, dict[str, float]], below: floa
     lines = [f"{name}: the teacher's most likely action, over the steps with its probabilities",
              f"{'task':<9} {'steps':>6} {'p < ' + str(below):>9} {'median p':>9}"]
     lines += [f"{t:<9} {r['steps']:>6} {100 * r['below']:8.1f}% {r['median']:9.3f}" for t, r in table.items()]
+    return "\n".join(lines)
+
+
+def standstill_labels(data: Dataset, speed: float = 1.0) -> dict[str, dict[str, float]]:
+    """Per task: the share of the steps at which the ego is slower than ``speed`` m/s, and the share of each label
+    there (the teacher's where the step has one, else the executed action): how often a stopped car is told to
+    go."""
+    from mtd_ros.env import FEATURES
+
+    a = data.arrays
+    ego = a["obs"][:, 0]
+    slow = np.hypot(ego[:, FEATURES.index("vx")], ego[:, FEATURES.index("vy")]) < speed
+    label = np.where(a["teacher"] != NO_LABEL, a["teacher"], a["actions"]).astype(np.int64)
+    step_task = np.repeat(a["episode_task"], a["episode_length"])
+    out = {}
+    for k, task in enumerate(TASKS):
+        m = step_task == k
+        if m.any():
+            counts = np.bincount(label[m & slow], minlength=3)
+            out[task] = {"steps": int(m.sum()), "standstill": float(slow[m].mean()),
+                         **{name: float(c / max(1, counts.sum())) for name, c in zip(ACTIONS, counts)}}
+    return out
+
+
+def format_standstill(name: str, table: dict[str, dict[str, float]], speed: float = 1.0) -> str:
+    lines = [f"{name}: steps with the ego under {speed:g} m/s, and what they were labelled",
+             f"{'task':<9} {'steps':>6} {'standstill':>10} " + " ".join(f"{n:>10}" for n in ACTIONS)]
+    lines += [f"{t:<9} {r['steps']:>6} {100 * r['standstill']:9.1f}% "
+              + " ".join(f"{100 * r[n]:9.1f}%" for n in ACTIONS) for t, r in table.items()]
     return "\n".join(lines)
