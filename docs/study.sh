@@ -50,6 +50,9 @@ ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shippe
   ablate interleaved --layout interleaved
   ablate k1_fair --context 1 --no-action-input --batch-size 1920  # as many predicted steps per batch as K = 30
   ablate no_time --no-time-input
+  # the data: the experts' drives (above) against 3x them and 3x + a DAgger round (docs/gpt_clone.sh makes both)
+  run $R/ablation_data.json --policy gpt:checkpoint=runs/clone/r0/gpt.json gpt:checkpoint=runs/clone/r1/gpt.json \
+    --episodes 100 --seed 6200
 }
 per_task() {  # one model per task, each trained on its task's episodes only with the same recipe (3x its task's windows)
   for task in left straight right; do
