@@ -49,6 +49,8 @@ ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shippe
   ablate no_task --no-task-input
   ablate interleaved --layout interleaved
   ablate k1_fair --context 1 --no-action-input --batch-size 1920  # as many predicted steps per batch as K = 30
+  ablate k10 --context 10
+  ablate k20 --context 20
   ablate no_time --no-time-input
   # the data: the experts' drives (above) against 3x them and 3x + a DAgger round (docs/gpt_clone.sh makes both)
   run $R/ablation_data.json --policy gpt:checkpoint=runs/clone/r0/gpt.json gpt:checkpoint=runs/clone/r1/gpt.json \

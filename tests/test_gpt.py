@@ -137,6 +137,16 @@ def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, valu
                     fast.observe_executed(0), slow.observe_executed(0)
 
 
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_context_of_one_step_is_exact_too(tmp_path, layout):
+    path = tiny_checkpoint(tmp_path / "gpt.json", layout)
+    fast, slow = GPTPolicy(checkpoint=str(path), context=1), GPTPolicy(checkpoint=str(path), context=1, fast=False)
+    for o in observations(6, seed=5):
+        assert fast.act(o) == slow.act(o)
+        assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
+        fast.prepare()
+
+
 def test_the_context_rolls_at_k_resets_per_episode_and_holds_rtg_and_executed_actions(tmp_path):
     policy = GPTPolicy(checkpoint=str(tiny_checkpoint(tmp_path / "gpt.json")), target_left=12.0)
     obs = observations(8)

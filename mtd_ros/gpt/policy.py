@@ -156,7 +156,11 @@ class GPTPolicy:
         recomputed here, after the answer is out, and the next ``act`` costs one cached step. Hosts call this after
         sending the action (``mtd-decide`` does); ``act`` does it itself when they do not: the same numbers."""
         if self.fast and len(self._tokens) == self.context and not self._prepared:
-            self._decoder.recompute(np.concatenate(list(self._tokens)[1:]))
+            kept = list(self._tokens)[1:]
+            if kept:
+                self._decoder.recompute(np.concatenate(kept))
+            else:  # a context of one step keeps nothing
+                self._decoder.reset()
             self._prepared = True
 
     def act(self, obs: Observation) -> int:
@@ -237,7 +241,8 @@ class GPTPolicy:
                 last_t = self.window[-2][3] if len(self.window) > 1 else timestep - 1
                 a = self._action[prev] + self._time[last_t] + self._task_vec[task]
                 self._tokens[-1] = np.concatenate([self._tokens[-1], a[None]])
-                new = np.concatenate([a[None], group])
+                if self.context > 1:  # the previous step stays in the window, and its action token with it
+                    new = np.concatenate([a[None], group])
         self._tokens.append(group)
         self._prepared = False
         return self._decoder.extend(new)
