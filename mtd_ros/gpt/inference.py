@@ -60,15 +60,17 @@ def _np(p: torch.Tensor | None) -> np.ndarray | None:
     return None if p is None else p.detach().to("cpu", torch.float64).numpy()
 
 
-def _folded(ln: torch.nn.LayerNorm, linear: torch.nn.Linear, scale: np.ndarray | None = None) -> tuple:
-    """``linear(ln(x))`` as ``normalised(x) @ w + b``: the LayerNorm's gain and bias folded into the linear map
-    (computed in float64, stored as float32), and ``scale`` (per output) folded in too."""
-    w = _np(linear.weight).T * _np(ln.weight)[:, None]
-    b = (0.0 if ln.bias is None else _np(ln.bias) @ _np(linear.weight).T)
-    b = b + (0.0 if linear.bias is None else _np(linear.bias))
+def _folded(linear: torch.nn.Linear, ln: torch.nn.LayerNorm | None = None, scale: np.ndarray | None = None) -> tuple:
+    """``linear(ln(x))`` as ``normalised(x) @ w + b`` (``linear(x)`` as ``x @ w + b`` without ``ln``): the
+    LayerNorm's gain and bias, and ``scale`` (per output), folded into the map (in float64, stored as float32)."""
+    w = _np(linear.weight).T
+    b = np.zeros(w.shape[1]) if linear.bias is None else _np(linear.bias)
+    if ln is not None:
+        b = b + (0.0 if ln.bias is None else _np(ln.bias) @ w)
+        w = w * _np(ln.weight)[:, None]
     if scale is not None:
         w, b = w * scale, b * scale
-    return np.ascontiguousarray(w, np.float32), np.asarray(np.broadcast_to(b, w.shape[1:]), np.float32)
+    return np.ascontiguousarray(w, np.float32), np.asarray(b, np.float32)
 
 
 class FastDecoder:
@@ -77,24 +79,15 @@ class FastDecoder:
         self.config = c
         self.d, self.n_head = c.n_embd, c.n_head
         self.hd = c.n_embd // c.n_head
-        self.eps = np.float32(model.h[0].ln_1.eps) if model.h else np.float32(1e-5)
+        self.eps = np.float32(model.ln_f.eps)
         self.mean = np.full(c.n_embd, 1.0 / c.n_embd, np.float32)
         q_scale = np.concatenate([np.full(c.n_embd, 1.0 / np.sqrt(self.hd)), np.ones(2 * c.n_embd)])
 
-        def lin(linear: torch.nn.Linear) -> tuple:
-            b = np.zeros(linear.out_features) if linear.bias is None else _np(linear.bias)
-            return np.ascontiguousarray(_np(linear.weight).T, np.float32), b.astype(np.float32)
-
         # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out
-        self.layers = [(*_folded(b.ln_1, b.attn.c_attn, q_scale), *lin(b.attn.c_proj), *_folded(b.ln_2, b.mlp.c_fc),
-                        *lin(b.mlp.c_proj)) for b in model.h]
-        head = torch.nn.Linear(c.n_embd, c.outputs)
-        with torch.no_grad():
-            head.weight.copy_(torch.cat([model.head.weight] + ([model.value.weight] if c.value_head else [])))
-            head.bias.zero_()
-            if c.value_head:
-                head.bias[-model.value.out_features:] = model.value.bias
-        self.out = _folded(model.ln_f, head)
+        self.layers = [(*_folded(b.attn.c_attn, b.ln_1, q_scale), *_folded(b.attn.c_proj),
+                        *_folded(b.mlp.c_fc, b.ln_2), *_folded(b.mlp.c_proj)) for b in model.h]
+        heads = [_folded(model.head, model.ln_f)] + ([_folded(model.value, model.ln_f)] if c.value_head else [])
+        self.out = (np.concatenate([w for w, _ in heads], axis=1), np.concatenate([b for _, b in heads]))
         self.max_tokens = c.context * c.tokens_per_step
         self.kv = np.zeros((len(self.layers), 2, self.n_head, self.max_tokens, self.hd), np.float32)
         self.n = 0  # tokens in the cache
