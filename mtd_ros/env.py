@@ -17,6 +17,7 @@ with the changes the paper needs:
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -93,6 +94,22 @@ class IntersectionTaskEnv(ConnectedLaneIntersectionEnv):
         self.scenario = config.pop("scenario", None) or ScenarioConfig()
         config.update(self._highway_config(self.task, self.scenario))
         super().__init__(config=config, render_mode=render_mode)
+
+    def __deepcopy__(self, memo: dict) -> "IntersectionTaskEnv":
+        """A copy that shares the road network and its lanes with this env (nothing edits them once the road is
+        built, and ``reset`` builds a new one): copying is cheaper, and the lane index ``FastRoadNetwork`` keys by
+        lane identity stays valid in the copy, so a copy steps as fast as the original."""
+        network = getattr(getattr(self, "road", None), "network", None)
+        if network is not None:
+            memo.setdefault(id(network), network)
+            for to_dict in network.graph.values():
+                for lanes in to_dict.values():
+                    for lane in lanes:
+                        memo.setdefault(id(lane), lane)
+        clone = self.__class__.__new__(self.__class__)
+        memo[id(self)] = clone
+        clone.__dict__.update(copy.deepcopy(self.__dict__, memo))
+        return clone
 
     @staticmethod
     def _highway_config(task: str, s: ScenarioConfig) -> dict:

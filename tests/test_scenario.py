@@ -101,6 +101,26 @@ def test_a_deep_copy_evolves_exactly_like_the_original():
         assert ra == rb
 
 
+def test_a_deep_copy_shares_the_road_network_and_leaves_the_original_alone():
+    """The network is never edited once built, so copies share it (and the lane index keyed by lane identity
+    keeps working in them); the vehicles are the copy's own."""
+    import copy
+
+    env = make_env("straight")
+    env.reset(seed=7)
+    twin = copy.deepcopy(env)
+    road, twin_road = env.unwrapped.road, twin.unwrapped.road
+    assert twin_road is not road and twin_road.network is road.network
+    assert all(a is not b and a.lane is b.lane for a, b in zip(road.vehicles, twin_road.vehicles))
+    assert all(road.network.lane_numbers.get(id(v.lane)) is not None for v in twin_road.vehicles)
+    before = [v.position.copy() for v in road.vehicles]
+    for _ in range(3):
+        twin.step(2)
+    assert all(np.array_equal(p, v.position) for p, v in zip(before, road.vehicles))
+    env.reset(seed=8)
+    assert env.unwrapped.road.network is not twin_road.network
+
+
 def test_scenario_overrides_parse_booleans():
     from mtd_ros.cli import scenario_from_args
 
