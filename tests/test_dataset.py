@@ -192,3 +192,79 @@ def test_standstill_labels_share_the_stopped_steps_and_their_labels():
     got = standstill_labels(Dataset.from_episodes([e]))["straight"]
     assert got["steps"] == 4 and got["standstill"] == 0.75
     assert abs(got["cruise"] - 2 / 3) < 1e-9 and abs(got["speed_up"] - 1 / 3) < 1e-9 and got["slow_down"] == 0
+
+
+def test_shield_labels_are_what_the_live_episode_would_do_and_leave_it_untouched(tmp_path):
+    """The go outcome of speed up is the outcome of speeding up throughout from there, on the live episode
+    itself; every branch leaves the live episode as it was; the arrays round-trip and are checked."""
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.shield import shield_outcomes
+    from mtd_ros.simulation import Simulation
+    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 11)
+    for _ in range(3):
+        obs = sim.step(1)
+    before = (sim.step_index, sim.ret, obs.matrix.copy())
+    go, stop = shield_outcomes(sim)
+    assert (sim.step_index, sim.ret) == before[:2] and sim.outcome is None
+    assert stop[SLOW_DOWN] == 1  # slowing down from the approach stops before the line: never hit
+    while not (o := sim.step(SPEED_UP)).done:
+        pass
+    assert go[SPEED_UP] == (o.outcome == "arrived")
+
+    got = record_episodes("constant:action=1", ["right"], 1, 7, shield=4)[0]
+    plain = record_episodes("constant:action=1", ["right"], 1, 7)[0]
+    assert np.array_equal(got.actions, plain.actions) and got.go_outcomes.shape == got.stop_outcomes.shape == (got.length, 3)
+    data = Dataset.from_episodes([got, _episode("left", 4)])
+    assert data.counts()["shield_steps"] == got.length
+    back = Dataset.load(data.save(tmp_path / "d"))
+    assert np.array_equal(back.episode(0).go_outcomes, got.go_outcomes) and back.episode(1).stop_outcomes is None
+    back.arrays["stop_outcomes"][0, 1] = 3
+    with pytest.raises(DatasetError, match="stop_outcomes"):
+        back.check()
+
+
+def test_a_shielded_recording_executes_only_actions_that_keep_a_way_out():
+    from mtd_ros.data.inprocess import record_episodes
+
+    with pytest.raises(ValueError, match="stop horizon"):
+        record_episodes("constant:action=2", ["left"], 1, 0, shielded=True)
+    raw = record_episodes("constant:action=2", ["left"], 3, 20, shield=8)
+    shielded = record_episodes("constant:action=2", ["left"], 3, 20, shield=8, shielded=True)
+    for e in shielded:
+        idx = np.arange(e.length)
+        safe = (e.go_outcomes[idx, e.actions] == 1) | (e.stop_outcomes[idx, e.actions] == 1)
+        some = ((e.go_outcomes == 1) | (e.stop_outcomes == 1)).any(1)
+        assert (safe | ~some).all()
+    assert sum(e.outcome == "crashed" for e in shielded) <= sum(e.outcome == "crashed" for e in raw)
+
+
+def test_safe_action_takes_gaps_keeps_a_way_out_and_falls_back_to_the_best_chance():
+    from mtd_ros.data.shield import safe_action
+
+    g = np.array
+    assert safe_action(1, g([0, 0, 1]), g([1, 1, 0])) == 2  # a gap: taken
+    assert safe_action(1, g([0, 0, 1]), g([1, 1, 0]), take_gaps=False) == 1  # cruise can still stop
+    assert safe_action(2, g([0, 0, 0]), g([1, 1, 0])) == 0  # speeding up is unsafe: the slowest safe stop
+    assert safe_action(0, g([0, 1, 0]), g([0, 0, 0])) == 1  # committed: the one action that arrives
+    assert safe_action(0, g([0.2, 0.5, 0.4]), g([0.1, 0.3, 0.6]), threshold=0.9) == 2  # none clears: best chance
+    assert safe_action(1, g([0.95, 0.95, 0.8]), g([0, 0, 0]), threshold=0.9) == 1
+    assert safe_action(1, g([-1, -1, 0]), g([0, 0, 0])) == 2  # unknown go entries never count
+    assert safe_action(1, g([np.nan, np.nan, 0.2]), g([0.3, 0.1, 0.0]), threshold=0.9) == 0
+
+
+def test_shield_summary_counts_states_without_a_way_out_and_unsafe_choices():
+    from mtd_ros.data.shield import format_shield, shield_summary
+
+    e = _episode("left", 4)
+    e.actions = np.array([2, 2, 0, 2], np.int8)
+    e.teacher = np.array([2, 0, 0, 1], np.int8)
+    e.go_outcomes = np.array([[-1, -1, 1], [-1, -1, 0], [-1, -1, 0], [-1, -1, 1]], np.int8)
+    e.stop_outcomes = np.array([[1, 1, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]], np.int8)
+    table = shield_summary(Dataset.from_episodes([e, _episode("right", 3)]))
+    assert list(table) == ["left"]
+    assert table["left"] == {"steps": 4, "no_way_out": 0.25, "go_now_arrives": 0.5, "executed_unsafe": 0.25,
+                             "teacher_unsafe": 0.25}
+    assert "no way out" in format_shield("d", table)

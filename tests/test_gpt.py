@@ -121,9 +121,11 @@ def test_the_timestep_input_can_be_switched_off(tmp_path, layout):
         assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
 
 
-@pytest.mark.parametrize("layout, value_head", [(layout, False) for layout in LAYOUTS] + [("step", True)])
-def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head):
-    path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head)
+@pytest.mark.parametrize("layout, value_head, shield_head", [(layout, False, False) for layout in LAYOUTS]
+                         + [("step", True, False), ("step", True, True), ("interleaved", False, True)])
+def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head, shield_head):
+    path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head,
+                           shield_head=shield_head)
     fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
     for episode in range(2):
         obs = observations(13, episode=episode, task=TASKS[episode], seed=episode)
@@ -329,6 +331,53 @@ def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_show
     policy.act(o)
     arrive = torch.sigmoid(policy.last_logits[3:])
     assert arrive[1] > arrive[0] + 0.3 and arrive[2] > arrive[0] + 0.3
+
+
+def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path):
+    """Labels that depend on the state: in the first half of each episode going arrives and stopping is hit, in
+    the second half the reverse. The head must learn it from the labels alone (every episode executes cruise),
+    and decode=shield must act on it."""
+    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+    episodes = record_episodes("constant:action=1", tasks=["right"], episodes=4, seed=2)
+    for e in episodes:
+        early = (np.arange(e.length) < e.length // 2)[:, None].astype(np.int8)
+        e.go_outcomes = np.concatenate([np.full((e.length, 2), -1, np.int8), early], axis=1)
+        e.stop_outcomes = np.tile(1 - early, (1, 3))
+    data = Dataset.from_episodes(episodes).save(tmp_path / "d")
+    plain = Dataset.from_episodes([replace(e, go_outcomes=None, stop_outcomes=None) for e in episodes])
+    with pytest.raises(ValueError, match="no shield labels"):
+        train(_config(plain.save(tmp_path / "plain"), tmp_path / "bad", shield_head=True), progress=False)
+    train(_config(data, tmp_path / "s", steps=80, lr=3e-3, holdout=0.0, shield_head=True, threshold=0.8),
+          progress=False)
+    meta = json.loads((tmp_path / "s" / "gpt.json").read_text())
+    assert meta["decode"] == {"rule": "shield", "threshold": 0.8} and meta["config"]["shield_head"]
+    policy = make_policy("gpt", checkpoint=str(tmp_path / "s"))
+    assert (policy.decode, policy.threshold, policy.take_gaps) == ("shield", 0.8, True)
+    e = episodes[0]
+    probs = []
+    for t in range(e.length):
+        o = Observation(0, t, "right", 2, FEATURES, e.obs[t].astype(np.float64), reward=0.0, done=False)
+        chosen = policy.act(o)
+        p = torch.sigmoid(policy.last_logits[3:7]).numpy()  # go, then the three stops
+        probs.append(p)
+        if p[0] >= 0.8:
+            assert chosen == SPEED_UP  # a gap the shield trusts is taken
+        elif p[1 + int(policy.last_logits[:3].argmax())] < 0.8 and (p[1:] >= 0.8).any():
+            assert chosen == SLOW_DOWN or p[1 + chosen] >= 0.8
+    probs = np.array(probs)
+    half = e.length // 2
+    assert probs[:half - 1, 0].mean() > probs[half + 1:, 0].mean() + 0.3
+    assert probs[half + 1:, 1:].mean() > probs[:half - 1, 1:].mean() + 0.3
+    veto = make_policy("gpt", checkpoint=str(tmp_path / "s"), take_gaps=False)
+    logits = np.array([0, 5, 0, 5, 5, 5, 5], np.float32)  # the head says cruise; going and every stop are safe
+    assert veto.take_gaps is False and veto._choose(logits) == CRUISE
+    assert policy._choose(logits) == SPEED_UP
+    assert policy._choose(np.array([0, 0, 5, -5, 5, -5, -5], np.float32)) == SLOW_DOWN  # speeding up: no way out
+    with pytest.raises(PolicyError, match="shield head"):
+        make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="shield")
+    with pytest.raises(PolicyError, match="threshold"):
+        make_policy("gpt", checkpoint=str(tmp_path / "s"), threshold=1.5)
 
 
 def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(dataset_dir, tmp_path):

@@ -60,11 +60,14 @@ def cmd_deviations(args: argparse.Namespace) -> int:
         print(f"mtd dataset deviations: {exc}", file=sys.stderr)
         return 2
     from mtd_ros.data.counterfactual import counterfactual_summary, format_counterfactual
+    from mtd_ros.data.shield import format_shield, shield_summary
 
     for folder, data in zip(args.datasets, datasets):
         print(format_deviations(folder, deviation_outcomes(data)))
         if data.counterfactual_steps().any():
             print(format_counterfactual(folder, counterfactual_summary(data)))
+        if data.shield_steps().any():
+            print(format_shield(folder, shield_summary(data)))
         if data.teacher_prob_steps().any():
             print(format_confidence(folder, teacher_confidence(data)))
         print(format_standstill(folder, standstill_labels(data)))
@@ -78,6 +81,7 @@ def format_manifest(m: dict) -> str:
     c = m["counts"]
     cf = f", {c['counterfactual_steps']} with counterfactual outcomes" if "counterfactual_steps" in c else ""
     cf += f", {c['teacher_prob_steps']} with the teacher's action probabilities" if "teacher_prob_steps" in c else ""
+    cf += f", {c['shield_steps']} with shield labels" if "shield_steps" in c else ""
     lines = [f"{c['episodes']} episodes, {c['steps']} steps, {c['teacher_labelled_steps']} with a teacher label{cf}; "
              f"policies: {', '.join(f'{p} ({n})' for p, n in c['per_policy'].items()) or '-'}",
              f"{'task':<9} {'episodes':>8} {'steps':>6} {'success':>8}  " + " ".join(f"{o:>8}" for o in OUTCOMES[1:])
@@ -129,7 +133,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     add_relabel(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
-                           "teacher labels), what the counterfactual outcomes say (data with them), how sure the teacher was "
+                           "teacher labels), what the counterfactual outcomes and the shield labels say (data with them), "
+                           "how sure the teacher was "
                            "(data with its action probabilities), what stopped states were labelled, and the "
                            "arrival base rate of the steps")
     dv.add_argument("datasets", nargs="+", help="dataset folders")

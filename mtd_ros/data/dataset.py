@@ -41,11 +41,16 @@ STEP_ARRAYS: dict[str, str] = {
 }
 NO_PROBS = -1.0
 OPTIONAL_STEP_ARRAYS: dict[str, tuple[str, float]] = {"action_outcomes": ("int8", NO_OUTCOME),
-                                                      "teacher_probs": ("float32", NO_PROBS)}
+                                                      "teacher_probs": ("float32", NO_PROBS),
+                                                      "go_outcomes": ("int8", NO_OUTCOME),
+                                                      "stop_outcomes": ("int8", NO_OUTCOME)}
+OUTCOME_ARRAYS = ("action_outcomes", "go_outcomes", "stop_outcomes")
 """(dtype, the value of a row not computed) of each step array a dataset may lack, each (steps, 3):
 ``action_outcomes``, 1 / 0 whether taking each action at that step, then the continuation policy, arrives
 (``mtd dataset record --counterfactual``); ``teacher_probs``, the teacher's probability of each action
-(``mtd dataset relabel``: what distillation learns from). Data recorded without one still loads and mixes."""
+(``mtd dataset relabel``: what distillation learns from); ``go_outcomes`` / ``stop_outcomes``, 1 / 0 whether
+taking each action, then speeding up throughout, arrives, and whether taking it, then slowing down, is not hit
+(``mtd dataset record --shield``, ``mtd_ros.data.shield``). Data recorded without one still loads and mixes."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",
@@ -73,6 +78,8 @@ class Episode:
     source: str = ""
     action_outcomes: np.ndarray | None = None  # (T, 3) counterfactual outcomes, NO_OUTCOME where none
     teacher_probs: np.ndarray | None = None  # (T, 3) the teacher's action probabilities, NO_PROBS where none
+    go_outcomes: np.ndarray | None = None  # (T, 3) shield labels (mtd_ros.data.shield), NO_OUTCOME where none
+    stop_outcomes: np.ndarray | None = None  # (T, 3) shield labels, NO_OUTCOME where none
 
     @property
     def length(self) -> int:
@@ -160,6 +167,13 @@ class Dataset:
             return np.zeros(self.steps, bool)
         return (self.arrays["action_outcomes"] != NO_OUTCOME).all(-1)
 
+    def shield_steps(self) -> np.ndarray:
+        """(steps,) bool: the steps with shield labels, go and stop outcomes (none in data recorded without them)."""
+        if "go_outcomes" not in self.arrays or "stop_outcomes" not in self.arrays:
+            return np.zeros(self.steps, bool)
+        return ((self.arrays["go_outcomes"][:, -1] != NO_OUTCOME)  # speed up's: the one go outcome recorded
+                & (self.arrays["stop_outcomes"] != NO_OUTCOME).all(-1))
+
     def teacher_prob_steps(self) -> np.ndarray:
         """(steps,) bool: the steps with the teacher's action probabilities (none in data without them)."""
         if "teacher_probs" not in self.arrays:
@@ -218,6 +232,7 @@ class Dataset:
             "teacher_labelled_steps": int((a["teacher"] != NO_LABEL).sum()),
             **({"counterfactual_steps": int(self.counterfactual_steps().sum())} if "action_outcomes" in a else {}),
             **({"teacher_prob_steps": int(self.teacher_prob_steps().sum())} if "teacher_probs" in a else {}),
+            **({"shield_steps": int(self.shield_steps().sum())} if "go_outcomes" in a else {}),
             "per_task": per_task,
             "per_policy": {p: int((a["episode_policy"] == j).sum()) for j, p in enumerate(policies)},
         }
@@ -280,10 +295,10 @@ class Dataset:
         for k in STEP_ARRAYS:
             if len(a[k]) != n:
                 raise DatasetError(f"{k} has {len(a[k])} rows, expected {n} (one per step)")
-        if "action_outcomes" in a:
-            o = a["action_outcomes"]
-            if o.shape != (n, 3) or (n and (o.min() < NO_OUTCOME or o.max() > 1)):
-                raise DatasetError(f"action_outcomes has shape {o.shape} or values outside {NO_OUTCOME}..1, "
+        for name in OUTCOME_ARRAYS:
+            o = a.get(name)
+            if o is not None and (o.shape != (n, 3) or (n and (o.min() < NO_OUTCOME or o.max() > 1))):
+                raise DatasetError(f"{name} has shape {o.shape} or values outside {NO_OUTCOME}..1, "
                                    f"expected ({n}, 3)")
         if "teacher_probs" in a:
             p = a["teacher_probs"]

@@ -15,6 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mtd_ros.data.counterfactual import action_outcomes
+from mtd_ros.data.shield import safe_action, shield_outcomes
 from mtd_ros.data.dataset import Episode
 from mtd_ros.env import ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
@@ -26,14 +27,20 @@ from mtd_ros.teacher import Teacher
 def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, episodes: int = 10, seed: int = 0,
                     config: ScenarioConfig | None = None, teacher: PolicySpec | str | None = None,
                     beta: float = 0.0, progress: bool = False,
-                    counterfactual: PolicySpec | str | None = None) -> list[Episode]:
+                    counterfactual: PolicySpec | str | None = None, shield: int | None = None,
+                    shielded: bool = False) -> list[Episode]:
     """``episodes`` per task (seeds ``seed..``, as ``episode_plan``) driven by ``policy``, labelled by ``teacher``;
     with ``counterfactual`` every state also gets each action's outcome with that policy continuing
-    (``mtd_ros.data.counterfactual``)."""
+    (``mtd_ros.data.counterfactual``); with ``shield`` (the stop horizon) every state gets its go and stop outcomes
+    (``mtd_ros.data.shield``), and with ``shielded`` those outcomes also veto what is executed (``safe_action``
+    without taking gaps: the clairvoyant shield; the driver still decides when to go, so the data visit the
+    states a shielded driver passes through)."""
     if not 0.0 <= beta <= 1.0:
         raise ValueError(f"beta is a probability, got {beta}")
     if beta and teacher is None:
         raise ValueError("beta mixes in the teacher's actions: give a teacher")
+    if shielded and shield is None:
+        raise ValueError("shielded gates the executed actions by the shield labels: give a stop horizon (shield)")
     policy = PolicySpec.parse(policy) if isinstance(policy, str) else policy
     sim = Simulation(config or ScenarioConfig())
     driver = policy.build(sim)
@@ -50,16 +57,22 @@ def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, epis
         if labeller:
             labeller.reset(spec.task, spec.seed)
         obs = sim.start(spec.episode, spec.task, spec.seed)
-        rows, actions, labels, rewards, outcomes = [], [], [], [], []
+        rows, actions, labels, rewards, outcomes, gos, stops = [], [], [], [], [], [], []
         while not obs.done:
             rows.append(obs.matrix)
             if follower is not None:
                 outcomes.append(action_outcomes(sim, follower))
+            if shield is not None:
+                go, stop = shield_outcomes(sim, shield)
+                gos.append(go)
+                stops.append(stop)
             action = int(driver.act(obs))
             if labeller:
                 labels.append(labeller.label(obs).action)
                 if beta and rng.random() < beta:
                     action = labels[-1]
+            if shielded:
+                action = safe_action(action, gos[-1], stops[-1], take_gaps=False)
             actions.append(action)
             obs = sim.step(action)
             rewards.append(obs.reward)
@@ -67,5 +80,7 @@ def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, epis
                            np.asarray(rows, dtype=np.float32), np.asarray(actions, dtype=np.int8),
                            np.asarray(rewards, dtype=np.float32),
                            np.asarray(labels, dtype=np.int8) if labeller else None, "in-process",
-                           np.asarray(outcomes, dtype=np.int8) if follower is not None else None))
+                           np.asarray(outcomes, dtype=np.int8) if follower is not None else None,
+                           go_outcomes=np.asarray(gos, dtype=np.int8) if shield is not None else None,
+                           stop_outcomes=np.asarray(stops, dtype=np.int8) if shield is not None else None))
     return out

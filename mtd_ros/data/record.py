@@ -26,6 +26,7 @@ from typing import Any
 from tqdm import tqdm
 
 from mtd_ros.data.dataset import Dataset, DatasetError, read_manifest
+from mtd_ros.data.shield import STOP_HORIZON
 from mtd_ros.provenance import provenance
 from mtd_ros.tasks import TASKS
 
@@ -40,13 +41,15 @@ def _record_chunk(job: dict[str, Any]) -> str:
     _set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
                                ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"],
-                               counterfactual=job.get("counterfactual"))
+                               counterfactual=job.get("counterfactual"), shield=job.get("shield"),
+                               shielded=bool(job.get("shielded")))
     for e in episodes:
         e.source = f"in-process seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
     folder = Path(job["folder"])
     tmp = folder.with_name(folder.name + ".tmp")
     Dataset.from_episodes(episodes, {"recorded": {k: job.get(k) for k in ("policy", "teacher", "beta", "seed",
-                                                                          "counterfactual")}}).save(tmp)
+                                                                          "counterfactual", "shield",
+                                                                          "shielded")}}).save(tmp)
     tmp.rename(folder)
     return str(folder)
 
@@ -111,8 +114,13 @@ def cmd_record(args: argparse.Namespace) -> int:
             raise ValueError("--episodes and --chunk must be at least 1")
         if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
             raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
+        if args.shield is not None and args.shield < 1:
+            raise ValueError(f"--shield is the stop horizon in decision steps, at least 1, got {args.shield}")
+        if args.shielded and args.shield is None:
+            raise ValueError("--shielded gates the driver by the shield labels: give --shield too")
         run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
                "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed,
+               **({"shield": args.shield, "shielded": args.shielded} if args.shield is not None else {}),
                "chunk": args.chunk, "scenario": config.to_dict(),
                "command": " ".join(["mtd", *sys.argv[1:]])}
         start = time.perf_counter()
@@ -133,6 +141,14 @@ def add_arguments(r: argparse.ArgumentParser) -> None:
                    help="also take each action at every state on a copy of the env, this policy driving on from "
                         "there, and record whether it arrives (action_outcomes: targets for --value-head; "
                         "~3 rollouts per step, so ~30x slower)")
+    r.add_argument("--shield", type=int, nargs="?", const=STOP_HORIZON, metavar="HORIZON",
+                   help="also label every state with each action's go and stop outcomes on copies of the env "
+                        f"(speed up to the end; slow down for HORIZON steps, default {STOP_HORIZON}): targets for "
+                        "--shield-head, six short rollouts per step")
+    r.add_argument("--shielded", action="store_true",
+                   help="with --shield: execute the driver's action only where those outcomes keep a way out, "
+                        "else the safe one (the clairvoyant shield as a veto: the driver still decides when to "
+                        "go; data on the states a shielded driver visits)")
     r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     r.add_argument("--episodes", type=int, required=True, help="episodes per task")
     r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")

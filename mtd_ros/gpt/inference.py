@@ -86,7 +86,8 @@ class FastDecoder:
         # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out
         self.layers = [(*_folded(b.attn.c_attn, b.ln_1, q_scale), *_folded(b.attn.c_proj),
                         *_folded(b.mlp.c_fc, b.ln_2), *_folded(b.mlp.c_proj)) for b in model.h]
-        heads = [_folded(model.head, model.ln_f)] + ([_folded(model.value, model.ln_f)] if c.value_head else [])
+        heads = [_folded(model.head, model.ln_f)] + ([_folded(model.value, model.ln_f)] if c.value_head else []) + (
+            [_folded(model.shield, model.ln_f)] if c.shield_head else [])
         self.out = (np.concatenate([w for w, _ in heads], axis=1), np.concatenate([b for _, b in heads]))
         self.max_tokens = c.context * c.tokens_per_step
         self.kv = np.zeros((len(self.layers), 2, self.n_head, self.max_tokens, self.hd), np.float32)

@@ -40,6 +40,7 @@ LAYOUTS: tuple[str, ...] = ("step", "interleaved")
 N_ACTIONS = 3
 N_TASKS = 3
 START = N_ACTIONS  # the "previous action" of step 0
+SHIELD_OUTPUTS = 1 + N_ACTIONS  # the go logit, then each action's stop logit
 IGNORE = -100  # target of a step without a label (padding, or no teacher label)
 
 
@@ -60,6 +61,7 @@ class GPTConfig:
     value_head: bool = False
     action_input: bool = True  # off: every step's previous action reads START (the copycat ablation)
     time_input: bool = True  # off: no timestep embedding; only the causal order tells positions (the ablation)
+    shield_head: bool = False  # P(arrive | speed up throughout), and per action P(not hit | it, then slow down)
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
@@ -71,8 +73,9 @@ class GPTConfig:
 
     @property
     def outputs(self) -> int:
-        """Logits per step: the 3 actions, then (``value_head``) the 3 actions' arrival logits."""
-        return N_ACTIONS * (2 if self.value_head else 1)
+        """Logits per step: the 3 actions, then (``value_head``) the 3 actions' arrival logits, then
+        (``shield_head``) the go logit and the 3 actions' stop logits."""
+        return N_ACTIONS * (1 + int(self.value_head)) + SHIELD_OUTPUTS * int(self.shield_head)
 
     @property
     def tokens_per_step(self) -> int:
@@ -163,6 +166,8 @@ class GPT(nn.Module):
         self.head = nn.Linear(d, N_ACTIONS, bias=False)
         if config.value_head:
             self.value = nn.Linear(d, N_ACTIONS)
+        if config.shield_head:
+            self.shield = nn.Linear(d, SHIELD_OUTPUTS)
         self.apply(self._init_weights)
         for name, p in self.named_parameters():
             if name.endswith("c_proj.weight"):
@@ -208,14 +213,16 @@ class GPT(nn.Module):
 
     def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
                 tasks: torch.Tensor, targets: torch.Tensor | None = None, value_targets: torch.Tensor | None = None,
-                value_weight: float = 1.0, soft_targets: torch.Tensor | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+                value_weight: float = 1.0, soft_targets: torch.Tensor | None = None,
+                shield_targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Logits (B, T, ``config.outputs``) for every step; with ``targets`` (IGNORE where none) also the loss.
 
         The loss is the mean cross-entropy of the actions (against ``soft_targets`` (B, T, 3), a teacher's
         action probabilities, where given: negative rows where not), plus (``value_head``) ``value_weight`` times the
         binary cross-entropy of each action's arrival logit against ``value_targets`` (B, T, 3): 1 / 0 whether
-        taking that action there arrived, negative where unknown.
+        taking that action there arrived, negative where unknown, plus (``shield_head``) the binary cross-entropy of
+        the shield's logits against ``shield_targets`` (B, T, 4): the go outcome, then each action's stop outcome
+        (``mtd_ros.data.shield``), negative where unknown.
         """
         x = self.drop(self.embed(states, rtg, prev_actions, timesteps, tasks))
         for block in self.h:
@@ -239,6 +246,13 @@ class GPT(nn.Module):
                 if mask.any():  # a batch may hold no step with a known outcome
                     loss = loss + value_weight * F.binary_cross_entropy_with_logits(values[mask], value_targets[mask])
             logits = torch.cat([logits, values], dim=-1)
+        if self.config.shield_head:
+            shield = self.shield(x)
+            if loss is not None and shield_targets is not None:
+                mask = shield_targets >= 0
+                if mask.any():
+                    loss = loss + F.binary_cross_entropy_with_logits(shield[mask], shield_targets[mask])
+            logits = torch.cat([logits, shield], dim=-1)
         return logits, loss
 
     def configure_optimizer(self, lr: float, weight_decay: float, betas: tuple[float, float] = (0.9, 0.95),

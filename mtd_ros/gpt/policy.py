@@ -19,6 +19,11 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           default, where it has an outcome head)
     gpt:decode=product                    ... the action of most p(action) x p(arrive | action): the data's
                                           policy kept only where it arrived (success-filtered cloning)
+    gpt:decode=shield,threshold=0.9       a model with a shield head: speed up where speeding up arrives with
+                                          chance >= threshold, else follow the action head where its action
+                                          keeps a way out, else the safest (mtd_ros.data.shield.safe_action;
+                                          the checkpoint's default, where it has a shield head)
+    gpt:take_gaps=false                   ... the shield only vetoes: it never speeds up where the head would not
 """
 
 from __future__ import annotations
@@ -29,11 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from mtd_ros.data.shield import safe_action
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.tasks import ACTIONS, TASKS
 
-DECODES = ("policy", "value", "product")
+DECODES = ("policy", "value", "product", "shield")
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
 
@@ -46,7 +52,8 @@ class GPTPolicy:
                  target_left: float | str | None = None, target_straight: float | str | None = None,
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
-                 decode: str | None = None, margin: float | None = None) -> None:
+                 decode: str | None = None, margin: float | None = None, threshold: float | None = None,
+                 take_gaps: bool = True) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -79,6 +86,11 @@ class GPTPolicy:
         self.targets = {t: self._target(t, given[t] if given[t] is not None else target) for t in TASKS}
         self.fast = bool(fast)
         self.decode, self.margin = self._decoding(decode, margin)
+        self.threshold = float((self.checkpoint.meta.get("decode") or {}).get("threshold", 0.9)
+                               if threshold is None else threshold)
+        if not 0.0 < self.threshold <= 1.0:
+            raise PolicyError(f"gpt: threshold is a probability, in (0, 1], got {threshold}")
+        self.take_gaps = take_gaps if isinstance(take_gaps, bool) else str(take_gaps).lower() in ("1", "true")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -103,7 +115,10 @@ class GPTPolicy:
         decode = decode or default.get("rule") or ("value" if self.config.value_head else "policy")
         if decode not in DECODES:
             raise PolicyError(f"gpt: decode must be one of {', '.join(DECODES)}, got {decode!r}")
-        if decode != "policy" and not self.config.value_head:
+        if decode == "shield" and not self.config.shield_head:
+            raise PolicyError("gpt: decode=shield needs a model with a shield head (mtd train-gpt --shield-head on "
+                              "data recorded with --shield); this checkpoint has none")
+        if decode in ("value", "product") and not self.config.value_head:
             raise PolicyError(f"gpt: decode={decode} needs a model with an outcome head (mtd train-gpt --value-head); "
                               "this checkpoint has none")
         margin = float(default.get("margin", 0.0) if margin is None else margin)
@@ -196,7 +211,13 @@ class GPTPolicy:
         action = int(logits[:n].argmax())
         if self.decode == "policy":
             return action
-        arrive = 1.0 / (1.0 + np.exp(-logits[n:].astype(np.float64)))
+        if self.decode == "shield":
+            first = n * (1 + int(self.config.value_head))
+            p = 1.0 / (1.0 + np.exp(-logits[first:first + 1 + n].astype(np.float64)))
+            go = np.full(n, np.nan)
+            go[-1] = p[0]  # the go chance is speed up's
+            return safe_action(action, go, p[1:], self.threshold, self.take_gaps)
+        arrive = 1.0 / (1.0 + np.exp(-logits[n:2 * n].astype(np.float64)))
         if self.decode == "product":
             policy = np.exp(logits[:n] - logits[:n].max())
             return int((policy / policy.sum() * arrive).argmax())

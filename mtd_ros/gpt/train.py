@@ -39,7 +39,7 @@ from tqdm import tqdm
 from mtd_ros.data.dataset import NO_LABEL, Dataset
 from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
-from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, START, preset
+from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, SHIELD_OUTPUTS, START, preset
 from mtd_ros.provenance import file_sha256, provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
 
@@ -96,6 +96,9 @@ class TrainConfig:
                             "them (`mtd dataset record --counterfactual`), other steps masked; both = those where "
                             "there, the episode's outcome elsewhere", choices=VALUE_TARGETS)
     margin: float = _f(0.0, "the checkpoint's default decision margin with --value-head (gpt:margin=)")
+    shield_head: bool = _f(False, "also learn each action's go and stop chances from the data's shield labels "
+                           "(`mtd dataset record --shield`); the checkpoint then decodes with the shield")
+    threshold: float = _f(0.9, "the checkpoint's default shield threshold with --shield-head (gpt:threshold=)")
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
     soft_labels: bool = _f(False, "where the data has the teacher's action probabilities (`mtd dataset relabel`), "
@@ -131,6 +134,8 @@ class TrainConfig:
             raise ValueError(f"--counterfactual-share is a share of the batch, 0..1, got {self.counterfactual_share}")
         if self.value_targets not in VALUE_TARGETS:
             raise ValueError(f"--value-targets must be one of {', '.join(VALUE_TARGETS)}, got {self.value_targets!r}")
+        if not 0.0 < self.threshold <= 1.0:
+            raise ValueError(f"--threshold is a probability, in (0, 1], got {self.threshold}")
         if self.value_head and self.rtg_input:
             raise ValueError("--value-head needs --no-rtg-input: the return-to-go of a training window tells the "
                              "outcome the head must predict")
@@ -196,6 +201,7 @@ class Windows:
         actions = a["actions"].astype(np.int64)
         self.actions = actions
         self.value_targets = value_targets(data, config.value_targets) if config.value_head else None
+        self.shield_targets = shield_targets(data) if config.shield_head else None
         self.prev = np.concatenate([[START], actions[:-1]])
         self.prev[self.start] = START
         teacher = a["teacher"].astype(np.int64)
@@ -265,7 +271,9 @@ class Windows:
                 **({} if self.soft is None else
                    {"soft_targets": np.where(asked[..., None], self.soft[idx], np.float32(-1))}),
                 **({} if self.value_targets is None else
-                   {"value_targets": np.where(asked[..., None], self.value_targets[idx], np.float32(-1))})}
+                   {"value_targets": np.where(asked[..., None], self.value_targets[idx], np.float32(-1))}),
+                **({} if self.shield_targets is None else
+                   {"shield_targets": np.where(asked[..., None], self.shield_targets[idx], np.float32(-1))})}
 
     def holdout_windows(self, limit: int, seed: int) -> dict[str, np.ndarray] | None:
         """The held-out steps, each predicted from the window the policy would have: the first K steps from the
@@ -297,6 +305,19 @@ def value_targets(data: Dataset, source: str) -> np.ndarray:
                              "`mtd dataset record --counterfactual POLICY`)")
         if known.any():
             out[known] = a["action_outcomes"][known]
+    return out
+
+
+def shield_targets(data: Dataset) -> np.ndarray:
+    """(steps, 4) float32 targets of the shield head: the go outcome (speed up throughout), then each action's
+    stop outcome (``mtd_ros.data.shield``), -1 where the data has none."""
+    known = data.shield_steps()
+    if not known.any():
+        raise ValueError("--shield-head: the data has no shield labels (record them with "
+                         "`mtd dataset record --shield ...`)")
+    out = np.full((data.steps, SHIELD_OUTPUTS), -1.0, np.float32)
+    a = data.arrays
+    out[known] = np.concatenate([a["go_outcomes"][known, -1:], a["stop_outcomes"][known]], axis=1)
     return out
 
 
@@ -354,7 +375,8 @@ def _tensors(batch: dict[str, np.ndarray], device: str) -> dict[str, torch.Tenso
 @torch.inference_mode()
 def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
                    chunk: int = 256) -> tuple[float | None, float | None]:
-    """On the held-out steps: the share of actions predicted wrong, and the outcome head's cross-entropy."""
+    """On the held-out steps: the share of actions predicted wrong, and the outcome (and shield) heads'
+    cross-entropy per known label."""
     if batch is None:
         return None, None
     model.eval()
@@ -362,17 +384,21 @@ def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
     bce, counted = 0.0, 0
     for i in range(0, len(batch["tasks"]), chunk):
         b = _tensors({k: v[i:i + chunk] for k, v in batch.items()}, device)
-        targets, values = b.pop("targets"), b.pop("value_targets", None)
+        targets, values, shield = b.pop("targets"), b.pop("value_targets", None), b.pop("shield_targets", None)
         b.pop("soft_targets", None)
         logits, _ = model(**b)
         mask = targets != IGNORE
         wrong += int((logits[..., :N_ACTIONS].argmax(-1) != targets)[mask].sum())
         total += int(mask.sum())
-        if values is not None:
-            vmask = values >= 0
-            bce += float(F.binary_cross_entropy_with_logits(logits[..., N_ACTIONS:][vmask], values[vmask],
+        first = N_ACTIONS
+        for known, width in ((values, N_ACTIONS), (shield, SHIELD_OUTPUTS)):
+            if known is None:
+                continue
+            vmask = known >= 0
+            bce += float(F.binary_cross_entropy_with_logits(logits[..., first:first + width][vmask], known[vmask],
                                                             reduction="sum"))
             counted += int(vmask.sum())
+            first += width
     model.train()
     return (wrong / total if total else None), (bce / counted if counted else None)
 
@@ -484,7 +510,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
                         max_timestep=config.max_timestep, state_dim=windows.vehicles * len(NORM_FEATURES),
                         layout=config.layout, task_input=config.task_input, action_input=config.action_input,
                         time_input=config.time_input,
-                        rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head)
+                        rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head,
+                        shield_head=config.shield_head)
     model = GPT(gpt_config).to(device)
     started_from = init_from(model, config.init) if config.init else None
     opt = model.configure_optimizer(config.lr, config.weight_decay, device_type=device.split(":")[0])
@@ -506,6 +533,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
         meta_common["init"] = started_from
     if config.value_head:
         meta_common["decode"] = {"rule": "value", "margin": config.margin}
+    if config.shield_head:
+        meta_common["decode"] = {"rule": "shield", "threshold": config.threshold}
     scenario = _scenario(data, windows.vehicles)
     log_path = out / "log.csv"
     rows = []
