@@ -378,6 +378,11 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
         make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="shield")
     with pytest.raises(PolicyError, match="threshold"):
         make_policy("gpt", checkpoint=str(tmp_path / "s"), threshold=1.5)
+    from mtd_ros.gpt.ship import ship
+
+    shipped = ship(tmp_path / "s", dest=tmp_path / "shipped", threshold=0.95)
+    assert make_policy("gpt", checkpoint=str(shipped)).threshold == 0.95
+    assert "the shield (threshold 0.95)" in (tmp_path / "shipped" / "PROVENANCE.md").read_text()
 
 
 def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(dataset_dir, tmp_path):
@@ -495,3 +500,6 @@ def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
     text = (tmp_path / "shipped" / "PROVENANCE.md").read_text()
     assert "`mtd train-gpt x`" in text and "manifest sha256" in text and "seed 0" in text
     assert make_policy("gpt", checkpoint=str(shipped)).config.n_embd == 32
+    assert "the action head (argmax)" in text
+    with pytest.raises(ValueError, match="shield head"):
+        ship(tmp_path / "run", dest=tmp_path / "shipped2", threshold=0.9)
