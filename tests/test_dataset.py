@@ -82,6 +82,9 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
     bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "nope",
                           "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr and not (tmp_path / "x").exists()
+    bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "rule", "--shielded",
+                          "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "y")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--shielded" in bad.stderr and not (tmp_path / "y").exists()
 
 
 def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate():
