@@ -219,7 +219,8 @@ def test_shield_labels_are_what_the_live_episode_would_do_and_leave_it_untouched
 
     got = record_episodes("constant:action=1", ["right"], 1, 7, shield=4)[0]
     plain = record_episodes("constant:action=1", ["right"], 1, 7)[0]
-    assert np.array_equal(got.actions, plain.actions) and got.go_outcomes.shape == got.stop_outcomes.shape == (got.length, 3)
+    assert np.array_equal(got.actions, plain.actions)
+    assert got.go_outcomes.shape == got.stop_outcomes.shape == (got.length, 3)
     data = Dataset.from_episodes([got, _episode("left", 4)])
     assert data.counts()["shield_steps"] == got.length
     back = Dataset.load(data.save(tmp_path / "d"))

@@ -357,8 +357,10 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     e = episodes[0]
     probs = []
     for t in range(e.length):
-        o = Observation(0, t, "right", 2, FEATURES, e.obs[t].astype(np.float64), reward=0.0, done=False)
+        o = Observation(0, t, "right", 2, FEATURES, e.obs[t].astype(np.float64),
+                        reward=0.0 if t == 0 else float(e.rewards[t - 1]), done=False)
         chosen = policy.act(o)
+        policy.observe_executed(int(e.actions[t]))  # the recorded drive stays in the context
         p = torch.sigmoid(policy.last_logits[3:7]).numpy()  # go, then the three stops
         probs.append(p)
         if p[0] >= 0.8:
@@ -369,6 +371,20 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     half = e.length // 2
     assert probs[:half - 1, 0].mean() > probs[half + 1:, 0].mean() + 0.3
     assert probs[half + 1:, 1:].mean() > probs[:half - 1, 1:].mean() + 0.3
+    from mtd_ros.gpt.calibration import format_reliability, reliability, shield_predictions
+
+    half = e.length // 2
+
+    predicted, labels = shield_predictions(policy, Dataset.load(data))
+    n = sum(x.length for x in episodes)
+    assert predicted.shape == labels.shape == (n, 4)
+    assert labels[: e.length, 0].tolist() == (np.arange(e.length) < half).tolist()
+    assert np.allclose(predicted[: e.length], probs, atol=1e-5)  # the replay is the policy, step by step
+    assert sum(r["count"] for r in reliability(predicted[:, 0], labels[:, 0])) == n
+    assert "stop after cruise" in format_reliability("d", predicted, labels)
+    with pytest.raises(ValueError, match="no shield head"):
+        shield_predictions(make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "p.json"))),
+                           Dataset.load(data))
     veto = make_policy("gpt", checkpoint=str(tmp_path / "s"), take_gaps=False)
     logits = np.array([0, 5, 0, 5, 5, 5, 5], np.float32)  # the head says cruise; going and every stop are safe
     assert veto.take_gaps is False and veto._choose(logits) == CRUISE

@@ -133,9 +133,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     add_relabel(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
-                           "teacher labels), what the counterfactual outcomes and the shield labels say (data with them), "
-                           "how sure the teacher was "
-                           "(data with its action probabilities), what stopped states were labelled, and the "
+                           "teacher labels), what the counterfactual outcomes and the shield labels say (data with "
+                           "them), how sure the teacher was (data with its action probabilities), what stopped states "
+                           "were labelled, and the "
                            "arrival base rate of the steps")
     dv.add_argument("datasets", nargs="+", help="dataset folders")
     dv.set_defaults(func=cmd_deviations)
