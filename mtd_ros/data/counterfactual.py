@@ -14,6 +14,8 @@ policy can act on (one step of policy improvement over the continuation).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from mtd_ros.simulation import Simulation
@@ -37,34 +39,45 @@ def action_outcomes(sim: Simulation, continuation) -> np.ndarray:
     return out
 
 
+def rows_per_task(data, known: np.ndarray) -> Iterator[tuple[str, np.ndarray]]:
+    """Each task with its ``known`` steps (indices), skipping tasks that have none."""
+    from mtd_ros.tasks import TASKS
+
+    step_task = np.repeat(data.arrays["episode_task"], data.arrays["episode_length"])
+    for k, task in enumerate(TASKS):
+        rows = np.nonzero(known & (step_task == k))[0]
+        if len(rows):
+            yield task, rows
+
+
+def choice_fails(good: np.ndarray, some: np.ndarray, chosen: np.ndarray) -> float:
+    """Share of the rows whose ``chosen`` action (NO_LABEL: not counted, nor in the denominator) is not ``good``
+    (rows x 3, bool) while ``some`` other action is; NaN where nothing was chosen."""
+    from mtd_ros.data.dataset import NO_LABEL
+
+    chosen = chosen.astype(np.int64)
+    made = chosen != NO_LABEL
+    if not made.any():
+        return float("nan")
+    bad = ~good[np.arange(len(chosen)), np.where(made, chosen, 0)] & some & made
+    return float(bad.sum() / made.sum())
+
+
 def counterfactual_summary(data) -> dict[str, dict[str, float | int]]:
     """Per task, over the steps with known outcomes: the share where every action arrives, where none does, where
     the action matters, and where the executed action (``executed_fails``) or the teacher's label
     (``teacher_fails``, labelled steps only) fails while another action arrives."""
-    from mtd_ros.data.dataset import NO_LABEL
-    from mtd_ros.tasks import TASKS
-
     a = data.arrays
-    known = data.counterfactual_steps()
-    step_task = np.repeat(a["episode_task"], a["episode_length"])
     out: dict[str, dict[str, float | int]] = {}
-    for k, task in enumerate(TASKS):
-        rows = np.nonzero(known & (step_task == k))[0]
-        if not len(rows):
-            continue
-        o = a["action_outcomes"][rows].astype(np.int64)
+    for task, rows in rows_per_task(data, data.counterfactual_steps()):
+        o = a["action_outcomes"][rows] == 1
         arrive = o.sum(1)
         some = arrive > 0
-        executed = o[np.arange(len(rows)), a["actions"][rows].astype(np.int64)]
-        teacher = a["teacher"][rows].astype(np.int64)
-        labelled = teacher != NO_LABEL
-        taught = o[np.arange(len(rows)), np.where(labelled, teacher, 0)]
         every = arrive == len(ACTIONS)
         out[task] = {"steps": int(len(rows)), "all_arrive": float(every.mean()),
                      "none_arrives": float((arrive == 0).mean()), "action_matters": float((some & ~every).mean()),
-                     "executed_fails": float(((executed == 0) & some).mean()),
-                     "teacher_fails": float(((taught == 0) & some & labelled).sum() / labelled.sum())
-                     if labelled.any() else float("nan")}
+                     "executed_fails": choice_fails(o, some, a["actions"][rows]),
+                     "teacher_fails": choice_fails(o, some, a["teacher"][rows])}
     return out
 
 

@@ -93,28 +93,17 @@ def shield_summary(data) -> dict[str, dict[str, float | int]]:
     """Per task, over the steps with shield labels: how often no way out is open (every go and every stop
     outcome 0), how often going now arrives, how often the executed action keeps no way out while another does,
     and the same for the teacher's label (labelled steps only)."""
-    from mtd_ros.data.dataset import NO_LABEL
-    from mtd_ros.tasks import TASKS
+    from mtd_ros.data.counterfactual import choice_fails, rows_per_task
 
     a = data.arrays
-    known = data.shield_steps()
-    step_task = np.repeat(a["episode_task"], a["episode_length"])
     out: dict[str, dict[str, float | int]] = {}
-    for k, task in enumerate(TASKS):
-        rows = np.nonzero(known & (step_task == k))[0]
-        if not len(rows):
-            continue
+    for task, rows in rows_per_task(data, data.shield_steps()):
         safe = (a["go_outcomes"][rows] == 1) | (a["stop_outcomes"][rows] == 1)
         some = safe.any(1)
-        idx = np.arange(len(rows))
-        teacher = a["teacher"][rows].astype(np.int64)
-        labelled = teacher != NO_LABEL
-        taught = safe[idx, np.where(labelled, teacher, 0)]
         out[task] = {"steps": int(len(rows)), "no_way_out": float((~some).mean()),
                      "go_now_arrives": float((a["go_outcomes"][rows, SPEED_UP] == 1).mean()),
-                     "executed_unsafe": float((~safe[idx, a["actions"][rows].astype(np.int64)] & some).mean()),
-                     "teacher_unsafe": float((~taught & some & labelled).sum() / labelled.sum())
-                     if labelled.any() else float("nan")}
+                     "executed_unsafe": choice_fails(safe, some, a["actions"][rows]),
+                     "teacher_unsafe": choice_fails(safe, some, a["teacher"][rows])}
     return out
 
 
