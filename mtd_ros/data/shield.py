@@ -46,7 +46,7 @@ def shield_outcomes(sim: Simulation, horizon: int = STOP_HORIZON) -> tuple[np.nd
         obs = clone.step(SPEED_UP)
     go[SPEED_UP] = obs.outcome == "arrived"
     stop = np.zeros(len(ACTIONS), np.int8)
-    for a in sorted(range(len(ACTIONS)), reverse=True):  # speed up first
+    for a in reversed(range(len(ACTIONS))):  # speed up first
         clone = sim.branch()
         obs = clone.step(a)
         for _ in range(horizon):
