@@ -382,6 +382,7 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     assert np.allclose(predicted[: e.length], probs, atol=1e-5)  # the replay is the policy, step by step
     assert sum(r["count"] for r in reliability(predicted[:, 0], labels[:, 0])) == n
     assert "stop after cruise" in format_reliability("d", predicted, labels)
+    assert "Brier score" in format_reliability("d", predicted, labels)
     with pytest.raises(ValueError, match="no shield head"):
         shield_predictions(make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "p.json"))),
                            Dataset.load(data))

@@ -5,7 +5,9 @@ that has shield labels (``mtd dataset record --shield``) through the ``gpt``
 policy, one observation at a time with the executed actions in its context (as
 it would have seen them live), and sets each predicted chance beside the label
 recorded there: per bin of predicted chance, how often the label was 1. A
-calibrated shield's states predicted at 0.95 go through 95 % of the time. Use
+calibrated shield's states predicted at 0.95 go through 95 % of the time; the Brier
+score (mean squared error of the chances) beside that of the base rate says how
+much the head tells states apart at all. Use
 data the model did not train on (a later DAgger round's, or a held-out seed
 range).
 """
@@ -67,7 +69,10 @@ def format_reliability(name: str, predicted: np.ndarray, labels: np.ndarray) -> 
     heads = ["go (speed up throughout arrives)", "stop after slow down", "stop after cruise", "stop after speed up"]
     lines = [f"{name}: {len(labels)} labelled steps; per bin of predicted chance, how often the label was 1"]
     for j, head in enumerate(heads):
-        lines.append(f"  {head}")
+        brier = float(np.mean((predicted[:, j] - labels[:, j]) ** 2))
+        base = float(np.mean((labels[:, j].mean() - labels[:, j]) ** 2))
+        lines.append(f"  {head}: Brier score {brier:.4f} (predicting the base rate {labels[:, j].mean():.3f} "
+                     f"everywhere: {base:.4f})")
         for r in reliability(predicted[:, j], labels[:, j]):
             if r["count"]:
                 lines.append(f"    [{r['bin'][0]:.2f}, {r['bin'][1]:.2f}{']' if r['bin'][1] == 1.0 else ')'} "
