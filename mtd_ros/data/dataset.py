@@ -49,8 +49,9 @@ OUTCOME_ARRAYS = ("action_outcomes", "go_outcomes", "stop_outcomes")
 ``action_outcomes``, 1 / 0 whether taking each action at that step, then the continuation policy, arrives
 (``mtd dataset record --counterfactual``); ``teacher_probs``, the teacher's probability of each action
 (``mtd dataset relabel``: what distillation learns from); ``go_outcomes`` / ``stop_outcomes``, 1 / 0 whether
-taking each action, then speeding up throughout, arrives, and whether taking it, then slowing down, is not hit
-(``mtd dataset record --shield``, ``mtd_ros.data.shield``). Data recorded without one still loads and mixes."""
+speeding up throughout arrives (the speed-up column; the others are not recorded), and whether taking each action,
+then slowing down, is not hit (``mtd dataset record --shield``, ``mtd_ros.data.shield``). Data recorded without
+one still loads and mixes."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",
@@ -78,7 +79,7 @@ class Episode:
     source: str = ""
     action_outcomes: np.ndarray | None = None  # (T, 3) counterfactual outcomes, NO_OUTCOME where none
     teacher_probs: np.ndarray | None = None  # (T, 3) the teacher's action probabilities, NO_PROBS where none
-    go_outcomes: np.ndarray | None = None  # (T, 3) shield labels (mtd_ros.data.shield), NO_OUTCOME where none
+    go_outcomes: np.ndarray | None = None  # (T, 3) shield labels, speed up's column only; NO_OUTCOME where none
     stop_outcomes: np.ndarray | None = None  # (T, 3) shield labels, NO_OUTCOME where none
 
     @property

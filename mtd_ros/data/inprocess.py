@@ -15,8 +15,8 @@ import numpy as np
 from tqdm import tqdm
 
 from mtd_ros.data.counterfactual import action_outcomes
-from mtd_ros.data.shield import safe_action, shield_outcomes
 from mtd_ros.data.dataset import Episode
+from mtd_ros.data.shield import safe_action, shield_outcomes
 from mtd_ros.env import ScenarioConfig
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.simulation import Simulation, episode_plan

@@ -142,9 +142,9 @@ def add_arguments(r: argparse.ArgumentParser) -> None:
                         "there, and record whether it arrives (action_outcomes: targets for --value-head; "
                         "~3 rollouts per step, so ~30x slower)")
     r.add_argument("--shield", type=int, nargs="?", const=STOP_HORIZON, metavar="HORIZON",
-                   help="also label every state with each action's go and stop outcomes on copies of the env "
-                        f"(speed up to the end; slow down for HORIZON steps, default {STOP_HORIZON}): targets for "
-                        "--shield-head, six short rollouts per step")
+                   help="also label every state, on copies of the env, with whether speeding up to the end "
+                        f"arrives and whether each action, then slowing down for HORIZON steps (default "
+                        f"{STOP_HORIZON}), is not hit: targets for --shield-head, two to four short rollouts per step")
     r.add_argument("--shielded", action="store_true",
                    help="with --shield: execute the driver's action only where those outcomes keep a way out, "
                         "else the safe one (the clairvoyant shield as a veto: the driver still decides when to "

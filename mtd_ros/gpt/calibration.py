@@ -33,7 +33,6 @@ def shield_predictions(policy, data: Dataset) -> tuple[np.ndarray, np.ndarray]:
     known = data.shield_steps()
     if not known.any():
         raise ValueError("the data has no shield labels (mtd dataset record --shield)")
-    first = 3 * (1 + int(policy.config.value_head))
     predicted, labels = [], []
     for i in range(data.episodes):
         s = data.episode_slice(i)
@@ -47,8 +46,7 @@ def shield_predictions(policy, data: Dataset) -> tuple[np.ndarray, np.ndarray]:
             policy.act(obs)
             policy.observe_executed(int(e.actions[t]))
             if known[s.start + t]:
-                logits = policy.last_logits.numpy()[first:first + 4].astype(np.float64)
-                predicted.append(1.0 / (1.0 + np.exp(-logits)))
+                predicted.append(policy.shield_chances(policy.last_logits.numpy()))
                 labels.append([e.go_outcomes[t, SPEED_UP], *e.stop_outcomes[t]])
     return np.array(predicted), np.array(labels, dtype=np.float64)
 

@@ -90,7 +90,7 @@ class GPTPolicy:
                                if threshold is None else threshold)
         if not 0.0 < self.threshold <= 1.0:
             raise PolicyError(f"gpt: threshold is a probability, in (0, 1], got {threshold}")
-        self.take_gaps = take_gaps if isinstance(take_gaps, bool) else str(take_gaps).lower() in ("1", "true")
+        self.take_gaps = bool(take_gaps)
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -212,8 +212,7 @@ class GPTPolicy:
         if self.decode == "policy":
             return action
         if self.decode == "shield":
-            first = n * (1 + int(self.config.value_head))
-            p = 1.0 / (1.0 + np.exp(-logits[first:first + 1 + n].astype(np.float64)))
+            p = self.shield_chances(logits)
             go = np.full(n, np.nan)
             go[-1] = p[0]  # the go chance is speed up's
             return safe_action(action, go, p[1:], self.threshold, self.take_gaps)
@@ -223,6 +222,11 @@ class GPTPolicy:
             return int((policy / policy.sum() * arrive).argmax())
         best = int(arrive.argmax())
         return best if float(arrive[best] - arrive[action]) > self.margin else action
+
+    def shield_chances(self, logits: np.ndarray) -> np.ndarray:
+        """(4,) from one step's logits: the shield head's go chance, then its three stop chances."""
+        first = len(ACTIONS) * (1 + int(self.config.value_head))
+        return 1.0 / (1.0 + np.exp(-logits[first:first + 1 + len(ACTIONS)].astype(np.float64)))
 
     # ---- the two ways to the logits ----------------------------------------
 

@@ -96,8 +96,8 @@ class TrainConfig:
                             "them (`mtd dataset record --counterfactual`), other steps masked; both = those where "
                             "there, the episode's outcome elsewhere", choices=VALUE_TARGETS)
     margin: float = _f(0.0, "the checkpoint's default decision margin with --value-head (gpt:margin=)")
-    shield_head: bool = _f(False, "also learn each action's go and stop chances from the data's shield labels "
-                           "(`mtd dataset record --shield`); the checkpoint then decodes with the shield")
+    shield_head: bool = _f(False, "also learn the go chance and each action's stop chance from the data's shield "
+                           "labels (`mtd dataset record --shield`); the checkpoint then decodes with the shield")
     threshold: float = _f(0.9, "the checkpoint's default shield threshold with --shield-head (gpt:threshold=)")
     labels: str = _f("executed", "targets: the executed actions, the teacher's labels (steps without one are "
                      "masked) or the teacher's label where there is one, else the executed action", choices=LABELS)
