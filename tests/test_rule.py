@@ -63,3 +63,64 @@ def test_one_definition_of_the_actions():
     for path in [*(root / "mtd_ros").rglob("*.py"), *(root / "nodes").glob("*.py")]:
         if path.name != "tasks.py":
             assert not re.search(r"^(SLOW_DOWN|CRUISE|SPEED_UP)\b.*=", path.read_text(), re.M), path
+
+
+def test_the_lane_map_places_every_car_on_its_true_lane_from_the_observation_alone():
+    import numpy as np
+
+    from mtd_ros.policies.paths import lane_map
+
+    lanes = lane_map()
+    sim = Simulation()
+    obs = sim.start(0, "straight", 7)
+    checked = 0
+    for _ in range(12):
+        for row in np.asarray(obs.matrix)[1:]:
+            if row[0] < 0.5:
+                continue
+            truth = [v for v in sim.env.road.vehicles if np.allclose(v.position, row[1:3])]
+            index, along = lanes.locate(row[1:3], float(row[5]))
+            assert index[:2] == truth[0].lane_index[:2]
+            assert abs(along - truth[0].lane.local_coordinates(truth[0].position)[0]) < 0.5
+            checked += 1
+        obs = sim.step(1)
+    assert checked > 30
+
+
+def test_a_car_before_the_junction_may_take_any_turn_and_a_car_inside_it_only_its_own():
+    from mtd_ros.policies.paths import lane_map
+
+    lanes = lane_map()
+    approach = lanes.paths(("o3", "ir3", 0))
+    assert sorted(p.lanes[1][1] for p in approach) == ["il0", "il1", "il2"]
+    assert all(p.lanes[-1][0].startswith("il") for p in approach)
+    (inside,) = lanes.paths(("ir3", "il0", 0))
+    assert inside.lanes == (("ir3", "il0", 0), ("il0", "o0", 0))
+    position, _ = inside.at(inside.s[-1] + 50.0)
+    assert position.tolist() == inside.xy[-1].tolist()  # held at the path's end
+
+
+def test_map_prediction_follows_a_turning_car_where_a_straight_line_leaves_the_lane():
+    import numpy as np
+
+    from mtd_ros.policies.paths import lane_map
+
+    rule = make_policy("rule", predict="map")
+    line = make_policy("rule")
+    (path,) = lane_map().paths(("ir3", "il0", 0))
+    position, heading = path.at(np.array([3.0]))
+    speed = 5.0
+    row = np.array([1.0, *position[0], speed * np.cos(heading[0]), speed * np.sin(heading[0]), heading[0]])
+    taus = np.arange(0.0, 3.01, 0.25)
+    (curve, _), *_ = rule._predictions(row, taus)
+    ((straight, _),) = line._predictions(row, taus)
+    expected, _ = path.at(3.0 + speed * taus)
+    assert np.allclose(curve, expected)
+    assert np.linalg.norm(straight[-1] - expected[-1]) > 3.0
+
+
+def test_the_rule_refuses_an_unknown_prediction():
+    import pytest
+
+    with pytest.raises(ValueError, match="predict must be 'line' or 'map'"):
+        make_policy("rule", predict="curvy")

@@ -37,6 +37,7 @@ import numpy as np
 from mtd_ros.env import ACCELERATIONS, FEATURES, ScenarioConfig, ego_route
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import register
+from mtd_ros.policies.paths import lane_map
 from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
 EGO_LENGTH = 5.0
@@ -73,8 +74,10 @@ class RulePolicy:
 
     def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
-                 approach_speed: float = 5.0, commit_time: float = 3.0,
-                 scenario: ScenarioConfig | None = None) -> None:
+                 approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
+                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"), scenario: ScenarioConfig | None = None) -> None:
+        if predict not in ("line", "map"):
+            raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
         scenario = scenario or ScenarioConfig()
         self.vmax = float(scenario.max_speed)
         self.frame = 1.0 / scenario.simulation_frequency
@@ -83,6 +86,9 @@ class RulePolicy:
         self.jam_gap = float(jam_gap)
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
+        self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
+        self.accel_below = float(accel_below)
+        self.lanes = lane_map() if predict == "map" else None
         self.route = None
 
     def reset(self, task: str, seed: int) -> None:
@@ -166,6 +172,7 @@ class RulePolicy:
         route = self.route
         taus = np.arange(0.0, self.horizon + 1e-9, 0.25)
         rows = []
+        heading_vectors = np.stack([np.cos(route.heading), np.sin(route.heading)], axis=-1)
         lead: tuple[float, float] | None = None
         for row in others:
             if row[_P] < 0.5:
@@ -190,21 +197,46 @@ class RulePolicy:
                 if lead is None or route.s[i0] < lead[0]:
                     lead = (float(route.s[i0]), float(max(0.0, vel @ [np.cos(route.heading[i0]), np.sin(route.heading[i0])])))
                 continue
-            for pred in (p0[None, :] + taus[:, None] * vel[None, :],):
-                # the car's centre and its two ends: a car standing across the route
-                # blocks it over its whole length, not only at its centre
-                step = np.diff(pred, axis=0, append=pred[-1:] + (pred[-1:] - pred[-2:-1] if len(pred) > 1 else 0))
-                norm = np.linalg.norm(step, axis=1, keepdims=True)
-                fallback = np.array([[np.cos(row[_H]), np.sin(row[_H])]])
-                direction = np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback)
+            for pred, direction in self._predictions(row, taus):
                 for end in (0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2):
                     pts = pred + end * direction
                     dist2 = np.sum((pts[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
                     nearest = np.argmin(dist2, axis=1)
                     hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
+                    if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
+                        hit &= np.sum(direction * heading_vectors[::4][nearest], axis=1) < np.cos(np.radians(30))
                     for tau, j in zip(taus[hit], nearest[hit]):
                         rows.append((tau, route.s[::4][j]))
         return np.asarray(rows, dtype=float).reshape(-1, 2), lead
+
+    def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Predicted positions of a car at ``taus`` and its unit direction there, one pair per prediction.
+
+        ``line``: constant velocity in a straight line. ``map``: along every path the map leaves the car
+        (``mtd_ros.policies.paths``), at its speed and speeding up at ``accel`` to ``fast_speed``.
+        """
+        p0, vel = row[[_X, _Y]], row[[_VX, _VY]]
+        if self.predict == "line":
+            pred = p0[None, :] + taus[:, None] * vel[None, :]
+            step = np.diff(pred, axis=0, append=pred[-1:] + (pred[-1:] - pred[-2:-1] if len(pred) > 1 else 0))
+            norm = np.linalg.norm(step, axis=1, keepdims=True)
+            fallback = np.array([[np.cos(row[_H]), np.sin(row[_H])]])
+            return [(pred, np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback))]
+        speed = float(np.hypot(*vel))
+        index, s0 = self.lanes.locate(p0, float(row[_H]))
+        profiles = [s0 + speed * taus]
+        if self.accel > 0 and speed < self.accel_below:
+            top = max(speed, self.fast_speed)
+            t_top = (top - speed) / self.accel
+            fast = np.where(taus < t_top, speed * taus + 0.5 * self.accel * taus ** 2,
+                            speed * t_top + 0.5 * self.accel * t_top ** 2 + top * (taus - t_top))
+            profiles.append(s0 + fast)
+        out = []
+        for path in self.lanes.paths(index):
+            for s in profiles:
+                pos, heading = path.at(s)
+                out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1)))
+        return out
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         if len(points) == 0:
