@@ -124,3 +124,16 @@ def test_the_rule_refuses_an_unknown_prediction():
 
     with pytest.raises(ValueError, match="predict must be 'line' or 'map'"):
         make_policy("rule", predict="curvy")
+
+
+def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable():
+    from mtd_ros.env import ScenarioConfig
+    from mtd_ros.evaluation import PolicySpec
+    from mtd_ros.policies import PolicyError, check_params
+
+    policy = PolicySpec.parse("rule_map:pet=0.5").build(Simulation(ScenarioConfig(max_speed=14.0)))
+    assert (policy.predict, policy.pet, policy.horizon, policy.accel_below, policy.vmax) == ("map", 0.5, 4.0, 2.0, 14.0)
+    import pytest
+
+    with pytest.raises(PolicyError, match="it takes pet, reach"):
+        check_params("rule_map", {"pett": 1.0})

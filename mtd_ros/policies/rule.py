@@ -24,6 +24,13 @@ map knowledge: the ego's route for the task (``mtd_ros.env.ego_route``). Each st
    up), or speeds up to clear the junction when none is.
 4. a lead car caps the action at the fastest one that keeps a stopping gap.
 
+``predict=map`` (the ``rule_map`` policy, with the parameters chosen for it) replaces the
+straight line of step 1 by the map: each car is placed on the lane that fits its
+observed position and heading (``mtd_ros.policies.paths``) and predicted along every
+path it can still take (all three turns before the junction, its own lane inside it),
+at its speed and, if it is slower than ``accel_below``, also speeding up at ``accel``.
+Where a predicted car drives along the route it is a car to follow, not a crossing.
+
 The ego's kinematics (its speed limit, the frame time of the env's integration and
 the decision period) come from the ``ScenarioConfig`` the policy is built with
 (``make_policy("rule", scenario=config)``; the evaluator and the decision node pass
@@ -31,6 +38,9 @@ the one they run), so ``--scenario max_speed=...`` changes the rule's prediction
 """
 
 from __future__ import annotations
+
+import inspect
+from typing import Any
 
 import numpy as np
 
@@ -244,3 +254,23 @@ class RulePolicy:
         near_time = np.abs(t[None, :] - points[:, :1]) < self.pet
         near_space = np.abs(s[None, :] - points[:, 1:2]) < self.reach
         return bool(np.any(near_time & near_space))
+
+
+MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}
+
+
+@register("rule_map", takes_scenario=True)
+class MapRulePolicy(RulePolicy):
+    """The rule with map-aware prediction and the parameters chosen for it on the tuning seeds (``MAP_DEFAULTS``,
+    docs/scenario.md "The rule with the map"). A car predicted along its lane is predicted better than along a
+    straight line, so the horizon and the post-encroachment gap are shorter; only cars slower than 2 m/s are also
+    predicted speeding up: those are the ones that stand in the junction and then move off."""
+
+    name = "rule_map"
+
+    def __init__(self, **params: Any) -> None:
+        super().__init__(**{**MAP_DEFAULTS, **params})
+
+
+MapRulePolicy.__signature__ = inspect.signature(RulePolicy).replace(parameters=[  # type: ignore[attr-defined]
+    p.replace(default=MAP_DEFAULTS.get(p.name, p.default)) for p in inspect.signature(RulePolicy).parameters.values()])

@@ -1,0 +1,24 @@
+#!/bin/bash
+# The rule with the map (docs/scenario.md, "The rule with the map"): the tuning of its prediction on the tuning seeds
+# 500-549 (left and straight, 50 each; right checked for the chosen one), then the chosen one, `rule_map`, on the
+# reported seeds 5000-5199 (spelt out as the rule with those parameters: rule_map is exactly that). Each step is skipped once its result file exists.
+# usage: docs/rule_map.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."  # the repository root
+M=.venv/bin/mtd; T=docs/results/rule/tuning
+mkdir -p $T
+tune() {  # tune NAME SPEC [TASKS...]
+  [ -f $T/$1.json ] || $M evaluate --policy "$2" --tasks "${@:3}" --episodes 50 --seed 500 --workers 2 --quiet --json $T/$1.json
+}
+tune line rule left straight
+tune map_all "rule:predict=map" left straight
+tune map_steady "rule:predict=map,accel=0" left straight
+tune map_steady_pet04 "rule:predict=map,accel=0,pet=0.4" left straight
+tune map_steady_h5 "rule:predict=map,accel=0,horizon=5" left straight
+tune map_steady_pet04_h5 "rule:predict=map,accel=0,pet=0.4,horizon=5" left straight
+tune map_steady_pet04_h4 "rule:predict=map,accel=0,pet=0.4,horizon=4" left straight
+tune map_steady_pet04_h3 "rule:predict=map,accel=0,pet=0.4,horizon=3" left straight
+tune map_slow4_pet04_h4 "rule:predict=map,accel=2,accel_below=4,pet=0.4,horizon=4" left straight
+tune rule_map rule_map left straight right
+[ -f docs/results/rule/rule_map_seeds5000.json ] || $M evaluate --policy "rule:predict=map,accel=2,accel_below=2,pet=0.4,horizon=4" --episodes 200 --seed 5000 --workers 2 \
+  --quiet --json docs/results/rule/rule_map_seeds5000.json
