@@ -10,7 +10,7 @@ mkdir -p $T
 tune() {  # tune NAME SPEC [TASKS...]
   [ -f $T/$1.json ] || $M evaluate --policy "$2" --tasks "${@:3}" --episodes 50 --seed 500 --workers 2 --quiet --json $T/$1.json
 }
-tune line rule left straight
+tune line rule left straight right
 tune map_all "rule:predict=map" left straight
 tune map_steady "rule:predict=map,accel=0" left straight
 tune map_steady_pet04 "rule:predict=map,accel=0,pet=0.4" left straight
