@@ -29,9 +29,7 @@ straight line of step 1 by the map: each car is placed on the lane that fits its
 observed position and heading (``mtd_ros.policies.paths``) and predicted along every
 path it can still take (all three turns before the junction, its own lane inside it),
 at its speed and, if it is slower than ``accel_below``, also speeding up at ``accel``.
-Where a predicted car drives along the route it merges into the ego's path: ahead of the
-ego it is a car to follow, not a crossing; with ``merge_pet`` > 0 a car that would reach
-such a point less than ``merge_pet`` seconds after the ego (from behind) is a conflict.
+Where a predicted car drives along the route it is a car to follow, not a crossing.
 
 The ego's kinematics (its speed limit, the frame time of the env's integration and
 the decision period) come from the ``ScenarioConfig`` the policy is built with
@@ -87,8 +85,7 @@ class RulePolicy:
     def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
-                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"), merge_pet: float = 0.0,
-                 scenario: ScenarioConfig | None = None) -> None:
+                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"), scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
         scenario = scenario or ScenarioConfig()
@@ -100,7 +97,7 @@ class RulePolicy:
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
-        self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
+        self.accel_below = float(accel_below)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
 
@@ -180,7 +177,7 @@ class RulePolicy:
         return SPEED_UP
 
     def _conflict_points(self, others: np.ndarray, s0: float) -> tuple[np.ndarray, tuple[float, float] | None]:
-        """Rows (time, route position, merging) where a crossing vehicle is predicted on the ego's path,
+        """Rows (time, route position) where a crossing vehicle is predicted on the ego's path,
         and the lead car (route position, speed along the route) if one drives ahead on it."""
         route = self.route
         taus = np.arange(0.0, self.horizon + 1e-9, 0.25)
@@ -216,14 +213,11 @@ class RulePolicy:
                     dist2 = np.sum((pts[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
                     nearest = np.argmin(dist2, axis=1)
                     hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
-                    aligned = np.zeros(len(taus), dtype=bool)
-                    if self.predict == "map":  # where it drives along the route it merges: a car to follow or to let by
-                        aligned = np.sum(direction * heading_vectors[::4][nearest], axis=1) >= np.cos(np.radians(30))
-                        if self.merge_pet <= 0:
-                            hit &= ~aligned
-                    for tau, j, merging in zip(taus[hit], nearest[hit], aligned[hit]):
-                        rows.append((tau, route.s[::4][j], float(merging)))
-        return np.asarray(rows, dtype=float).reshape(-1, 3), lead
+                    if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
+                        hit &= np.sum(direction * heading_vectors[::4][nearest], axis=1) < np.cos(np.radians(30))
+                    for tau, j in zip(taus[hit], nearest[hit]):
+                        rows.append((tau, route.s[::4][j]))
+        return np.asarray(rows, dtype=float).reshape(-1, 2), lead
 
     def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Predicted positions of a car at ``taus`` and its unit direction there, one pair per prediction.
@@ -257,9 +251,7 @@ class RulePolicy:
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         if len(points) == 0:
             return False
-        lag = points[:, :1] - t[None, :]  # how long after the ego the car is there
-        merging = points[:, 2:3] > 0.5
-        near_time = np.where(merging, (lag >= 0) & (lag < self.merge_pet), np.abs(lag) < self.pet)
+        near_time = np.abs(t[None, :] - points[:, :1]) < self.pet
         near_space = np.abs(s[None, :] - points[:, 1:2]) < self.reach
         return bool(np.any(near_time & near_space))
 
