@@ -57,18 +57,14 @@ class LaneMap:
     def paths(self, index: tuple[str, str, int]) -> list[Path]:
         """Every chain of lanes from ``index`` through the junction to an exit lane."""
         if index not in self._paths:
-            chains = [[index]]
-            while any(chain[-1][1] in self.network.graph for chain in chains if not chain[-1][0].startswith("il")):
-                grown = []
-                for chain in chains:
-                    last = chain[-1]
-                    if last[0].startswith("il") or last[1] not in self.network.graph:
-                        grown.append(chain)
-                        continue
-                    grown.extend(chain + [(last[1], nxt, 0)] for nxt in self.network.graph[last[1]])
-                chains = grown
-            self._paths[index] = [self._sample(tuple(chain)) for chain in chains]
+            self._paths[index] = [self._sample(chain) for chain in self._chains((index,))]
         return self._paths[index]
+
+    def _chains(self, chain: tuple[tuple[str, str, int], ...]) -> list[tuple[tuple[str, str, int], ...]]:
+        last = chain[-1]
+        if last[0].startswith("il") or last[1] not in self.network.graph:  # an exit lane: the end of the path
+            return [chain]
+        return [longer for nxt in self.network.graph[last[1]] for longer in self._chains(chain + ((last[1], nxt, 0),))]
 
     def _sample(self, chain: tuple[tuple[str, str, int], ...]) -> Path:
         s_all, xy, heading, total = [], [], [], 0.0
