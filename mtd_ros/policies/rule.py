@@ -85,7 +85,8 @@ class RulePolicy:
     def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
-                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"), scenario: ScenarioConfig | None = None) -> None:
+                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
+                 scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
         scenario = scenario or ScenarioConfig()
@@ -223,7 +224,8 @@ class RulePolicy:
         """Predicted positions of a car at ``taus`` and its unit direction there, one pair per prediction.
 
         ``line``: constant velocity in a straight line. ``map``: along every path the map leaves the car
-        (``mtd_ros.policies.paths``), at its speed and speeding up at ``accel`` to ``fast_speed``.
+        (``mtd_ros.policies.paths``), at its speed and, if slower than ``accel_below``, also speeding up at
+        ``accel`` to ``fast_speed``.
         """
         p0, vel = row[[_X, _Y]], row[[_VX, _VY]]
         if self.predict == "line":
