@@ -18,12 +18,14 @@ with the changes the paper needs:
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 from highway_env.envs.common.observation import KinematicObservation
 from highway_env.envs.intersection_env import ConnectedLaneIntersectionEnv
+from highway_env.road.road import RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import MDPVehicle
 from highway_env.vehicle.kinematics import Vehicle
@@ -317,25 +319,38 @@ class Route:
 _ROUTES: dict[tuple[str, float], Route] = {}
 
 
+@functools.cache
+def empty_road_network() -> RoadNetwork:
+    """The intersection's road network, built once without traffic (static map knowledge)."""
+    env = make_env("left", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
+    env.reset(seed=0)
+    return env.road.network
+
+
+def sample_lanes(network: RoadNetwork, lanes: tuple[tuple[str, str, int], ...],
+                 spacing: float) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+    """A chain of lanes sampled every ``spacing`` metres along their centres: each lane's start along the chain,
+    and the samples' chain distance, position and heading."""
+    starts, xy, heading, s_all, total = [], [], [], [], 0.0
+    for index in lanes:
+        lane = network.get_lane(index)
+        starts.append(total)
+        local = np.arange(0.0, lane.length, spacing)
+        xy.extend(lane.position(x, 0.0) for x in local)
+        heading.extend(lane.heading_at(x) for x in local)
+        s_all.extend(total + local)
+        total += lane.length
+    return starts, np.asarray(s_all), np.asarray(xy), np.asarray(heading)
+
+
 def ego_route(task: str, spacing: float = 0.25) -> Route:
     """The ego's route for ``task`` from highway-env's lane definitions (built once, cached)."""
     key = (check_task(task), spacing)
     if key not in _ROUTES:
-        env = make_env(task, ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
-        env.reset(seed=0)
         k = DESTINATIONS[task][1]
         lanes = (("o0", "ir0", 0), ("ir0", f"il{k}", 0), (f"il{k}", f"o{k}", 0))
-        starts, xy, heading, s_all, total = [], [], [], [], 0.0
-        for index in lanes:
-            lane = env.road.network.get_lane(index)
-            starts.append(total)
-            local = np.arange(0.0, lane.length, spacing)
-            xy.extend(lane.position(x, 0.0) for x in local)
-            heading.extend(lane.heading_at(x) for x in local)
-            s_all.extend(total + local)
-            total += lane.length
-        _ROUTES[key] = Route(task, lanes, tuple(starts), np.asarray(s_all), np.asarray(xy), np.asarray(heading),
-                             stop_line=starts[1], goal=starts[2] + 25.0)
+        starts, s, xy, heading = sample_lanes(empty_road_network(), lanes, spacing)
+        _ROUTES[key] = Route(task, lanes, tuple(starts), s, xy, heading, stop_line=starts[1], goal=starts[2] + 25.0)
     return _ROUTES[key]
 
 

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mtd_ros.scenario import ScenarioConfig
 
 SPACING = 0.5
 """distance between a path's samples [m]"""
@@ -27,23 +26,22 @@ class Path:
     s: np.ndarray
     xy: np.ndarray
     heading: np.ndarray
+    """unwrapped, so that it interpolates across the turn from pi to -pi"""
 
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and headings at route distances ``s`` (held at the path's end beyond it)."""
         x = np.interp(s, self.s, self.xy[:, 0])
         y = np.interp(s, self.s, self.xy[:, 1])
-        return np.stack([x, y], axis=-1), np.interp(s, self.s, np.unwrap(self.heading))
+        return np.stack([x, y], axis=-1), np.interp(s, self.s, self.heading)
 
 
 class LaneMap:
     """The intersection's lanes and, for each, the paths a car on it can still take."""
 
     def __init__(self) -> None:
-        from mtd_ros.env import make_env
+        from mtd_ros.env import empty_road_network
 
-        env = make_env("left", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
-        env.reset(seed=0)
-        self.network = env.road.network
+        self.network = empty_road_network()
         self.lanes = [((a, b, i), lane) for a, to in self.network.graph.items()
                       for b, lanes in to.items() for i, lane in enumerate(lanes)]
         self._paths: dict[tuple, list[Path]] = {}
@@ -67,15 +65,10 @@ class LaneMap:
         return [longer for nxt in self.network.graph[last[1]] for longer in self._chains(chain + ((last[1], nxt, 0),))]
 
     def _sample(self, chain: tuple[tuple[str, str, int], ...]) -> Path:
-        s_all, xy, heading, total = [], [], [], 0.0
-        for index in chain:
-            lane = self.network.get_lane(index)
-            local = np.arange(0.0, lane.length, SPACING)
-            xy.extend(lane.position(x, 0.0) for x in local)
-            heading.extend(lane.heading_at(x) for x in local)
-            s_all.extend(total + local)
-            total += lane.length
-        return Path(chain, np.asarray(s_all), np.asarray(xy), np.asarray(heading))
+        from mtd_ros.env import sample_lanes
+
+        _, s, xy, heading = sample_lanes(self.network, chain, SPACING)
+        return Path(chain, s, xy, np.unwrap(heading))
 
 
 _MAP: LaneMap | None = None
