@@ -16,11 +16,13 @@ from mtd_ros.data.dataset import Dataset
 from mtd_ros.data.inprocess import record_episodes
 from mtd_ros.env import FEATURES
 from mtd_ros.gpt import checkpoint
+from mtd_ros.gpt.inputs import StateEncoder, state_dim
 from mtd_ros.gpt.model import GPT, LAYOUTS, PAPER_PARAMS, PRESETS, START, preset
 from mtd_ros.gpt.policy import GPTPolicy
 from mtd_ros.gpt.train import TrainConfig, train
 from mtd_ros.messages import Observation
 from mtd_ros.policies import PolicyError, known_policies, make_policy
+from mtd_ros.simulation import Simulation
 from mtd_ros.tasks import TASKS
 
 TINY = dict(n_layer=2, n_embd=32, n_head=2, context=5, dropout=0.0)
@@ -36,7 +38,8 @@ def dataset_dir(tmp_path_factory) -> Path:
 
 def tiny_checkpoint(path: Path, layout: str = "step", seed: int = 0, **over) -> Path:
     torch.manual_seed(seed)
-    model = GPT(preset("600K", **{**TINY, **over}, layout=layout, state_dim=V * 11)).eval()
+    dim = state_dim(over.get("inputs", "observation"), V)
+    model = GPT(preset("600K", **{**TINY, **over}, layout=layout, state_dim=dim)).eval()
     return checkpoint.save(model, path, preset="600K", vehicles_count=V,
                            meta={"target_returns": {t: 10.0 for t in TASKS},
                                  "return_stats": {t: {"max": 11.0, "p90": 10.5} for t in TASKS}})
@@ -139,6 +142,23 @@ def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, valu
                     fast.observe_executed(0), slow.observe_executed(0)
 
 
+def test_a_model_that_sees_rule_maps_assessment_decides_from_it_exactly_on_the_fast_path(tmp_path):
+    from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
+
+    path = tiny_checkpoint(tmp_path / "gpt.json", inputs="observation+rule_map")
+    fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
+    sim = Simulation()
+    o = sim.start(0, "left", 7)
+    for _ in range(8):  # K = 5: across the slide
+        assert fast.act(o) == slow.act(o)
+        assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0)
+        last, o = o, sim.step(fast.prev_action)
+    state = fast.window[-1][0]
+    assert state.shape == (V * 11 + len(ASSESSMENT),)
+    assert np.array_equal(state[V * 11:], MapRulePolicy().assess(last.matrix, "left"))
+    assert np.array_equal(StateEncoder("observation")(last.matrix, "left"), state[:V * 11])
+
+
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_a_context_of_one_step_is_exact_too(tmp_path, layout):
     path = tiny_checkpoint(tmp_path / "gpt.json", layout)
@@ -210,7 +230,9 @@ def _corrupt(tmp_path: Path, how: str) -> Path:
         doc["config"]["n_embd"] = 64
     elif how == "unknown-field":
         doc["config"]["flash"] = True
-    if how in ("unknown-preset", "normalisation", "shapes", "unknown-field"):
+    elif how == "inputs":
+        doc["config"]["inputs"] = "observation+rule_map"
+    if how in ("unknown-preset", "normalisation", "shapes", "unknown-field", "inputs"):
         path.write_text(json.dumps(doc))
     return path
 
@@ -219,7 +241,7 @@ def _corrupt(tmp_path: Path, how: str) -> Path:
     ("truncated", "not a readable safetensors file"), ("not-safetensors", "not a readable safetensors file"),
     ("bad-json", "not a JSON GPT checkpoint"), ("unknown-preset", "unknown preset '9B'"),
     ("normalisation", "normalisation 'raw-v0'"), ("shapes", "do not fit the model"),
-    ("unknown-field", "unknown to this code"),
+    ("unknown-field", "unknown to this code"), ("inputs", "does not fit inputs 'observation\\+rule_map'"),
 ])
 def test_a_corrupt_or_mismatched_checkpoint_fails_clearly(tmp_path, how, words):
     path = _corrupt(tmp_path, how)
@@ -400,6 +422,15 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     shipped = ship(tmp_path / "s", dest=tmp_path / "shipped", threshold=0.95)
     assert make_policy("gpt", checkpoint=str(shipped)).threshold == 0.95
     assert "the shield (threshold 0.95)" in (tmp_path / "shipped" / "PROVENANCE.md").read_text()
+
+
+def test_training_with_rule_maps_assessment_records_the_inputs_in_the_checkpoint(dataset_dir, tmp_path):
+    train(_config(dataset_dir, tmp_path / "run", inputs="observation+rule_map", steps=10), progress=False)
+    loaded = checkpoint.load(tmp_path / "run")
+    assert loaded.model.config.inputs == "observation+rule_map"
+    assert loaded.model.config.state_dim == state_dim("observation+rule_map", V)
+    with pytest.raises(ValueError, match="unknown inputs 'pixels'"):
+        TrainConfig(data=[str(dataset_dir)], inputs="pixels")
 
 
 def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(dataset_dir, tmp_path):

@@ -137,3 +137,33 @@ def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable
 
     with pytest.raises(PolicyError, match="it takes pet, reach"):
         check_params("rule_map", {"pett": 1.0})
+
+
+def test_the_assessment_is_what_the_rule_decides_from():
+    import numpy as np
+
+    from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
+    from mtd_ros.tasks import SPEED_UP
+
+    rule = MapRulePolicy()
+    sim = Simulation()
+    obs = sim.start(0, "straight", 506)
+    empty = obs.matrix.copy()
+    empty[1:] = 0.0
+    view = dict(zip(ASSESSMENT, rule.assess(empty, "straight")))
+    assert len(view) == len(ASSESSMENT) and view["lead"] == 0.0 and view["cap_speed_up"] == 1.0
+    assert all(view[f"margin_{p}"] == 1.0 and view[f"free_{p}"] == 1.0
+               for p in ("speed_up", "cruise_then_speed_up", "slow_then_speed_up"))
+    committed = 0
+    driver = MapRulePolicy()
+    driver.reset("straight", 506)
+    while not obs.done:
+        action = driver.act(obs)
+        x = rule.assess(obs.matrix, "straight")
+        assert x.dtype == np.float32 and np.all(np.abs(x) <= 1.0)
+        v = dict(zip(ASSESSMENT, x))
+        if not v["can_stop"] and v["free_speed_up"] and v["cap_speed_up"]:  # committed, the gap is free: go
+            committed += 1
+            assert action == SPEED_UP
+        obs = sim.step(action)
+    assert committed > 0

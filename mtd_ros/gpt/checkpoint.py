@@ -17,6 +17,7 @@ from typing import Any
 
 from mtd_ros.env import FEATURES
 from mtd_ros.features import NORM_FEATURES, NORMALISATION
+from mtd_ros.gpt.inputs import state_dim
 from mtd_ros.gpt.model import GPT, PRESETS, GPTConfig
 from mtd_ros.tasks import ACTIONS, TASKS
 
@@ -115,9 +116,10 @@ def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "
         raise CheckpointError(f"{p}: trained on observation features {obs.get('env_features')}, the env gives "
                               f"{list(FEATURES)}")
     count = int(obs["vehicles_count"])
-    if config.state_dim != count * len(NORM_FEATURES):
-        raise CheckpointError(f"{p}: state_dim {config.state_dim} is not vehicles_count {count} x "
-                              f"{len(NORM_FEATURES)} features")
+    if config.state_dim != state_dim(config.inputs, count):
+        raise CheckpointError(f"{p}: state_dim {config.state_dim} does not fit inputs {config.inputs!r} of "
+                              f"vehicles_count {count} ({state_dim(config.inputs, count)}: {count} x "
+                              f"{len(NORM_FEATURES)} features, plus the rule's assessment with observation+rule_map)")
     if vehicles_count is not None and count != vehicles_count:
         raise CheckpointError(f"{p}: trained on {count} x {len(FEATURES)} observations (vehicles_count={count}), "
                               f"the scenario gives {vehicles_count} x {len(FEATURES)}: run the scenario with "

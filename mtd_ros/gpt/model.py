@@ -1,6 +1,7 @@
 """MTD-GPT: a GPT-2 decoder over driving steps (paper Sec. IV-C), in the manner of nanoGPT's model.py.
 
-Inputs per step t: the state s_t (the normalised observation matrix, flattened), the
+Inputs per step t: the state s_t (the normalised observation matrix, flattened, and with
+``inputs=observation+rule_map`` the map rule's assessment of it: ``mtd_ros.gpt.inputs``), the
 return-to-go g_t (divided by ``rtg_scale``), the previous executed action a_{t-1}
 (``START`` at t = 0) and the task. Two token layouts:
 
@@ -52,7 +53,8 @@ class GPTConfig:
     dropout: float = 0.1
     context: int = 30  # K: steps the model sees
     max_timestep: int = 64  # > the 40 steps of an episode
-    state_dim: int = 110  # vehicles_count * len(NORM_FEATURES)
+    state_dim: int = 110  # vehicles_count * len(NORM_FEATURES), plus the assessment's with inputs=observation+rule_map
+    inputs: str = "observation"  # what a state is (mtd_ros.gpt.inputs.INPUTS)
     layout: str = "step"
     task_input: bool = True
     rtg_scale: float = 10.0
@@ -68,6 +70,8 @@ class GPTConfig:
             raise ValueError(f"unknown layout {self.layout!r}; known: {', '.join(LAYOUTS)}")
         if not self.action_input and self.layout != "step":
             raise ValueError("action_input=False is for the step layout: the interleaved one has action tokens")
+        if self.inputs not in ("observation", "observation+rule_map"):
+            raise ValueError(f"unknown inputs {self.inputs!r}; known: observation, observation+rule_map")
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd {self.n_embd} is not a multiple of n_head {self.n_head}")
 

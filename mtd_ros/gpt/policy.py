@@ -58,6 +58,7 @@ class GPTPolicy:
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
         from mtd_ros.gpt.inference import FastDecoder
+        from mtd_ros.gpt.inputs import StateEncoder
 
         if checkpoint is None:
             if not SHIPPED_CHECKPOINT.exists():
@@ -94,6 +95,7 @@ class GPTPolicy:
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
+        self._encoder = StateEncoder(c.inputs)
         self._prepare_embedding()
         self._episode: int | None = None
         self.trained_tasks = list((self.checkpoint.meta.get("train") or {}).get("tasks") or TASKS)
@@ -179,8 +181,6 @@ class GPTPolicy:
             self._prepared = True
 
     def act(self, obs: Observation) -> int:
-        from mtd_ros.features import normalise
-
         if obs.episode != self._episode or (obs.step == 0 and self.steps):
             self._episode = obs.episode
             self.reset(obs.task, obs.seed)
@@ -192,7 +192,7 @@ class GPTPolicy:
         if obs.matrix.shape[0] != expected:
             raise PolicyError(f"gpt: the checkpoint was trained on {expected}-vehicle observations, got "
                               f"{obs.matrix.shape[0]}: run the scenario with vehicles_count={expected}")
-        state = normalise(obs.matrix).reshape(-1)
+        state = self._encoder(obs.matrix, obs.task)
         prev = len(ACTIONS) if self.prev_action is None or not self.config.action_input else self.prev_action
         timestep = min(int(obs.step), self.config.max_timestep - 1)
         self.window.append((state, self.rtg, prev, timestep))

@@ -37,8 +37,8 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from mtd_ros.data.dataset import NO_LABEL, Dataset
-from mtd_ros.features import NORM_FEATURES, normalise
 from mtd_ros.gpt import checkpoint
+from mtd_ros.gpt.inputs import INPUTS, StateEncoder, check_inputs, state_dim
 from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, SHIELD_OUTPUTS, START, preset
 from mtd_ros.provenance import file_sha256, provenance
 from mtd_ros.tasks import OUTCOMES, TASKS
@@ -72,6 +72,8 @@ class TrainConfig:
     action_input: bool = _f(True, "give the model the previous action (off: the copycat ablation; step layout)")
     time_input: bool = _f(True, "give the model the episode timestep (off: the ablation; only the causal order "
                           "then tells positions, the state tells where the car is)")
+    inputs: str = _f("observation", "what the model sees of a step: the normalised observation (the paper's state), "
+                     "or that and rule_map's assessment of it (mtd_ros.gpt.inputs)", choices=INPUTS)
     context: int = _f(30, "K, steps per window")
     batch_size: int = _f(64, "windows per step")
     schedule: str = _f("cpu", "cpu: 1800 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",
@@ -132,6 +134,7 @@ class TrainConfig:
             raise ValueError(f"--tasks: give one or more of {', '.join(TASKS)}, got {' '.join(self.tasks) or 'none'}")
         if not 0.0 <= self.counterfactual_share <= 1.0:
             raise ValueError(f"--counterfactual-share is a share of the batch, 0..1, got {self.counterfactual_share}")
+        check_inputs(self.inputs)
         if self.value_targets not in VALUE_TARGETS:
             raise ValueError(f"--value-targets must be one of {', '.join(VALUE_TARGETS)}, got {self.value_targets!r}")
         if not 0.0 < self.threshold <= 1.0:
@@ -188,16 +191,16 @@ def load_datasets(folders: list[str]) -> tuple[Dataset, list[dict[str, Any]]]:
 class Windows:
     """The dataset's steps as model inputs, and K-step windows sampled from its episodes."""
 
-    def __init__(self, data: Dataset, config: TrainConfig) -> None:
+    def __init__(self, data: Dataset, config: TrainConfig, progress: bool = False) -> None:
         a = data.arrays
         self.vehicles = int(a["obs"].shape[1])
-        self.states = normalise(a["obs"]).reshape(data.steps, -1)
         self.rtg = a["rtg"].astype(np.float32)
         self.timesteps = a["timesteps"].astype(np.int64)
         self.start = a["episode_start"].astype(np.int64)
         self.length = a["episode_length"].astype(np.int64)
         self.task = a["episode_task"].astype(np.int64)
         step_task = np.repeat(self.task, self.length)
+        self.states = StateEncoder(config.inputs).encode_steps(a["obs"], step_task, progress=progress)
         actions = a["actions"].astype(np.int64)
         self.actions = actions
         self.value_targets = value_targets(data, config.value_targets) if config.value_head else None
@@ -498,7 +501,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
         device = "cuda" if torch.cuda.is_available() else "cpu"
     torch.set_num_threads(config.threads or os.cpu_count() or 1)
     data, sources = load_datasets(config.data)
-    windows = Windows(data, config)
+    windows = Windows(data, config, progress=progress)
     targets, stats, notes = target_returns(data, config.target)
     if int(data.arrays["episode_length"].max()) > config.max_timestep:
         raise ValueError(f"episodes of up to {int(data.arrays['episode_length'].max())} steps, more than "
@@ -507,7 +510,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     torch.manual_seed(config.seed)
     sizes = {k: getattr(config, k) for k in ("n_layer", "n_embd", "n_head") if getattr(config, k)}
     gpt_config = preset(config.preset, **sizes, dropout=config.dropout, context=config.context,
-                        max_timestep=config.max_timestep, state_dim=windows.vehicles * len(NORM_FEATURES),
+                        max_timestep=config.max_timestep, state_dim=state_dim(config.inputs, windows.vehicles), inputs=config.inputs,
                         layout=config.layout, task_input=config.task_input, action_input=config.action_input,
                         time_input=config.time_input,
                         rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head,

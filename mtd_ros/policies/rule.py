@@ -50,6 +50,17 @@ from mtd_ros.policies.base import register
 from mtd_ros.policies.paths import lane_map
 from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
+ASSESSMENT: tuple[str, ...] = (
+    "room", "speed", "can_stop", "stops_after_speed_up", "stops_after_cruise", "reaches_line_soon",
+    "margin_speed_up", "margin_cruise_then_speed_up", "margin_slow_then_speed_up",
+    "free_speed_up", "free_cruise_then_speed_up", "free_slow_then_speed_up",
+    "lead", "lead_gap", "lead_speed", "cap_slow_down", "cap_cruise", "cap_speed_up",
+)
+"""``RulePolicy.assess``'s numbers: room to the stop line (/ 50 m) and speed (/ the limit); whether the ego can
+still stop before the line now and after speeding up / cruising one period; whether speeding up reaches the line
+within ``commit_time``; per profile the time to the nearest predicted conflict (/ ``horizon``) and whether it is
+free (>= ``pet``); the lead car (present, gap / 50 m, speed / the limit); the following cap as one-hot."""
+
 EGO_LENGTH = 5.0
 ACC = ACCELERATIONS["FASTER"]
 """the acceleration of speed up (slow down is its negative) [m/s^2]"""
@@ -110,13 +121,39 @@ class RulePolicy:
             raise ValueError(f"the rule reads features {list(FEATURES)}, the observation has {list(obs.features)}")
         if self.route is None or self.route.task != obs.task:
             self.route = ego_route(obs.task)
-        m = np.asarray(obs.matrix, dtype=float)
+        s0, v0, points, lead = self._view(obs.matrix)
+        cap = self._following_cap(s0, v0, lead)
+        return min(cap, self._gap_acceptance(s0, v0, points))
+
+    def assess(self, matrix: np.ndarray, task: str) -> np.ndarray:
+        """The rule's view of one observation, as ``ASSESSMENT`` (float32, each in [-1, 1]): the quantities its
+        decision is made of, not the decision. A learner given these learns how they combine (and, from
+        outcomes, where they mislead) instead of the map's geometry from raw positions."""
+        if self.route is None or self.route.task != task:
+            self.route = ego_route(task)
+        s0, v0, points, lead = self._view(matrix)
+        room = self.route.stop_line - self.stop_margin - (s0 + EGO_LENGTH / 2)
+        stops = [room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
+                 for v1 in (self._speed_after(v0, ACC), self._speed_after(v0, 0.0))]
+        t, s = self._profile(s0, v0, ACC, ACC)
+        reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
+        soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
+        margins = [self._margin(*self._profile(s0, v0, first, ACC), points) for first in (ACC, 0.0, -ACC)]
+        cap = self._following_cap(s0, v0, lead)
+        gap, v_lead = (1.0, 1.0) if lead is None else ((lead[0] - s0 - EGO_LENGTH) / 50.0, lead[1] / self.vmax)
+        out = [room / 50.0, v0 / self.vmax, float(room >= braking_distance(v0, self.frame)), *map(float, stops),
+               float(soon), *(m / self.horizon for m in margins), *(float(m >= self.pet) for m in margins),
+               float(lead is not None), gap, v_lead, *(float(cap == a) for a in (SLOW_DOWN, CRUISE, SPEED_UP))]
+        return np.clip(np.asarray(out, dtype=np.float32), -1.0, 1.0)
+
+    def _view(self, matrix: np.ndarray) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
+        """The ego's route position and speed, the predicted conflict points and the lead car."""
+        m = np.asarray(matrix, dtype=float)
         ego = m[0]
         s0 = self.route.locate(ego[[_X, _Y]])
         v0 = float(np.hypot(ego[_VX], ego[_VY]))
         points, lead = self._conflict_points(m[1:], s0)
-        cap = self._following_cap(s0, v0, lead)
-        return min(cap, self._gap_acceptance(s0, v0, points))
+        return s0, v0, points, lead
 
     def _following_cap(self, s0: float, v0: float, lead: tuple[float, float] | None) -> int:
         """The fastest action that keeps a stopping gap to the lead car on the route.
@@ -183,7 +220,9 @@ class RulePolicy:
         route = self.route
         taus = np.arange(0.0, self.horizon + 1e-9, 0.25)
         rows = []
-        heading_vectors = np.stack([np.cos(route.heading), np.sin(route.heading)], axis=-1)
+        xy, s_route, heading = route.xy[::4], route.s[::4], route.heading[::4]
+        heading_vectors = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        offsets = (0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2)  # the car's centre and both ends
         lead: tuple[float, float] | None = None
         for row in others:
             if row[_P] < 0.5:
@@ -197,7 +236,7 @@ class RulePolicy:
             speed = float(np.hypot(*vel))
             if speed < 1.0 and not along:
                 # a car standing across the route ahead is an obstacle to stop behind
-                ends = p0[None, :] + np.outer((0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2), [np.cos(row[_H]), np.sin(row[_H])])
+                ends = p0[None, :] + np.outer(offsets, [np.cos(row[_H]), np.sin(row[_H])])
                 e2 = np.sum((ends[:, None, :] - route.xy[None, :, :]) ** 2, axis=2)
                 k = np.unravel_index(int(np.argmin(e2)), e2.shape)[1]
                 if e2.min() < self.corridor ** 2 and route.s[k] > s0 and (lead is None or route.s[k] < lead[0]):
@@ -208,17 +247,18 @@ class RulePolicy:
                 if lead is None or route.s[i0] < lead[0]:
                     lead = (float(route.s[i0]), float(max(0.0, vel @ [np.cos(route.heading[i0]), np.sin(route.heading[i0])])))
                 continue
-            for pred, direction in self._predictions(row, taus):
-                for end in (0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2):
-                    pts = pred + end * direction
-                    dist2 = np.sum((pts[:, None, :] - route.xy[None, ::4, :]) ** 2, axis=2)
-                    nearest = np.argmin(dist2, axis=1)
-                    hit = dist2[np.arange(len(taus)), nearest] < self.corridor ** 2
-                    if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
-                        hit &= np.sum(direction * heading_vectors[::4][nearest], axis=1) < np.cos(np.radians(30))
-                    for tau, j in zip(taus[hit], nearest[hit]):
-                        rows.append((tau, route.s[::4][j]))
-        return np.asarray(rows, dtype=float).reshape(-1, 2), lead
+            # every prediction, its centre and both ends, at every tau, against the route at once
+            predictions = self._predictions(row, taus)
+            pts = np.concatenate([pred + end * direction for pred, direction in predictions for end in offsets])
+            directions = np.concatenate([direction for _, direction in predictions for _ in offsets])
+            dist2 = np.sum((pts[:, None, :] - xy[None, :, :]) ** 2, axis=2)
+            nearest = np.argmin(dist2, axis=1)
+            hit = dist2[np.arange(len(pts)), nearest] < self.corridor ** 2
+            if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
+                hit &= np.sum(directions * heading_vectors[nearest], axis=1) < np.cos(np.radians(30))
+            times = np.tile(taus, len(predictions) * len(offsets))
+            rows.append(np.stack([times[hit], s_route[nearest[hit]]], axis=1))
+        return np.concatenate(rows).reshape(-1, 2) if rows else np.zeros((0, 2)), lead
 
     def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Predicted positions of a car at ``taus`` and its unit direction there, one pair per prediction.
@@ -251,11 +291,15 @@ class RulePolicy:
         return out
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
-        if len(points) == 0:
-            return False
-        near_time = np.abs(t[None, :] - points[:, :1]) < self.pet
+        return self._margin(t, s, points) < self.pet
+
+    def _margin(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> float:
+        """The smallest time between the ego and a predicted car within ``reach`` of the same route position
+        (``horizon`` where there is none): the profile conflicts where it is under ``pet``."""
         near_space = np.abs(s[None, :] - points[:, 1:2]) < self.reach
-        return bool(np.any(near_time & near_space))
+        if not near_space.any():
+            return self.horizon
+        return float(min(self.horizon, np.abs(t[None, :] - points[:, :1])[near_space].min()))
 
 
 MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}
