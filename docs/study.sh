@@ -4,7 +4,7 @@
 # usage: docs/study.sh [generalisation] [ablations] [per_task] [scaling] [step_cost]   (GPT=spec overrides the GPT row, WHO="baselines oracle gpt" the rows run; WORKERS=2)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
-M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt}
+M=.venv/bin/mtd; R=docs/results/study; W=${WORKERS:-2}; GPT=${GPT:-gpt:checkpoint=paper}
 mkdir -p $R
 run() {  # run FILE ARGS...: `mtd evaluate ARGS --json FILE` unless FILE exists
   local out=$1; shift
@@ -39,11 +39,11 @@ ablate() {  # ablate NAME FLAGS...: train runs/study/NAME (train's recipe + FLAG
   run $R/ablation_$name.json --policy gpt:checkpoint=runs/study/$name/gpt.json --episodes 100 --seed 6200
 }
 ablations() {  # 100 episodes per task, seeds 6200-6299; each against the shipped model on the same seeds
-  run $R/ablation_shipped.json --policy gpt --episodes 100 --seed 6200
+  run $R/ablation_shipped.json --policy gpt:checkpoint=paper --episodes 100 --seed 6200
   # the shipped recipe retrained on the in-process recording of the shipped model's data (its bags are not kept)
   ablate baseline
   # the shipped model (trained with K = 30) run with a shorter context
-  run $R/ablation_context_inference.json --policy gpt:context=1 gpt:context=10 gpt:context=20 --episodes 100 --seed 6200
+  run $R/ablation_context_inference.json --policy gpt:checkpoint=paper,context=1 gpt:checkpoint=paper,context=10 gpt:checkpoint=paper,context=20 --episodes 100 --seed 6200
   ablate no_action --no-action-input  # the copycat ablation
   ablate k1_no_action --context 1 --no-action-input  # no history at all
   ablate no_task --no-task-input
@@ -65,12 +65,12 @@ per_task() {  # one model per task, each trained on its task's episodes only wit
   done
 }
 scaling() {  # the presets on the shipped model's data, seed and schedule; 100 episodes per task, seeds 6300-6399
-  # the 1.2M run is the shipped model's own (mtd_ros/gpt/shipped/PROVENANCE.md): runs/study/1.2M is that run's folder
+  # the 1.2M run is the paper model's own (mtd_ros/gpt/shipped/paper/PROVENANCE.md): runs/study/1.2M is that run's folder
   for size in 600K 2.4M; do
     [ -f runs/study/$size/gpt.json ] || $M train-gpt --data runs/data/ds_expert --preset $size -o runs/study/$size \
       --threads 1 --steps 2000 --eval-every 500 --quiet $([ -d runs/study/$size/last ] && echo --resume)
   done
-  run $R/scaling_600K_1.2M.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt --episodes 100 --seed 6300
+  run $R/scaling_600K_1.2M.json --policy gpt:checkpoint=runs/study/600K/gpt.json gpt:checkpoint=paper --episodes 100 --seed 6300
   run $R/scaling_2.4M.json --policy gpt:checkpoint=runs/study/2.4M/gpt.json --episodes 100 --seed 6300
   $M plot training runs/study/600K runs/study/1.2M runs/study/2.4M -o docs/figures/study_scaling_training.png
 }

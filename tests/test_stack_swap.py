@@ -108,7 +108,7 @@ def test_hot_swap_mid_episode_follows_the_new_node_whose_context_is_the_cars_his
     folder = tmp_path / "bag"
     log = open(tmp_path / "launch.log", "w")
     launcher = subprocess.Popen(launch(folder, "--mode", "realtime", "--policy", "constant:action=0", "--shadow",
-                                       "gpt", "--tasks", "left", "--episodes", "1", "--seed", "0",
+                                       "gpt:checkpoint=paper", "--tasks", "left", "--episodes", "1", "--seed", "0",
                                        "--policy-frequency", "3", "--duration", "30"),
                                 cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     probe = Probe("swap_probe")
@@ -138,8 +138,9 @@ def test_hot_swap_mid_episode_follows_the_new_node_whose_context_is_the_cars_his
     assert any(step >= k and gpt[step] != 0 for step, _ in followed), "the GPT drove after the swap"
     (end,) = [e for e in bag.episode_events(folder) if e["event"] == "end"]
     assert end["fallbacks"] == sum(o["fallback"] for o in observations)
-    # the shadow GPT was told the car's actions, so its context is what an in-process GPT fed them holds
-    told, untold = make_policy("gpt"), make_policy("gpt")
+    # the shadow GPT was told the car's actions, so its context is what an in-process GPT fed them holds (the
+    # paper's model: the default one copies a memoryless teacher, and the actions in its context hardly move it)
+    told, untold = make_policy("gpt", checkpoint="paper"), make_policy("gpt", checkpoint="paper")
     told.reset("left", 0)
     untold.reset("left", 0)
     replay, own = [], []

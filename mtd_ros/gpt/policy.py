@@ -9,6 +9,7 @@ policy answered, unless the host says otherwise through ``observe_executed``
 
     gpt                                   the shipped checkpoint (mtd_ros/gpt/shipped/gpt.json)
     gpt:checkpoint=runs/gpt/gpt.json      any checkpoint (a run folder works too)
+    gpt:checkpoint=paper                  a checkpoint shipped beside the default (mtd_ros/gpt/shipped/paper/)
     gpt:target=12.5 / gpt:target=max      one target return (or a statistic of the data's arrived episodes)
     gpt:target_left=11,target_right=10.5  per task
     gpt:context=20                        a shorter context than trained
@@ -67,6 +68,8 @@ class GPTPolicy:
                     "`mtd train-gpt --data DATASET -o runs/gpt` and run `gpt:checkpoint=runs/gpt/gpt.json` "
                     "(or ship it: `python -m mtd_ros.gpt.ship --source runs/gpt`)")
             checkpoint = str(SHIPPED_CHECKPOINT)
+        elif not Path(checkpoint).exists() and (SHIPPED / checkpoint / "gpt.json").is_file():
+            checkpoint = str(SHIPPED / checkpoint / "gpt.json")  # a named shipped checkpoint
         if threads is not None:
             torch.set_num_threads(int(threads))
         if device == "auto":

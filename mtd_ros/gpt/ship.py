@@ -70,7 +70,7 @@ def provenance_markdown(meta: dict[str, Any]) -> str:
              f"- model: preset {meta['preset']} ({c['n_layer']} layers x {c['n_embd']}, {c['n_head']} heads), "
              f"layout {c['layout']}, task input {c['task_input']}, return-to-go input {c.get('rtg_input', True)}, "
              f"outcome head {c.get('value_head', False)}, K = {c['context']}, step {meta.get('step')}",
-             f"- shield head {c.get('shield_head', False)}",
+             f"- shield head {c.get('shield_head', False)}; inputs {c.get('inputs', 'observation')}",
              "- decides by: " + decides_by(meta.get("decode") or {}),
              f"- command: `{p.get('command')}`",
              f"- seed {t.get('seed')}, labels {t.get('labels')}, success only {t.get('success_only')}, "

@@ -97,6 +97,7 @@ class RulePolicy:
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
                  accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
+                 commit_horizon: float = 0.0, commit_pet: float = 0.0,
                  scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
@@ -110,6 +111,7 @@ class RulePolicy:
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
         self.accel_below = float(accel_below)
+        self.commit_horizon, self.commit_pet = max(float(commit_horizon), self.horizon), float(commit_pet)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
 
@@ -121,9 +123,9 @@ class RulePolicy:
             raise ValueError(f"the rule reads features {list(FEATURES)}, the observation has {list(obs.features)}")
         if self.route is None or self.route.task != obs.task:
             self.route = ego_route(obs.task)
-        s0, v0, points, lead = self._view(obs.matrix)
+        s0, v0, far, lead = self._view(obs.matrix)
         cap = self._following_cap(s0, v0, lead)
-        return min(cap, self._gap_acceptance(s0, v0, points))
+        return min(cap, self._gap_acceptance(s0, v0, self._within_horizon(far), far))
 
     def assess(self, matrix: np.ndarray, task: str) -> np.ndarray:
         """The rule's view of one observation, as ``ASSESSMENT`` (float32, each in [-1, 1]): the quantities its
@@ -131,7 +133,8 @@ class RulePolicy:
         outcomes, where they mislead) instead of the map's geometry from raw positions."""
         if self.route is None or self.route.task != task:
             self.route = ego_route(task)
-        s0, v0, points, lead = self._view(matrix)
+        s0, v0, far, lead = self._view(matrix)
+        points = self._within_horizon(far)
         room = self.route.stop_line - self.stop_margin - (s0 + EGO_LENGTH / 2)
         stops = [room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
                  for v1 in (self._speed_after(v0, ACC), self._speed_after(v0, 0.0))]
@@ -147,7 +150,8 @@ class RulePolicy:
         return np.clip(np.asarray(out, dtype=np.float32), -1.0, 1.0)
 
     def _view(self, matrix: np.ndarray) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
-        """The ego's route position and speed, the predicted conflict points and the lead car."""
+        """The ego's route position and speed, the predicted conflict points (up to ``commit_horizon``) and the
+        lead car."""
         m = np.asarray(matrix, dtype=float)
         ego = m[0]
         s0 = self.route.locate(ego[[_X, _Y]])
@@ -181,7 +185,10 @@ class RulePolicy:
     def _profile(self, s0: float, v0: float, first: float, then: float) -> tuple[np.ndarray, np.ndarray]:
         return ego_profile(s0, v0, first, then, self.horizon, self.dt, self.vmax, self.period)
 
-    def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray) -> int:
+    def _within_horizon(self, points: np.ndarray) -> np.ndarray:
+        return points[points[:, 0] <= self.horizon + 1e-9]
+
+    def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray, far: np.ndarray) -> int:
         front = s0 + EGO_LENGTH / 2
         room = self.route.stop_line - self.stop_margin - front
 
@@ -199,7 +206,7 @@ class RulePolicy:
                 t, s = self._profile(s0, v0, ACC, ACC)
                 reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
                 soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
-                if soon or stops_after(ACC):
+                if stops_after(ACC) or (soon and self._clear_to_commit(s0, v0, far)):
                     return SPEED_UP  # accept the gap: close enough to trust the prediction
             # approach as fast as keeps it able to stop, to be near the line when a gap comes
             cap = np.inf if go_free else self.approach_speed
@@ -218,7 +225,7 @@ class RulePolicy:
         """Rows (time, route position) where a crossing vehicle is predicted on the ego's path,
         and the lead car (route position, speed along the route) if one drives ahead on it."""
         route = self.route
-        taus = np.arange(0.0, self.horizon + 1e-9, 0.25)
+        taus = np.arange(0.0, self.commit_horizon + 1e-9, 0.25)
         rows = []
         xy, s_route, heading = route.xy[::4], route.s[::4], route.heading[::4]
         heading_vectors = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
@@ -289,6 +296,14 @@ class RulePolicy:
                 pos, heading = path.at(s)
                 out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1)))
         return out
+
+    def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
+        """Where speeding up now commits the ego (it could not stop after it): speeding up throughout stays
+        ``commit_pet`` clear of every car predicted up to ``commit_horizon`` (no check where neither is set)."""
+        if self.commit_pet <= 0.0 and self.commit_horizon <= self.horizon:
+            return True
+        t, s = ego_profile(s0, v0, ACC, ACC, self.commit_horizon, self.dt, self.vmax, self.period)
+        return self._margin(t, s, far) >= max(self.commit_pet, self.pet)
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         return self._margin(t, s, points) < self.pet
