@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from mtd_ros.env import ScenarioConfig
-from mtd_ros.features import normalise
+from mtd_ros.gpt.inputs import StateEncoder
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.model import GPT, preset
 from mtd_ros.gpt.policy import GPTPolicy
@@ -65,7 +65,8 @@ def record(policy: GPTPolicy, episodes: int, seed: int) -> list[list]:
 class HFDecider:
     """HF's DecisionTransformerModel, used as in its example ``get_action``."""
 
-    def __init__(self, state_dim: int, hidden: int, layers: int, heads: int, K: int, targets: dict[str, float]) -> None:
+    def __init__(self, state_dim: int, hidden: int, layers: int, heads: int, K: int, targets: dict[str, float],
+                 inputs: str = "observation") -> None:
         from transformers import DecisionTransformerConfig, DecisionTransformerModel
 
         config = DecisionTransformerConfig(state_dim=state_dim, act_dim=3, hidden_size=hidden, n_layer=layers,
@@ -73,6 +74,7 @@ class HFDecider:
                                            n_positions=1024)
         self.model = DecisionTransformerModel(config).eval()
         self.K, self.targets, self.state_dim = K, targets, state_dim
+        self.encode = StateEncoder(inputs)  # the same state our side computes
 
     def reset(self, task: str) -> None:
         self.states, self.actions, self.rtg, self.timesteps = [], [], [self.targets[task]], []
@@ -80,7 +82,7 @@ class HFDecider:
     def act(self, obs) -> int:
         if self.states:
             self.rtg.append(self.rtg[-1] - obs.reward)
-        self.states.append(normalise(obs.matrix).reshape(-1))
+        self.states.append(self.encode(obs.matrix, obs.task))
         self.actions.append(np.zeros(3, np.float32))
         self.timesteps.append(obs.step)
         K, n = self.K, min(len(self.states), self.K)
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     hf = None
     if not args.alone:
         try:
-            hf = HFDecider(c.state_dim, c.n_embd, c.n_layer, c.n_head, c.context, fast.targets)
+            hf = HFDecider(c.state_dim, c.n_embd, c.n_layer, c.n_head, c.context, fast.targets, c.inputs)
             print(f"HF DecisionTransformerModel: {hf.num_params():,} parameters")
         except ImportError:
             print("transformers is not installed: no HF side (pip install -e '.[bench]')")
