@@ -3,8 +3,8 @@
 # the model, beside the normalised observation, the quantities rule_map decides from (room to the stop line, each
 # speed profile's time to the nearest car predicted along its lane, the lead car). Data: rule_map's drives and the
 # DAgger round of docs/gpt_rule_map.sh (run that first: `docs/gpt_rule_map.sh 1`), labelled by rule_map. Also
-# records rule_map with held deviations (labelled by rule_map) for the next step, an outcome head; the shipped model
-# did not train on it. Every step resumes after a kill (a finished step is skipped).
+# records rule_map with held deviations (labelled by rule_map) and trains an outcome head on it (tried, not
+# shipped). Every step resumes after a kill (a finished step is skipped).
 # usage: docs/gpt_assess.sh   (HOLD=300 per task, seeds 73000+; writes runs/data, runs/assess)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
@@ -26,3 +26,10 @@ done
 # 4. for the next step: rule_map with held deviations, labelled by rule_map
 [ -f $D/ds_rule_map_hold/manifest.json ] || $M dataset record --policy explore:base=rule_map,epsilon=0.06,hold=4 \
   --teacher rule_map --episodes "$HOLD" --seed 73000 --chunk 50 --workers 1 -o $D/ds_rule_map_hold
+# 5. the outcome head on the same inputs (tried, not shipped: docs/gpt.md)
+[ -f $O/v0/gpt.json ] || $M train-gpt -o $O/v0 --preset 1.2M --threads 1 --eval-every 0 --inputs observation+rule_map \
+  --labels teacher-else-executed --value-head --no-rtg-input --data $D/ds_rule_map $D/ds_rule_map_r1 \
+  $D/ds_rule_map_hold --steps 1500 --quiet $([ -d $O/v0/last ] && echo --resume)
+[ -f docs/results/gpt/tuning/assess_v0.json ] || $M evaluate --policy "gpt:checkpoint=$O/v0/gpt.json,margin=0" \
+  "gpt:checkpoint=$O/v0/gpt.json,margin=0.1" --episodes 50 --seed 500 --workers 2 --quiet \
+  --json docs/results/gpt/tuning/assess_v0.json
