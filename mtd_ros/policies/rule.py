@@ -31,6 +31,11 @@ path it can still take (all three turns before the junction, its own lane inside
 at its speed and, if it is slower than ``accel_below``, also speeding up at ``accel``.
 Where a predicted car drives along the route it is a car to follow, not a crossing.
 
+``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
+see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a
+check at the commitment only: speeding up throughout must stay that clear of every car
+predicted that far ahead.
+
 The ego's kinematics (its speed limit, the frame time of the env's integration and
 the decision period) come from the ``ScenarioConfig`` the policy is built with
 (``make_policy("rule", scenario=config)``; the evaluator and the decision node pass
