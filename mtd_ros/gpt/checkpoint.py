@@ -116,9 +116,10 @@ def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "
         raise CheckpointError(f"{p}: trained on observation features {obs.get('env_features')}, the env gives "
                               f"{list(FEATURES)}")
     count = int(obs["vehicles_count"])
-    if config.state_dim != state_dim(config.inputs, count):
+    fits = state_dim(config.inputs, count)
+    if config.state_dim != fits:
         raise CheckpointError(f"{p}: state_dim {config.state_dim} does not fit inputs {config.inputs!r} of "
-                              f"vehicles_count {count} ({state_dim(config.inputs, count)}: {count} x "
+                              f"vehicles_count {count} ({fits}: {count} x "
                               f"{len(NORM_FEATURES)} features, plus the rule's assessment with observation+rule_map)")
     if vehicles_count is not None and count != vehicles_count:
         raise CheckpointError(f"{p}: trained on {count} x {len(FEATURES)} observations (vehicles_count={count}), "

@@ -37,6 +37,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from mtd_ros.gpt.inputs import check_inputs
+
 LAYOUTS: tuple[str, ...] = ("step", "interleaved")
 N_ACTIONS = 3
 N_TASKS = 3
@@ -70,8 +72,7 @@ class GPTConfig:
             raise ValueError(f"unknown layout {self.layout!r}; known: {', '.join(LAYOUTS)}")
         if not self.action_input and self.layout != "step":
             raise ValueError("action_input=False is for the step layout: the interleaved one has action tokens")
-        if self.inputs not in ("observation", "observation+rule_map"):
-            raise ValueError(f"unknown inputs {self.inputs!r}; known: observation, observation+rule_map")
+        check_inputs(self.inputs)
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd {self.n_embd} is not a multiple of n_head {self.n_head}")
 

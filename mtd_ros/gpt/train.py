@@ -510,7 +510,8 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     torch.manual_seed(config.seed)
     sizes = {k: getattr(config, k) for k in ("n_layer", "n_embd", "n_head") if getattr(config, k)}
     gpt_config = preset(config.preset, **sizes, dropout=config.dropout, context=config.context,
-                        max_timestep=config.max_timestep, state_dim=state_dim(config.inputs, windows.vehicles), inputs=config.inputs,
+                        max_timestep=config.max_timestep, state_dim=state_dim(config.inputs, windows.vehicles),
+                        inputs=config.inputs,
                         layout=config.layout, task_input=config.task_input, action_input=config.action_input,
                         time_input=config.time_input,
                         rtg_scale=config.rtg_scale, rtg_input=config.rtg_input, value_head=config.value_head,

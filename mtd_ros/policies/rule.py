@@ -140,12 +140,9 @@ class RulePolicy:
             self.route = ego_route(task)
         s0, v0, far, lead = self._view(matrix)
         points = self._within_horizon(far)
-        room = self.route.stop_line - self.stop_margin - (s0 + EGO_LENGTH / 2)
-        stops = [room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
-                 for v1 in (self._speed_after(v0, ACC), self._speed_after(v0, 0.0))]
-        t, s = self._profile(s0, v0, ACC, ACC)
-        reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
-        soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
+        room = self._room(s0)
+        stops = [self._stops_after(room, v0, acc) for acc in (ACC, 0.0)]
+        soon = self._reaches_line_soon(s0, v0)
         margins = [self._margin(*self._profile(s0, v0, first, ACC), points) for first in (ACC, 0.0, -ACC)]
         cap = self._following_cap(s0, v0, lead)
         gap, v_lead = (1.0, 1.0) if lead is None else ((lead[0] - s0 - EGO_LENGTH) / 50.0, lead[1] / self.vmax)
@@ -193,30 +190,38 @@ class RulePolicy:
     def _within_horizon(self, points: np.ndarray) -> np.ndarray:
         return points[points[:, 0] <= self.horizon + 1e-9]
 
+    def _room(self, s0: float) -> float:
+        """Distance from the ego's front to where it must stop before the line (negative past it)."""
+        return self.route.stop_line - self.stop_margin - (s0 + EGO_LENGTH / 2)
+
+    def _stops_after(self, room: float, v0: float, acc: float) -> bool:
+        """Whether, after holding ``acc`` for one period, the ego can still stop within ``room``."""
+        v1 = self._speed_after(v0, acc)
+        return room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
+
+    def _reaches_line_soon(self, s0: float, v0: float) -> bool:
+        """Whether speeding up throughout brings the ego's front to the line within ``commit_time``."""
+        t, s = self._profile(s0, v0, ACC, ACC)
+        reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
+        return len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
+
     def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray, far: np.ndarray) -> int:
-        front = s0 + EGO_LENGTH / 2
-        room = self.route.stop_line - self.stop_margin - front
+        room = self._room(s0)
 
         def free(first: float, then: float) -> bool:
             t, s = self._profile(s0, v0, first, then)
             return not self._conflicts(t, s, points)
 
-        def stops_after(acc: float) -> bool:
-            v1 = self._speed_after(v0, acc)
-            return room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
-
         go_free = free(ACC, ACC)
         if room >= braking_distance(v0, self.frame):  # it can still stop before the line
             if go_free:
-                t, s = self._profile(s0, v0, ACC, ACC)
-                reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
-                soon = len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time
-                if stops_after(ACC) or (soon and self._clear_to_commit(s0, v0, far)):
+                soon = self._reaches_line_soon(s0, v0)
+                if self._stops_after(room, v0, ACC) or (soon and self._clear_to_commit(s0, v0, far)):
                     return SPEED_UP  # accept the gap: close enough to trust the prediction
             # approach as fast as keeps it able to stop, to be near the line when a gap comes
             cap = np.inf if go_free else self.approach_speed
             for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
-                if min(v0 + acc * self.period, self.vmax) <= cap and stops_after(acc):
+                if min(v0 + acc * self.period, self.vmax) <= cap and self._stops_after(room, v0, acc):
                     return action
             return SLOW_DOWN
         if go_free:
