@@ -5,10 +5,12 @@
 # DAgger round of docs/gpt_rule_map.sh (run that first: `docs/gpt_rule_map.sh 1`), labelled by rule_map. Also
 # records rule_map with held deviations (labelled by rule_map) and trains an outcome head on it (tried, not
 # shipped). Every step resumes after a kill (a finished step is skipped).
+# Then (6-7) the same drives relabelled by rule_map with merges and wider leads ($RULE, docs/scenario.md "Merges") and
+# the same recipe on them, assessed by that rule: p1.
 # usage: docs/gpt_assess.sh   (HOLD=300 per task, seeds 73000+; writes runs/data, runs/assess)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
-M=.venv/bin/mtd; D=runs/data; O=runs/assess; HOLD=${HOLD:-300}
+M=.venv/bin/mtd; D=runs/data; O=runs/assess; HOLD=${HOLD:-300}; RULE=rule_map:merge_pet=1,lead_angle=60
 mkdir -p $O docs/results/gpt/tuning
 for d in ds_rule_map ds_rule_map_r1; do
   [ -f $D/$d/manifest.json ] || { echo "$D/$d is missing: run docs/gpt_rule_map.sh 1 first" >&2; exit 1; }
@@ -33,3 +35,16 @@ done
 [ -f docs/results/gpt/tuning/assess_v0.json ] || $M evaluate --policy "gpt:checkpoint=$O/v0/gpt.json,margin=0" \
   "gpt:checkpoint=$O/v0/gpt.json,margin=0.1" --episodes 50 --seed 500 --workers 2 --quiet \
   --json docs/results/gpt/tuning/assess_v0.json
+# 6. $RULE relabels the same drives (one decision per step, no simulator); p1 is p0's recipe on them
+for d in ds_rule_map ds_rule_map_r1; do
+  [ -f $D/${d}_merge/manifest.json ] || $M dataset relabel --teacher $RULE $D/$d -o $D/${d}_merge &
+done
+wait
+[ -f $O/p1/gpt.json ] || $M train-gpt -o $O/p1 --preset 1.2M --threads 1 --eval-every 0 --inputs "observation+$RULE" \
+  --labels teacher-else-executed --data $D/ds_rule_map_merge $D/ds_rule_map_r1_merge --steps 1500 --snapshot-every 500 \
+  $([ -d $O/p1/last ] && echo --resume)
+# 7. tuning seeds 500-549, then the reported seeds (run once); ship as in 3. with runs/assess/p1
+[ -f docs/results/gpt/tuning/assess_p1.json ] || $M evaluate --policy "gpt:checkpoint=$O/p1/gpt.json" --episodes 50 \
+  --seed 500 --workers 2 --quiet --json docs/results/gpt/tuning/assess_p1.json
+[ -f docs/results/gpt/table_assess_p1_seeds5000.json ] || $M evaluate --policy "gpt:checkpoint=$O/p1/gpt.json" \
+  --episodes 200 --seed 5000 --workers 2 --quiet --json docs/results/gpt/table_assess_p1_seeds5000.json

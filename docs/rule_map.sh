@@ -22,3 +22,20 @@ tune map_slow4_pet04_h4 "rule:predict=map,accel=2,accel_below=4,pet=0.4,horizon=
 tune rule_map rule_map left straight right
 [ -f docs/results/rule/rule_map_seeds5000.json ] || $M evaluate --policy "rule:predict=map,accel=2,accel_below=2,pet=0.4,horizon=4" --episodes 200 --seed 5000 --workers 2 \
   --quiet --json docs/results/rule/rule_map_seeds5000.json
+# Merges and wider leads (docs/scenario.md, "Merges"): more tuning seeds, 600-899 for right (300), 600-799 for left and
+# straight (200 each); then the chosen one on tuning seeds 500-549 and on the reported seeds 5000-5199.
+sweep() {  # sweep NAME SPEC TASKS N
+  [ -f $T/merge/$1.json ] || $M evaluate --policy "$2" --tasks $3 --episodes $4 --seed 600 --workers 2 --quiet \
+    --json $T/merge/$1.json
+}
+mkdir -p $T/merge
+sweep right_rule_map rule_map right 400  # seeds 600-999; the table compares its first 300
+for p in merge_pet=1,lead_angle=60 commit_horizon=6 commit_pet=1 accel_below=4; do
+  sweep "right_${p//[=,]/_}" "rule_map:$p" right 300
+done
+sweep left_straight_rule_map rule_map "left straight" 200
+sweep left_straight_merge_pet_1_lead_angle_60 rule_map:merge_pet=1,lead_angle=60 "left straight" 200
+[ -f $T/rule_map_merge.json ] || $M evaluate --policy rule_map:merge_pet=1,lead_angle=60 --episodes 50 --seed 500 \
+  --workers 2 --quiet --json $T/rule_map_merge.json
+[ -f docs/results/rule/rule_map_merge_seeds5000.json ] || $M evaluate --policy rule_map:merge_pet=1,lead_angle=60 \
+  --episodes 200 --seed 5000 --workers 2 --quiet --json docs/results/rule/rule_map_merge_seeds5000.json

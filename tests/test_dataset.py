@@ -168,10 +168,27 @@ def test_relabel_gives_the_experts_labels_and_probabilities_of_recorded_states(t
     assert back.counts()["teacher_prob_steps"] == data.steps
     assert Dataset.from_episodes([_episode("left", 3)]).teacher_prob_steps().sum() == 0
     with pytest.raises(PolicyError, match="no action probabilities"):
-        relabel(data, "rule")
+        relabel(data, "constant:action=1")
     back.arrays["teacher_probs"][0] = [0.5, 0.5, 0.5]
     with pytest.raises(DatasetError, match="teacher_probs"):
         back.check()
+
+
+def test_relabel_with_a_rule_gives_its_decisions_one_hot():
+    """The rules are memoryless too: on rule_map's own drives, relabelled by rule_map, each label is the action it
+    took; relabelled by the line-prediction rule, the labels are that rule's own decisions."""
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.relabel import relabel
+    from mtd_ros.policies.rule import RulePolicy
+
+    driven = record_episodes("rule_map", ["left"], 1, 12)
+    data = Dataset.from_episodes(driven)
+    out = relabel(data, "rule_map", "src")
+    assert np.array_equal(out.arrays["teacher"], out.arrays["actions"])
+    assert set(np.unique(out.arrays["teacher_probs"])) == {0.0, 1.0}
+    line = relabel(data, "rule", "src").arrays["teacher"]
+    rule = RulePolicy()
+    assert line.tolist() == [rule.decide(m, "left") for m in data.arrays["obs"]]
 
 
 def test_teacher_confidence_counts_the_unsure_steps_per_task():

@@ -159,6 +159,25 @@ def test_a_model_that_sees_rule_maps_assessment_decides_from_it_exactly_on_the_f
     assert np.array_equal(StateEncoder("observation")(last.matrix, "left"), state[:V * 11])
 
 
+def test_inputs_name_the_rule_parameters_that_assess_each_step():
+    """``observation+rule_map:K=V`` assesses with that rule_map; a parameter it does not take is refused."""
+    from mtd_ros.gpt.inputs import rule_params
+    from mtd_ros.policies.rule import MapRulePolicy
+
+    sim = Simulation()
+    o = sim.start(0, "right", 636)
+    for _ in range(6):
+        o = sim.step(2)
+    tuned = StateEncoder("observation+rule_map:merge_pet=1,lead_angle=60")(o.matrix, "right")
+    assert np.array_equal(tuned[V * 11:], MapRulePolicy(merge_pet=1, lead_angle=60).assess(o.matrix, "right"))
+    assert rule_params("observation+rule_map") == {} and rule_params("observation") is None
+    assert state_dim("observation+rule_map:merge_pet=1", V) == state_dim("observation+rule_map", V)
+    with pytest.raises(ValueError, match="unexpected keyword argument 'speed'"):
+        StateEncoder("observation+rule_map:speed=3")
+    with pytest.raises(ValueError, match="unknown inputs 'observation:pet=1'"):
+        StateEncoder("observation:pet=1")
+
+
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_a_context_of_one_step_is_exact_too(tmp_path, layout):
     path = tiny_checkpoint(tmp_path / "gpt.json", layout)

@@ -1,11 +1,11 @@
 """``mtd dataset relabel``: a dataset labelled again after the fact by a memoryless teacher, with its action
 probabilities at every step (what distillation learns from: ``train-gpt --soft-labels``).
 
-A teacher that decides from one observation at a time (the PPO experts) labels a recorded state exactly as it
-would have labelled it live, so no simulator is needed: one batched pass of its network per task, seconds for
-tens of thousands of steps, over any dataset (bags built by ``mtd dataset build`` or recorded in-process).
-Every step's ``teacher`` becomes the argmax of its ``teacher_probs``; the executed actions, rewards and
-outcomes stay what they were.
+A teacher that decides from one observation at a time (the PPO experts, the rules) labels a recorded state exactly
+as it would have labelled it live, so no simulator is needed: one batched pass of its network per task, seconds
+for tens of thousands of steps (a rule: one decision per step, minutes), over any dataset (bags built by ``mtd
+dataset build`` or recorded in-process). Every step's ``teacher`` becomes the argmax of its ``teacher_probs``; the
+executed actions, rewards and outcomes stay what they were.
 """
 
 from __future__ import annotations
@@ -21,16 +21,18 @@ from mtd_ros.data.dataset import Dataset, DatasetError
 from mtd_ros.evaluation import PolicySpec
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.provenance import file_sha256
+from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.tasks import TASKS
 
 
 def relabel(data: Dataset, teacher: str, source: str = "", command: str | None = None) -> Dataset:
     """``data`` with every step labelled by ``teacher`` (a policy spec whose policy has ``action_probs``)."""
     spec = PolicySpec.parse(teacher)
-    policy = make_policy(spec.name, **spec.params)
+    policy = make_policy(spec.name, scenario=ScenarioConfig.from_dict(data.manifest.get("scenario") or {}), **spec.params)
     if not hasattr(policy, "action_probs"):
         raise PolicyError(f"teacher {teacher!r} gives no action probabilities for recorded observations: "
-                          "relabelling after the fact needs a memoryless teacher with action_probs (expert)")
+                          "relabelling after the fact needs a memoryless teacher with action_probs (expert, rule, "
+                          "rule_map)")
     a = data.arrays
     step_task = np.repeat(a["episode_task"], a["episode_length"])
     probs = np.zeros((data.steps, 3), np.float32)
@@ -69,6 +71,7 @@ def add_parser(ds_sub: argparse._SubParsersAction) -> None:
                           "and action probabilities (for train-gpt --soft-labels), no simulator needed",
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     r.add_argument("dataset", help="dataset folder")
-    r.add_argument("--teacher", default="expert", help="a policy spec with action probabilities (expert)")
+    r.add_argument("--teacher", default="expert", help="a memoryless policy spec with action probabilities "
+                   "(expert; rule and rule_map give one-hot ones)")
     r.add_argument("-o", "--output", required=True, help="dataset folder to write")
     r.set_defaults(func=cmd_relabel)

@@ -73,7 +73,8 @@ class TrainConfig:
     time_input: bool = _f(True, "give the model the episode timestep (off: the ablation; only the causal order "
                           "then tells positions, the state tells where the car is)")
     inputs: str = _f("observation", "what the model sees of a step: the normalised observation (the paper's state), "
-                     "or that and rule_map's assessment of it (mtd_ros.gpt.inputs)", choices=INPUTS)
+                     "or that and rule_map's assessment of it (mtd_ros.gpt.inputs), optionally by a rule_map "
+                     "with parameters: " + ", ".join(INPUTS) + ", observation+rule_map:K=V,...")
     context: int = _f(30, "K, steps per window")
     batch_size: int = _f(64, "windows per step")
     schedule: str = _f("cpu", "cpu: 1800 steps (1.2M in under an hour on 2 shared cores); paper: 100 x 10^4 steps",

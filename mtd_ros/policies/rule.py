@@ -31,6 +31,11 @@ path it can still take (all three turns before the junction, its own lane inside
 at its speed and, if it is slower than ``accel_below``, also speeding up at ``accel``.
 Where a predicted car drives along the route it is a car to follow, not a crossing.
 
+``merge_pet`` (off by default) keeps, instead, every predicted point along the route as a conflict too, and asks a
+wider gap of the paths that end on the ego's exit lane: a car that merges in ahead or behind is in the same lane
+afterwards, so 0.4 s between the two at the merge is a collision a second later. ``lead_angle`` widens the heading
+difference under which a car on the route ahead is the lead car (one turning onto the ego's lane ahead of it).
+
 ``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
 see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a
 check at the commitment only: speeding up throughout must stay that clear of every car
@@ -48,6 +53,7 @@ import inspect
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from mtd_ros.env import ACCELERATIONS, FEATURES, ScenarioConfig, ego_route
 from mtd_ros.messages import Observation
@@ -63,8 +69,8 @@ ASSESSMENT: tuple[str, ...] = (
 )
 """``RulePolicy.assess``'s numbers: room to the stop line (/ 50 m) and speed (/ the limit); whether the ego can
 still stop before the line now and after speeding up / cruising one period; whether speeding up reaches the line
-within ``commit_time``; per profile the time to the nearest predicted conflict (/ ``horizon``) and whether it is
-free (>= ``pet``); the lead car (present, gap / 50 m, speed / the limit); the following cap as one-hot."""
+within ``commit_time``; per profile (speed up; cruise, then speed up; slow down, then speed up) the time to the
+nearest predicted conflict (/ ``horizon``; less what a merge asks beyond ``pet``) and whether it is free (>= ``pet``); the lead car (present, gap / 50 m, speed / the limit); the following cap as one-hot."""
 
 EGO_LENGTH = 5.0
 ACC = ACCELERATIONS["FASTER"]
@@ -102,10 +108,12 @@ class RulePolicy:
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
                  accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
-                 commit_horizon: float = 0.0, commit_pet: float = 0.0,
-                 scenario: ScenarioConfig | None = None) -> None:
+                 commit_horizon: float = 0.0, commit_pet: float = 0.0, merge_pet: float = 0.0,
+                 lead_angle: float = 30.0, scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
+        if merge_pet < 0:
+            raise ValueError(f"merge_pet must be >= 0 (0: a car predicted along the route is one to follow), got {merge_pet}")
         scenario = scenario or ScenarioConfig()
         self.vmax = float(scenario.max_speed)
         self.frame = 1.0 / scenario.simulation_frequency
@@ -115,7 +123,8 @@ class RulePolicy:
         self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
-        self.accel_below = float(accel_below)
+        self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
+        self.lead_angle = float(lead_angle)
         self.commit_horizon, self.commit_pet = max(float(commit_horizon), self.horizon), float(commit_pet)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
@@ -126,11 +135,23 @@ class RulePolicy:
     def act(self, obs: Observation) -> int:
         if tuple(obs.features) != FEATURES:
             raise ValueError(f"the rule reads features {list(FEATURES)}, the observation has {list(obs.features)}")
-        if self.route is None or self.route.task != obs.task:
-            self.route = ego_route(obs.task)
-        s0, v0, far, lead = self._view(obs.matrix)
+        return self.decide(obs.matrix, obs.task)
+
+    def decide(self, matrix: np.ndarray, task: str) -> int:
+        """The action for one observation matrix (``FEATURES`` columns) on ``task``."""
+        if self.route is None or self.route.task != task:
+            self.route = ego_route(task)
+        s0, v0, far, lead = self._view(matrix)
         cap = self._following_cap(s0, v0, lead)
         return min(cap, self._gap_acceptance(s0, v0, self._within_horizon(far), far))
+
+    def action_probs(self, task: str, matrices: np.ndarray) -> np.ndarray:
+        """One-hot decisions for a batch of recorded observations (the rule is memoryless), so that
+        ``mtd dataset relabel`` can label a dataset with it after the fact."""
+        out = np.zeros((len(matrices), 3), np.float32)
+        for i, matrix in enumerate(tqdm(matrices, desc=f"{self.name} labels ({task})", unit="step", leave=False)):
+            out[i, self.decide(matrix, task)] = 1.0
+        return out
 
     def assess(self, matrix: np.ndarray, task: str) -> np.ndarray:
         """The rule's view of one observation, as ``ASSESSMENT`` (float32, each in [-1, 1]): the quantities its
@@ -249,7 +270,7 @@ class RulePolicy:
             d2 = np.sum((route.xy - p0) ** 2, axis=1)
             i0 = int(np.argmin(d2))
             on_path = d2[i0] < self.corridor ** 2
-            along = np.cos(row[_H] - route.heading[i0]) > np.cos(np.radians(30))
+            along = np.cos(row[_H] - route.heading[i0]) > np.cos(np.radians(self.lead_angle))
             speed = float(np.hypot(*vel))
             if speed < 1.0 and not along:
                 # a car standing across the route ahead is an obstacle to stop behind
@@ -266,19 +287,26 @@ class RulePolicy:
                 continue
             # every prediction, its centre and both ends, at every tau, against the route at once
             predictions = self._predictions(row, taus)
-            pts = np.concatenate([pred + end * direction for pred, direction in predictions for end in offsets])
-            directions = np.concatenate([direction for _, direction in predictions for _ in offsets])
+            pts = np.concatenate([pred + end * direction for pred, direction, _ in predictions for end in offsets])
+            directions = np.concatenate([direction for _, direction, _ in predictions for _ in offsets])
             dist2 = np.sum((pts[:, None, :] - xy[None, :, :]) ** 2, axis=2)
             nearest = np.argmin(dist2, axis=1)
             hit = dist2[np.arange(len(pts)), nearest] < self.corridor ** 2
-            if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
-                hit &= np.sum(directions * heading_vectors[nearest], axis=1) < np.cos(np.radians(30))
+            gap = np.full(len(pts), self.pet)
+            if self.predict == "map":  # where it drives along the route it is a car to follow, or one merging in
+                along_route = np.sum(directions * heading_vectors[nearest], axis=1) >= np.cos(np.radians(30))
+                if self.merge_pet > 0:  # a path that ends on the ego's exit lane merges into its route
+                    merges = np.repeat([merge for _, _, merge in predictions], len(offsets) * len(taus))
+                    gap[merges] = self.merge_pet
+                else:
+                    hit &= ~along_route
             times = np.tile(taus, len(predictions) * len(offsets))
-            rows.append(np.stack([times[hit], s_route[nearest[hit]]], axis=1))
-        return np.concatenate(rows).reshape(-1, 2) if rows else np.zeros((0, 2)), lead
+            rows.append(np.stack([times[hit], s_route[nearest[hit]], gap[hit]], axis=1))
+        return np.concatenate(rows).reshape(-1, 3) if rows else np.zeros((0, 3)), lead
 
-    def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Predicted positions of a car at ``taus`` and its unit direction there, one pair per prediction.
+    def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+        """Predicted positions of a car at ``taus``, its unit direction there and whether its path ends on the ego's
+        exit lane (a merge), one triple per prediction.
 
         ``line``: constant velocity in a straight line. ``map``: along every path the map leaves the car
         (``mtd_ros.policies.paths``), at its speed and, if slower than ``accel_below``, also speeding up at
@@ -290,7 +318,7 @@ class RulePolicy:
             step = np.diff(pred, axis=0, append=pred[-1:] + (pred[-1:] - pred[-2:-1] if len(pred) > 1 else 0))
             norm = np.linalg.norm(step, axis=1, keepdims=True)
             fallback = np.array([[np.cos(row[_H]), np.sin(row[_H])]])
-            return [(pred, np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback))]
+            return [(pred, np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback), False)]
         speed = float(np.hypot(*vel))
         index, s0 = self.lanes.locate(p0, float(row[_H]))
         profiles = [s0 + speed * taus]
@@ -302,9 +330,10 @@ class RulePolicy:
             profiles.append(s0 + fast)
         out = []
         for path in self.lanes.paths(index):
+            merge = path.lanes[-1] == self.route.lanes[-1]
             for s in profiles:
                 pos, heading = path.at(s)
-                out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1)))
+                out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1), merge))
         return out
 
     def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
@@ -320,11 +349,13 @@ class RulePolicy:
 
     def _margin(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> float:
         """The smallest time between the ego and a predicted car within ``reach`` of the same route position
-        (``horizon`` where there is none): the profile conflicts where it is under ``pet``."""
+        (``horizon`` where there is none), less what that point's gap asks beyond ``pet`` (``merge_pet`` where the
+        car merges along the route): the profile conflicts where it is under ``pet``."""
         near_space = np.abs(s[None, :] - points[:, 1:2]) < self.reach
         if not near_space.any():
             return self.horizon
-        return float(min(self.horizon, np.abs(t[None, :] - points[:, :1])[near_space].min()))
+        slack = np.abs(t[None, :] - points[:, :1]) - points[:, 2:3] + self.pet
+        return float(min(self.horizon, slack[near_space].min()))
 
 
 MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}
