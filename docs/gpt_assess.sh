@@ -15,15 +15,19 @@ mkdir -p $O docs/results/gpt/tuning
 for d in ds_rule_map ds_rule_map_r1; do
   [ -f $D/$d/manifest.json ] || { echo "$D/$d is missing: run docs/gpt_rule_map.sh 1 first" >&2; exit 1; }
 done
-# 1. the GPT on rule_map's labels, 1,500 steps (the shipped model)
-[ -f $O/p0/gpt.json ] || $M train-gpt -o $O/p0 --preset 1.2M --threads 1 --eval-every 0 --inputs observation+rule_map \
-  --labels teacher-else-executed --data $D/ds_rule_map $D/ds_rule_map_r1 --steps 1500 --snapshot-every 500 \
-  $([ -d $O/p0/last ] && echo --resume)
-# 2. tuning seeds 500-549, 50 per task; then the reported seeds 5000-5199, 200 per task (run once)
-[ -f docs/results/gpt/tuning/assess_p0.json ] || $M evaluate --policy "gpt:checkpoint=$O/p0/gpt.json" --episodes 50 \
-  --seed 500 --workers 1 --quiet --json docs/results/gpt/tuning/assess_p0.json
-[ -f docs/results/gpt/table_assess_seeds5000.json ] || $M evaluate --policy "gpt:checkpoint=$O/p0/gpt.json" \
-  --episodes 200 --seed 5000 --workers 2 --quiet --json docs/results/gpt/table_assess_seeds5000.json
+assess() {  # assess NAME INPUTS DATA...: p0's recipe, 1,500 steps on one thread, resumable
+  [ -f $O/$1/gpt.json ] || $M train-gpt -o $O/$1 --preset 1.2M --threads 1 --eval-every 0 --inputs "$2" \
+    --labels teacher-else-executed --data "${@:3}" --steps 1500 --snapshot-every 500 $([ -d $O/$1/last ] && echo --resume)
+}
+report() {  # report NAME TABLE: tuning seeds 500-549, 50 per task; then the reported seeds 5000-5199, 200 (run once)
+  [ -f docs/results/gpt/tuning/assess_$1.json ] || $M evaluate --policy "gpt:checkpoint=$O/$1/gpt.json" --episodes 50 \
+    --seed 500 --workers 2 --quiet --json docs/results/gpt/tuning/assess_$1.json
+  [ -f docs/results/gpt/$2 ] || $M evaluate --policy "gpt:checkpoint=$O/$1/gpt.json" --episodes 200 --seed 5000 \
+    --workers 2 --quiet --json docs/results/gpt/$2
+}
+# 1-2. the GPT on rule_map's labels (p0, shipped before p1)
+assess p0 observation+rule_map $D/ds_rule_map $D/ds_rule_map_r1
+report p0 table_assess_seeds5000.json
 # 3. ship it: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p0 --evaluation docs/results/gpt/tuning/assess_p0.json
 # 4. for the next step: rule_map with held deviations, labelled by rule_map
 [ -f $D/ds_rule_map_hold/manifest.json ] || $M dataset record --policy explore:base=rule_map,epsilon=0.06,hold=4 \
@@ -40,11 +44,6 @@ for d in ds_rule_map ds_rule_map_r1; do
   [ -f $D/${d}_merge/manifest.json ] || $M dataset relabel --teacher $RULE $D/$d -o $D/${d}_merge &
 done
 wait
-[ -f $O/p1/gpt.json ] || $M train-gpt -o $O/p1 --preset 1.2M --threads 1 --eval-every 0 --inputs "observation+$RULE" \
-  --labels teacher-else-executed --data $D/ds_rule_map_merge $D/ds_rule_map_r1_merge --steps 1500 --snapshot-every 500 \
-  $([ -d $O/p1/last ] && echo --resume)
-# 7. tuning seeds 500-549, then the reported seeds (run once); ship as in 3. with runs/assess/p1
-[ -f docs/results/gpt/tuning/assess_p1.json ] || $M evaluate --policy "gpt:checkpoint=$O/p1/gpt.json" --episodes 50 \
-  --seed 500 --workers 2 --quiet --json docs/results/gpt/tuning/assess_p1.json
-[ -f docs/results/gpt/table_assess_p1_seeds5000.json ] || $M evaluate --policy "gpt:checkpoint=$O/p1/gpt.json" \
-  --episodes 200 --seed 5000 --workers 2 --quiet --json docs/results/gpt/table_assess_p1_seeds5000.json
+assess p1 "observation+$RULE" $D/ds_rule_map_merge $D/ds_rule_map_r1_merge
+# 7. tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p1 --evaluation docs/results/gpt/tuning/assess_p1.json
+report p1 table_assess_p1_seeds5000.json

@@ -112,11 +112,19 @@ def test_map_prediction_follows_a_turning_car_where_a_straight_line_leaves_the_l
     speed = 5.0
     row = np.array([1.0, *position[0], speed * np.cos(heading[0]), speed * np.sin(heading[0]), heading[0]])
     taus = np.arange(0.0, 3.01, 0.25)
-    (curve, _), *_ = rule._predictions(row, taus)
-    ((straight, _),) = line._predictions(row, taus)
+    (curve, _, merges), *_ = rule._predictions(row, taus)
+    ((straight, _, _),) = line._predictions(row, taus)
     expected, _ = path.at(3.0 + speed * taus)
     assert np.allclose(curve, expected)
     assert np.linalg.norm(straight[-1] - expected[-1]) > 3.0
+    assert not merges  # il0 is the ego's own approach road: no task of the ego's ends there
+    (merge_path,) = lane_map().paths(("ir1", "il3", 0))  # from the west, straight on: onto the right turn's exit
+    position, heading = merge_path.at(np.array([3.0]))
+    crossing = np.array([1.0, *position[0], speed * np.cos(heading[0]), speed * np.sin(heading[0]), heading[0]])
+    rule.reset("right", 0)
+    assert rule._predictions(crossing, taus)[0][2]
+    rule.reset("straight", 0)
+    assert not rule._predictions(crossing, taus)[0][2]
 
 
 def test_the_rule_refuses_an_unknown_prediction():

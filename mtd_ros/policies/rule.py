@@ -330,7 +330,7 @@ class RulePolicy:
             profiles.append(s0 + fast)
         out = []
         for path in self.lanes.paths(index):
-            merge = path.lanes[-1] == self.route.lanes[-1]
+            merge = self.route is not None and path.lanes[-1] == self.route.lanes[-1]
             for s in profiles:
                 pos, heading = path.at(s)
                 out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1), merge))
