@@ -132,6 +132,8 @@ def test_the_rule_refuses_an_unknown_prediction():
 
     with pytest.raises(ValueError, match="predict must be 'line' or 'map'"):
         make_policy("rule", predict="curvy")
+    with pytest.raises(ValueError, match="merge_pet must be >= 0"):
+        make_policy("rule_map", merge_pet=-1)
 
 
 def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable():
@@ -194,3 +196,24 @@ def test_a_commit_check_refuses_the_commitment_that_a_longer_look_shows_unsafe()
     assert obs.outcome == "crashed"
     assert actions[5] == (SPEED_UP, SLOW_DOWN)
     assert all(a == b for a, b in actions[:5])  # the same decisions until the commitment
+
+
+def test_a_merge_gap_refuses_the_right_turn_into_a_car_merging_onto_the_same_exit():
+    """Right, tuning seed 636: at step 5 rule_map speeds up on a 0.5 s gap to a car from the west that goes straight
+    on into the lane the ego turns into, and is hit three steps later; asking a merge 1 s, it slows down there and
+    arrives."""
+    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+
+    outcomes, drives = {}, {}
+    for name, params in (("base", {}), ("merge", {"merge_pet": 1.0, "lead_angle": 60.0})):
+        sim, policy = Simulation(), make_policy("rule_map", **params)
+        obs = sim.start(0, "right", 636)
+        policy.reset("right", 636)
+        drives[name] = []
+        while not obs.done:
+            drives[name].append(policy.act(obs))
+            obs = sim.step(drives[name][-1])
+        outcomes[name] = obs.outcome
+    assert outcomes == {"base": "crashed", "merge": "arrived"}
+    assert drives["base"][:5] == drives["merge"][:5]
+    assert (drives["base"][5], drives["merge"][5]) == (SPEED_UP, SLOW_DOWN)

@@ -28,7 +28,8 @@ from mtd_ros.tasks import TASKS
 def relabel(data: Dataset, teacher: str, source: str = "", command: str | None = None) -> Dataset:
     """``data`` with every step labelled by ``teacher`` (a policy spec whose policy has ``action_probs``)."""
     spec = PolicySpec.parse(teacher)
-    policy = make_policy(spec.name, scenario=ScenarioConfig.from_dict(data.manifest.get("scenario") or {}), **spec.params)
+    scenario = ScenarioConfig.from_dict(data.manifest.get("scenario") or {})
+    policy = make_policy(spec.name, scenario=scenario, **spec.params)
     if not hasattr(policy, "action_probs"):
         raise PolicyError(f"teacher {teacher!r} gives no action probabilities for recorded observations: "
                           "relabelling after the fact needs a memoryless teacher with action_probs (expert, rule, "

@@ -70,7 +70,8 @@ ASSESSMENT: tuple[str, ...] = (
 """``RulePolicy.assess``'s numbers: room to the stop line (/ 50 m) and speed (/ the limit); whether the ego can
 still stop before the line now and after speeding up / cruising one period; whether speeding up reaches the line
 within ``commit_time``; per profile (speed up; cruise, then speed up; slow down, then speed up) the time to the
-nearest predicted conflict (/ ``horizon``; less what a merge asks beyond ``pet``) and whether it is free (>= ``pet``); the lead car (present, gap / 50 m, speed / the limit); the following cap as one-hot."""
+nearest predicted conflict (/ ``horizon``; less what a merge asks beyond ``pet``) and whether it is free (>= ``pet``);
+the lead car (present, gap / 50 m, speed / the limit); the following cap as one-hot."""
 
 EGO_LENGTH = 5.0
 ACC = ACCELERATIONS["FASTER"]
@@ -113,7 +114,8 @@ class RulePolicy:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
         if merge_pet < 0:
-            raise ValueError(f"merge_pet must be >= 0 (0: a car predicted along the route is one to follow), got {merge_pet}")
+            raise ValueError(f"merge_pet must be >= 0 (0: a car predicted along the route is one to follow), "
+                             f"got {merge_pet}")
         scenario = scenario or ScenarioConfig()
         self.vmax = float(scenario.max_speed)
         self.frame = 1.0 / scenario.simulation_frequency
