@@ -170,6 +170,7 @@ def test_inputs_name_the_rule_parameters_that_assess_each_step():
         o = sim.step(2)
     tuned = StateEncoder("observation+rule_map:merge_pet=1,lead_angle=60")(o.matrix, "right")
     assert np.array_equal(tuned[V * 11:], MapRulePolicy(merge_pet=1, lead_angle=60).assess(o.matrix, "right"))
+    assert not np.array_equal(tuned, StateEncoder("observation+rule_map")(o.matrix, "right"))  # a merge is near
     assert rule_params("observation+rule_map") == {} and rule_params("observation") is None
     assert state_dim("observation+rule_map:merge_pet=1", V) == state_dim("observation+rule_map", V)
     with pytest.raises(ValueError, match="unexpected keyword argument 'speed'"):

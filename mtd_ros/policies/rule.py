@@ -141,9 +141,7 @@ class RulePolicy:
 
     def decide(self, matrix: np.ndarray, task: str) -> int:
         """The action for one observation matrix (``FEATURES`` columns) on ``task``."""
-        if self.route is None or self.route.task != task:
-            self.route = ego_route(task)
-        s0, v0, far, lead = self._view(matrix)
+        s0, v0, far, lead = self._view(matrix, task)
         cap = self._following_cap(s0, v0, lead)
         return min(cap, self._gap_acceptance(s0, v0, self._within_horizon(far), far))
 
@@ -159,9 +157,7 @@ class RulePolicy:
         """The rule's view of one observation, as ``ASSESSMENT`` (float32, each in [-1, 1]): the quantities its
         decision is made of, not the decision. A learner given these learns how they combine (and, from
         outcomes, where they mislead) instead of the map's geometry from raw positions."""
-        if self.route is None or self.route.task != task:
-            self.route = ego_route(task)
-        s0, v0, far, lead = self._view(matrix)
+        s0, v0, far, lead = self._view(matrix, task)
         points = self._within_horizon(far)
         room = self._room(s0)
         stops = [self._stops_after(room, v0, acc) for acc in (ACC, 0.0)]
@@ -174,9 +170,11 @@ class RulePolicy:
                float(lead is not None), gap, v_lead, *(float(cap == a) for a in (SLOW_DOWN, CRUISE, SPEED_UP))]
         return np.clip(np.asarray(out, dtype=np.float32), -1.0, 1.0)
 
-    def _view(self, matrix: np.ndarray) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
-        """The ego's route position and speed, the predicted conflict points (up to ``commit_horizon``) and the
-        lead car."""
+    def _view(self, matrix: np.ndarray, task: str) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
+        """The ego's position on ``task``'s route and its speed, the predicted conflict points (up to
+        ``commit_horizon``) and the lead car."""
+        if self.route is None or self.route.task != task:
+            self.route = ego_route(task)
         m = np.asarray(matrix, dtype=float)
         ego = m[0]
         s0 = self.route.locate(ego[[_X, _Y]])
@@ -295,13 +293,10 @@ class RulePolicy:
             nearest = np.argmin(dist2, axis=1)
             hit = dist2[np.arange(len(pts)), nearest] < self.corridor ** 2
             gap = np.full(len(pts), self.pet)
-            if self.predict == "map":  # where it drives along the route it is a car to follow, or one merging in
-                along_route = np.sum(directions * heading_vectors[nearest], axis=1) >= np.cos(np.radians(30))
-                if self.merge_pet > 0:  # a path that ends on the ego's exit lane merges into its route
-                    merges = np.repeat([merge for _, _, merge in predictions], len(offsets) * len(taus))
-                    gap[merges] = self.merge_pet
-                else:
-                    hit &= ~along_route
+            if self.predict == "map" and self.merge_pet > 0:  # a path that ends on the ego's exit lane merges in
+                gap[np.repeat([merge for _, _, merge in predictions], len(offsets) * len(taus))] = self.merge_pet
+            elif self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
+                hit &= np.sum(directions * heading_vectors[nearest], axis=1) < np.cos(np.radians(30))
             times = np.tile(taus, len(predictions) * len(offsets))
             rows.append(np.stack([times[hit], s_route[nearest[hit]], gap[hit]], axis=1))
         return np.concatenate(rows).reshape(-1, 3) if rows else np.zeros((0, 3)), lead
