@@ -6,11 +6,13 @@
 # records rule_map with held deviations (labelled by rule_map) and trains an outcome head on it (tried, not
 # shipped). Every step resumes after a kill (a finished step is skipped).
 # Then (6-7) the same drives relabelled by rule_map with merges and wider leads ($RULE, docs/scenario.md "Merges") and
-# the same recipe on them, assessed by that rule: p1.
+# the same recipe on them, assessed by that rule: p1. Then (8-9) the same again with $RULE2, which also knows the cars
+# that wait for the standing ego (waiting_gap, docs/scenario.md "Cars that wait for the ego"): p2.
 # usage: docs/gpt_assess.sh   (HOLD=300 per task, seeds 73000+; writes runs/data, runs/assess)
 set -euo pipefail
 cd "$(dirname "$0")/.."  # the repository root
 M=.venv/bin/mtd; D=runs/data; O=runs/assess; HOLD=${HOLD:-300}; RULE=rule_map:merge_pet=1,lead_angle=60
+RULE2=$RULE,waiting_gap=25
 mkdir -p $O docs/results/gpt/tuning
 for d in ds_rule_map ds_rule_map_r1; do
   [ -f $D/$d/manifest.json ] || { echo "$D/$d is missing: run docs/gpt_rule_map.sh 1 first" >&2; exit 1; }
@@ -47,3 +49,11 @@ wait
 assess p1 "observation+$RULE" $D/ds_rule_map_merge $D/ds_rule_map_r1_merge
 # 7. tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p1 --evaluation docs/results/gpt/tuning/assess_p1.json
 report p1 table_assess_p1_seeds5000.json
+# 8. $RULE2 relabels the same drives; p2 is p0's recipe on them
+for d in ds_rule_map ds_rule_map_r1; do
+  [ -f $D/${d}_wait/manifest.json ] || $M dataset relabel --teacher $RULE2 $D/$d -o $D/${d}_wait &
+done
+wait
+assess p2 "observation+$RULE2" $D/ds_rule_map_wait $D/ds_rule_map_r1_wait
+# 9. tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p2 --evaluation docs/results/gpt/tuning/assess_p2.json
+report p2 table_assess_p2_seeds5000.json

@@ -110,9 +110,11 @@ class RulePolicy:
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
                  accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
                  commit_horizon: float = 0.0, commit_pet: float = 0.0, merge_pet: float = 0.0,
-                 lead_angle: float = 30.0, scenario: ScenarioConfig | None = None) -> None:
+                 lead_angle: float = 30.0, waiting_gap: float = 0.0, scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
+        if waiting_gap < 0:
+            raise ValueError(f"waiting_gap must be >= 0 (0: off), got {waiting_gap}")
         if merge_pet < 0:
             raise ValueError(f"merge_pet must be >= 0 (0: a car predicted along the route is one to follow), "
                              f"got {merge_pet}")
@@ -126,7 +128,8 @@ class RulePolicy:
         self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
         self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
         self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
-        self.lead_angle = float(lead_angle)
+        self.lead_angle, self.waiting_gap = float(lead_angle), float(waiting_gap)
+        self._ego = np.zeros(len(FEATURES))
         self.commit_horizon, self.commit_pet = max(float(commit_horizon), self.horizon), float(commit_pet)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
@@ -176,7 +179,7 @@ class RulePolicy:
         if self.route is None or self.route.task != task:
             self.route = ego_route(task)
         m = np.asarray(matrix, dtype=float)
-        ego = m[0]
+        ego = self._ego = m[0]
         s0 = self.route.locate(ego[[_X, _Y]])
         v0 = float(np.hypot(ego[_VX], ego[_VY]))
         points, lead = self._conflict_points(m[1:], s0)
@@ -319,7 +322,7 @@ class RulePolicy:
         speed = float(np.hypot(*vel))
         index, s0 = self.lanes.locate(p0, float(row[_H]))
         profiles = [s0 + speed * taus]
-        if self.accel > 0 and speed < self.accel_below:
+        if self.accel > 0 and speed < self.accel_below and not self._waits_for_ego(p0, speed):
             top = max(speed, self.fast_speed)
             t_top = (top - speed) / self.accel
             fast = np.where(taus < t_top, speed * taus + 0.5 * self.accel * taus ** 2,
@@ -332,6 +335,15 @@ class RulePolicy:
                 pos, heading = path.at(s)
                 out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1), merge))
         return out
+
+    def _waits_for_ego(self, p0: np.ndarray, speed: float) -> bool:
+        """Whether a car standing at ``p0`` is one that waits for the standing ego: both stand, within
+        ``waiting_gap``. highway-env's drivers hold back for a car they predict a conflict with or see ahead on a
+        connected lane, so such a car moves off only after the ego does; predicting it speeding up would have them
+        wait for each other until the episode times out."""
+        ego_speed = float(np.hypot(*self._ego[[_VX, _VY]]))
+        return (self.waiting_gap > 0 and speed < 0.5 and ego_speed < 0.5
+                and float(np.hypot(*(p0 - self._ego[[_X, _Y]]))) < self.waiting_gap)
 
     def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
         """Where speeding up now commits the ego (it could not stop after it): speeding up throughout stays
