@@ -39,3 +39,12 @@ sweep left_straight_merge_pet_1_lead_angle_60 rule_map:merge_pet=1,lead_angle=60
   --workers 2 --quiet --json $T/rule_map_merge.json
 [ -f docs/results/rule/rule_map_merge_seeds5000.json ] || $M evaluate --policy rule_map:merge_pet=1,lead_angle=60 \
   --episodes 200 --seed 5000 --workers 2 --quiet --json docs/results/rule/rule_map_merge_seeds5000.json
+# Cars that wait for the ego (docs/scenario.md, "Cars that wait for the ego"): waiting_gap on the same tuning seeds; then
+# the chosen rule on tuning seeds 500-549 and on the reported seeds 5000-5199.
+WAIT=rule_map:merge_pet=1,lead_angle=60,waiting_gap=25
+sweep right_merge_waiting_gap_25 $WAIT right 300
+sweep left_straight_merge_waiting_gap_25 $WAIT "left straight" 200
+[ -f $T/rule_map_wait.json ] || $M evaluate --policy $WAIT --episodes 50 --seed 500 --workers 2 --quiet \
+  --json $T/rule_map_wait.json
+[ -f docs/results/rule/rule_map_wait_seeds5000.json ] || $M evaluate --policy $WAIT --episodes 200 --seed 5000 \
+  --workers 2 --quiet --json docs/results/rule/rule_map_wait_seeds5000.json

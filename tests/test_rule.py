@@ -134,6 +134,8 @@ def test_the_rule_refuses_an_unknown_prediction():
         make_policy("rule", predict="curvy")
     with pytest.raises(ValueError, match="merge_pet must be >= 0"):
         make_policy("rule_map", merge_pet=-1)
+    with pytest.raises(ValueError, match="waiting_gap must be >= 0"):
+        make_policy("rule_map", waiting_gap=-1)
 
 
 def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable():
@@ -217,3 +219,42 @@ def test_a_merge_gap_refuses_the_right_turn_into_a_car_merging_onto_the_same_exi
     assert outcomes == {"base": "crashed", "merge": "arrived"}
     assert drives["base"][:5] == drives["merge"][:5]
     assert (drives["base"][5], drives["merge"][5]) == (SPEED_UP, SLOW_DOWN)
+
+
+def test_a_car_standing_near_the_standing_ego_is_not_predicted_moving_off():
+    """With ``waiting_gap`` a standing car within that distance of the standing ego keeps only its standing
+    prediction; a farther one, or any one while the ego rolls, is still predicted speeding up too."""
+    import numpy as np
+
+    from mtd_ros.env import ego_route
+
+    route = ego_route("left")
+    ego_xy = route.xy[np.searchsorted(route.s, route.stop_line)]
+    taus = np.arange(0.0, 4.01, 0.25)
+
+    def predictions(waiting_gap: float, distance: float, ego_speed: float) -> int:
+        rule = make_policy("rule_map", waiting_gap=waiting_gap)
+        car = np.array([1.0, ego_xy[0] - distance, ego_xy[1], 0.0, 0.0, 0.0])
+        ego = np.array([1.0, *ego_xy, 0.0, ego_speed, np.pi / 2])
+        rule._view(np.stack([ego, car]), "left")
+        return len(rule._predictions(car, taus))
+
+    moving_off = predictions(0.0, 15.0, 0.0)
+    assert predictions(25.0, 15.0, 0.0) == moving_off // 2  # at its standstill only, along each path
+    assert predictions(25.0, 30.0, 0.0) == moving_off
+    assert predictions(25.0, 15.0, 3.0) == moving_off
+
+
+def test_the_waiting_gap_ends_a_standoff_with_a_car_that_waits_for_the_ego():
+    """Left, tuning seed 600: rule_map with merges stands past its stop point, waiting for a queue of cars from the
+    west that stand still, waiting for it, until the episode times out; knowing those cars wait for it, it drives
+    on and arrives."""
+    outcomes = {}
+    for name, params in (("base", {}), ("wait", {"waiting_gap": 25.0})):
+        sim, policy = Simulation(), make_policy("rule_map", merge_pet=1.0, lead_angle=60.0, **params)
+        obs = sim.start(0, "left", 600)
+        policy.reset("left", 600)
+        while not obs.done:
+            obs = sim.step(policy.act(obs))
+        outcomes[name] = obs.outcome
+    assert outcomes == {"base": "timeout", "wait": "arrived"}
