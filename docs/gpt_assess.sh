@@ -27,6 +27,14 @@ report() {  # report NAME TABLE: tuning seeds 500-549, 50 per task; then the rep
   [ -f docs/results/gpt/$2 ] || $M evaluate --policy "gpt:checkpoint=$O/$1/gpt.json" --episodes 200 --seed 5000 \
     --workers 2 --quiet --json docs/results/gpt/$2
 }
+relabelled() {  # relabelled NAME SUFFIX RULE: RULE labels rule_map's drives again (ds_*_SUFFIX), then assess and report
+  for d in ds_rule_map ds_rule_map_r1; do
+    [ -f $D/${d}_$2/manifest.json ] || $M dataset relabel --teacher $3 $D/$d -o $D/${d}_$2 &
+  done
+  wait
+  assess $1 "observation+$3" $D/ds_rule_map_$2 $D/ds_rule_map_r1_$2
+  report $1 table_assess_$1_seeds5000.json
+}
 # 1-2. the GPT on rule_map's labels (p0, shipped before p1)
 assess p0 observation+rule_map $D/ds_rule_map $D/ds_rule_map_r1
 report p0 table_assess_seeds5000.json
@@ -41,19 +49,8 @@ report p0 table_assess_seeds5000.json
 [ -f docs/results/gpt/tuning/assess_v0.json ] || $M evaluate --policy "gpt:checkpoint=$O/v0/gpt.json,margin=0" \
   "gpt:checkpoint=$O/v0/gpt.json,margin=0.1" --episodes 50 --seed 500 --workers 2 --quiet \
   --json docs/results/gpt/tuning/assess_v0.json
-# 6. $RULE relabels the same drives (one decision per step, no simulator); p1 is p0's recipe on them
-for d in ds_rule_map ds_rule_map_r1; do
-  [ -f $D/${d}_merge/manifest.json ] || $M dataset relabel --teacher $RULE $D/$d -o $D/${d}_merge &
-done
-wait
-assess p1 "observation+$RULE" $D/ds_rule_map_merge $D/ds_rule_map_r1_merge
-# 7. tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p1 --evaluation docs/results/gpt/tuning/assess_p1.json
-report p1 table_assess_p1_seeds5000.json
-# 8. $RULE2 relabels the same drives; p2 is p0's recipe on them
-for d in ds_rule_map ds_rule_map_r1; do
-  [ -f $D/${d}_wait/manifest.json ] || $M dataset relabel --teacher $RULE2 $D/$d -o $D/${d}_wait &
-done
-wait
-assess p2 "observation+$RULE2" $D/ds_rule_map_wait $D/ds_rule_map_r1_wait
-# 9. tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p2 --evaluation docs/results/gpt/tuning/assess_p2.json
-report p2 table_assess_p2_seeds5000.json
+# 6-7. $RULE relabels the same drives (one decision per step, no simulator); p1 is p0's recipe on them, assessed by it;
+# tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p1 --evaluation docs/results/gpt/tuning/assess_p1.json
+relabelled p1 merge $RULE
+# 8-9. the same with $RULE2: p2 (ship as p1)
+relabelled p2 wait $RULE2
