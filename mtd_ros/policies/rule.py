@@ -35,6 +35,8 @@ Where a predicted car drives along the route it is a car to follow, not a crossi
 wider gap of the paths that end on the ego's exit lane: a car that merges in ahead or behind is in the same lane
 afterwards, so 0.4 s between the two at the merge is a collision a second later. ``lead_angle`` widens the heading
 difference under which a car on the route ahead is the lead car (one turning onto the ego's lane ahead of it).
+``waiting_gap`` (off by default) predicts a standing car that near the standing ego standing only: it waits for the
+ego, and predicting it moving off would have the two wait for each other until the episode times out.
 
 ``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
 see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a
