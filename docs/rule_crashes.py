@@ -1,13 +1,15 @@
 """Where rule_map's failed episodes could have been saved: a counterfactual replay on copies of the simulator.
 
-    .venv/bin/python docs/rule_crashes.py straight 550 600 [--steps 8] [--policy rule_map:commit_pet=1]
+    .venv/bin/python docs/rule_crashes.py straight 550 600 [--steps 8] [--policy rule_map:commit_pet=1] [--cars 3]
 
 For each seed whose episode does not arrive, prints the last ``--steps`` decisions: the action taken,
 the rule's assessment (room to the line, speed, whether it can still stop, each profile's time to the
 nearest predicted conflict, the lead car) and, for each of the three actions, what happens if it is
 taken there and the policy drives on (on a deep copy of the env, so the traffic is the same). A step
 where the taken action fails and another arrives is where the decision went wrong (docs/gpt.md, "A GPT
-that sees the rule's assessment"). Use tuning seeds (500-599), never the reported ones.
+that sees the rule's assessment"). ``--cars N`` also prints, at each of those steps, the N other cars nearest the
+ego as the simulator holds them (lane, speed, target speed, whether highway-env has it yielding, distance). Use
+tuning seeds, never the reported ones.
 """
 
 from __future__ import annotations
@@ -30,6 +32,15 @@ def drive_on(sim: Simulation, first: int, spec: PolicySpec) -> str:
     return str(obs.outcome)
 
 
+def nearest_cars(sim: Simulation, n: int) -> list[str]:
+    env = sim.env.unwrapped
+    ego = env.vehicle
+    others = sorted((float(np.linalg.norm(v.position - ego.position)), i, v)
+                    for i, v in enumerate(env.road.vehicles) if v is not ego)
+    return [f"{v.lane_index[0]}->{v.lane_index[1]} speed {v.speed:4.1f} target {v.target_speed:4.1f} "
+            f"yielding {int(bool(getattr(v, 'is_yielding', False)))} at {d:5.1f} m" for d, _, v in others[:n]]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("task")
@@ -37,6 +48,7 @@ def main() -> None:
     parser.add_argument("stop", type=int, help="one past the last seed")
     parser.add_argument("--steps", type=int, default=8, help="decisions shown before the end")
     parser.add_argument("--policy", default="rule_map", help="a memoryless policy spec (rule_map:...)")
+    parser.add_argument("--cars", type=int, default=0, help="nearest other cars shown per step")
     args = parser.parse_args()
     spec = PolicySpec.parse(args.policy)
     view = MapRulePolicy()
@@ -48,7 +60,8 @@ def main() -> None:
         trace = []
         while not obs.done:
             action = int(policy.act(obs))
-            trace.append((obs.step, action, dict(zip(ASSESSMENT, view.assess(obs.matrix, args.task))), sim.branch()))
+            trace.append((obs.step, action, dict(zip(ASSESSMENT, view.assess(obs.matrix, args.task))), sim.branch(),
+                          nearest_cars(sim, args.cars)))
             obs = sim.step(action)
         if obs.outcome == "arrived":
             continue
@@ -57,7 +70,7 @@ def main() -> None:
         other = f"; the other car on {hit[0].lane_index} at {hit[0].speed:.1f} m/s" if hit else ""
         print(f"== {args.task} {seed}: {obs.outcome} at step {obs.step}, the ego on {ego.lane_index} at "
               f"{ego.speed:.1f} m/s{other}")
-        for step, action, x, branch in trace[-args.steps:]:
+        for step, action, x, branch, cars in trace[-args.steps:]:
             outcomes = {a: drive_on(branch.branch(), a, spec) for a in range(3)}
             margins = ",".join(f"{x[f'margin_{p}'] * view.horizon:.2f}"
                                for p in ("speed_up", "cruise_then_speed_up", "slow_then_speed_up"))
@@ -65,6 +78,8 @@ def main() -> None:
             print(f"  step {step:2d} action {action} room {x['room'] * 50:6.1f} m speed {x['speed'] * view.vmax:4.1f} "
                   f"can stop {int(x['can_stop'])} margins ({margins}) s lead {int(x['lead'])} gap "
                   f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}")
+            for car in cars:
+                print(f"      {car}")
 
 
 if __name__ == "__main__":

@@ -131,7 +131,7 @@ class RulePolicy:
         self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
         self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
         self.lead_angle, self.waiting_gap = float(lead_angle), float(waiting_gap)
-        self._ego = np.zeros(len(FEATURES))
+        self._standing_ego: np.ndarray | None = None
         self.commit_horizon, self.commit_pet = max(float(commit_horizon), self.horizon), float(commit_pet)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
@@ -181,9 +181,10 @@ class RulePolicy:
         if self.route is None or self.route.task != task:
             self.route = ego_route(task)
         m = np.asarray(matrix, dtype=float)
-        ego = self._ego = m[0]
+        ego = m[0]
         s0 = self.route.locate(ego[[_X, _Y]])
         v0 = float(np.hypot(ego[_VX], ego[_VY]))
+        self._standing_ego = ego[[_X, _Y]] if self.waiting_gap > 0 and v0 < 0.5 else None
         points, lead = self._conflict_points(m[1:], s0)
         return s0, v0, points, lead
 
@@ -340,12 +341,11 @@ class RulePolicy:
 
     def _waits_for_ego(self, p0: np.ndarray, speed: float) -> bool:
         """Whether a car standing at ``p0`` is one that waits for the standing ego: both stand, within
-        ``waiting_gap``. highway-env's drivers hold back for a car they predict a conflict with or see ahead on a
+        ``waiting_gap`` (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a car they predict a conflict with or see ahead on a
         connected lane, so such a car moves off only after the ego does; predicting it speeding up would have them
         wait for each other until the episode times out."""
-        ego_speed = float(np.hypot(*self._ego[[_VX, _VY]]))
-        return (self.waiting_gap > 0 and speed < 0.5 and ego_speed < 0.5
-                and float(np.hypot(*(p0 - self._ego[[_X, _Y]]))) < self.waiting_gap)
+        return (self._standing_ego is not None and speed < 0.5
+                and float(np.hypot(*(p0 - self._standing_ego))) < self.waiting_gap)
 
     def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
         """Where speeding up now commits the ego (it could not stop after it): speeding up throughout stays
