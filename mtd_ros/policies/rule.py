@@ -96,6 +96,12 @@ def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float,
     return t, s
 
 
+def sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared distances between every point of ``a`` (N, 2) and of ``b`` (M, 2), as (N, M): the sum of the two
+    squared differences, what ``np.sum(..., axis=2)`` gives bit for bit, without its slow reduction over pairs."""
+    return (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
+
+
 def braking_distance(v: float, dt: float, acc: float = ACC) -> float:
     """Distance to a stop at ``-acc`` from ``v`` on the env's integration (s += v dt, then v -= acc dt)."""
     return v * v / (2.0 * acc) + v * dt / 2.0
@@ -273,7 +279,7 @@ class RulePolicy:
                 continue
             p0 = row[[_X, _Y]]
             vel = row[[_VX, _VY]]
-            d2 = np.sum((route.xy - p0) ** 2, axis=1)
+            d2 = sq_dist(p0[None, :], route.xy)[0]
             i0 = int(np.argmin(d2))
             on_path = d2[i0] < self.corridor ** 2
             along = np.cos(row[_H] - route.heading[i0]) > np.cos(np.radians(self.lead_angle))
@@ -281,7 +287,7 @@ class RulePolicy:
             if speed < 1.0 and not along:
                 # a car standing across the route ahead is an obstacle to stop behind
                 ends = p0[None, :] + np.outer(offsets, [np.cos(row[_H]), np.sin(row[_H])])
-                e2 = np.sum((ends[:, None, :] - route.xy[None, :, :]) ** 2, axis=2)
+                e2 = sq_dist(ends, route.xy)
                 k = np.unravel_index(int(np.argmin(e2)), e2.shape)[1]
                 if e2.min() < self.corridor ** 2 and route.s[k] > s0 and (lead is None or route.s[k] < lead[0]):
                     lead = (float(route.s[k]), 0.0)
@@ -295,7 +301,7 @@ class RulePolicy:
             predictions = self._predictions(row, taus)
             pts = np.concatenate([pred + end * direction for pred, direction, _ in predictions for end in offsets])
             directions = np.concatenate([direction for _, direction, _ in predictions for _ in offsets])
-            dist2 = np.sum((pts[:, None, :] - xy[None, :, :]) ** 2, axis=2)
+            dist2 = sq_dist(pts, xy)
             nearest = np.argmin(dist2, axis=1)
             hit = dist2[np.arange(len(pts)), nearest] < self.corridor ** 2
             gap = np.full(len(pts), self.pet)
