@@ -100,6 +100,25 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_paired(args: argparse.Namespace) -> int:
+    from mtd_ros.paired import compare, format_paired, load_episodes, pick_policies
+
+    try:
+        episodes, _ = load_episodes(args.results)
+        label_a, label_b = pick_policies(episodes, args.policies)
+        rows = compare(episodes[label_a], episodes[label_b])
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(format_paired(label_a, label_b, rows))
+    if args.json:
+        doc = {"command": " ".join(sys.argv), "results": args.results, "a": label_a, "b": label_b,
+               "tasks": [row.to_dict() for row in rows]}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="mtd", description=plain(__doc__), formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -118,6 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--plot", help="write a PNG bar chart of the outcomes")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=cmd_evaluate)
+
+    pa = sub.add_parser("paired", help="two policies on the same seeds: the paired success difference, its 95 %% "
+                        "interval and McNemar's exact test, per task", formatter_class=HelpFormatter)
+    pa.add_argument("results", nargs="+", help="`mtd evaluate --json` files that hold the two policies' episodes")
+    pa.add_argument("--policies", nargs=2, metavar=("A", "B"),
+                    help="the two policy labels, as the files name them (needed where they hold more than two)")
+    pa.add_argument("--json", help="write the comparison to this JSON file")
+    pa.set_defaults(func=cmd_paired)
 
     for hook in _subcommand_hooks():
         hook(sub)
