@@ -1,0 +1,119 @@
+"""``sampled``: the map rule, checked near and inside the junction on futures sampled for what the car cannot see.
+
+The clairvoyant oracle plans on exact copies of the simulator, so it knows where every
+other car will turn, how it drives and which cars will spawn: labels no observation
+supports. This planner keeps what the car can observe (every car's position, speed,
+heading and lane) and re-draws, on each of ``futures`` copies, what it cannot: the
+destination of every car still on its approach lane, every car's driving style (its
+IDM parameters and target speed, drawn as the env draws them) and the random stream
+that spawns new cars. It is a model-based planner that knows highway-env's driver model
+and the map, not the drivers' intentions.
+
+Each step the rule (``rule_map:merge_pet=1,lead_angle=60,waiting_gap=25``, the GPT's
+teacher) proposes an action. Where it matters (the proposal commits the ego, so that it
+could no longer stop before its line, or the ego is committed and not yet on its exit
+lane: the rule keeps it able to stop until then), the proposal is played on every future, the rule driving on for ``horizon`` decisions; if
+it crashes in none it is taken. Otherwise every action is played on the same futures and
+the one that crashes in the fewest is taken (ties: the rule's, then the faster).
+
+It reads the simulator (``needs_simulator``), so it runs in-process only: a teacher for
+labels and a measure of what sampled futures buy, not a deployable policy. Seeded from the
+episode seed and step, so a run is reproducible.
+
+    sampled:futures=3,horizon=6
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mtd_ros.messages import Observation
+from mtd_ros.policies.base import PolicyError, register
+from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
+from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+TEACHER: dict[str, float] = {"merge_pet": 1.0, "lead_angle": 60.0, "waiting_gap": 25.0}
+"""the rule the planner checks: the shipped GPT's teacher"""
+
+
+def redraw_hidden(sim: Any, seed: Any) -> Any:
+    """``sim`` (a branch: a copy) with what the ego cannot observe drawn again: the destinations of the cars that
+    have not yet entered the junction, every car's driving style and the stream that spawns new cars."""
+    env = sim.env.unwrapped
+    rng = np.random.default_rng(seed)
+    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    for v in env.road.vehicles:
+        if v is env.vehicle:
+            continue
+        # a car near the end of its approach lane already targets the junction lane of its turn: that is seen
+        if v.lane_index[0].startswith("o") and tuple(v.target_lane_index[:2]) == tuple(v.lane_index[:2]):
+            origin = int(v.lane_index[0][1:])
+            v.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+        v.randomize_behavior()
+    return sim
+
+
+@register("sampled", needs_simulator=True, takes_scenario=True)
+class SampledFuturesPolicy:
+    """The rule, checked on sampled futures; see the module docstring."""
+
+    name = "sampled"
+
+    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, scenario: Any = None) -> None:
+        if int(futures) < 1 or int(horizon) < 0:
+            raise PolicyError(f"sampled: futures >= 1 and horizon >= 0, got {futures}, {horizon}")
+        self.simulator = simulator
+        self.futures, self.horizon = int(futures), int(horizon)
+        self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
+        self.seed = 0
+        self.checked = self.overruled = 0
+
+    def reset(self, task: str, seed: int) -> None:
+        self.rule.reset(task, seed)
+        self.seed = int(seed)
+        self.checked = self.overruled = 0
+
+    def act(self, obs: Observation) -> int:
+        proposal = int(self.rule.act(obs))
+        if not self._matters(obs, proposal):
+            return proposal
+        self.checked += 1
+        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m]) for m in range(self.futures)]
+        crashes = self._crashes(futures, proposal)
+        if crashes == 0:
+            return proposal
+        best = (crashes, 0, -proposal)
+        for action in sorted({0, 1, 2} - {proposal}, reverse=True):
+            best = min(best, (self._crashes(futures, action), 1, -action))
+        action = -best[2]
+        self.overruled += action != proposal
+        return action
+
+    def _matters(self, obs: Observation, proposal: int) -> bool:
+        """Where the proposal commits the ego or it is committed: after the proposal it could no longer stop
+        before its line (the rule keeps it able to stop until it accepts a gap), and it is not yet on its exit."""
+        if self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il"):
+            return False
+        view = dict(zip(ASSESSMENT, self.rule.assess(obs.matrix, obs.task)))
+        stops = {SPEED_UP: view["stops_after_speed_up"], CRUISE: view["stops_after_cruise"],
+                 SLOW_DOWN: view["can_stop"]}[proposal]
+        return not (view["can_stop"] and stops)
+
+    def _crashes(self, futures: list[Any], action: int) -> int:
+        """In how many of ``futures`` the ego crashes after ``action``, the rule driving on for ``horizon``."""
+        crashes = 0
+        for future in futures:
+            branch = future.branch()
+            obs = branch.step(action)
+            for _ in range(self.horizon):
+                if obs.done:
+                    break
+                obs = branch.step(int(self.rule.act(obs)))
+            crashes += obs.outcome == "crashed"
+        return crashes
+
+
+__all__ = ["SampledFuturesPolicy", "redraw_hidden"]

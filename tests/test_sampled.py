@@ -1,0 +1,80 @@
+"""``sampled``: the map rule checked on copies of the simulator whose hidden parts are drawn again."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mtd_ros.policies import PolicyError, make_policy
+from mtd_ros.policies.rule import MapRulePolicy
+from mtd_ros.policies.sampled import TEACHER, redraw_hidden
+from mtd_ros.simulation import Simulation
+
+
+def started(task: str, seed: int, steps: int = 3) -> Simulation:
+    sim = Simulation()
+    obs = sim.start(0, task, seed)
+    rule = MapRulePolicy(**TEACHER)
+    rule.reset(task, seed)
+    for _ in range(steps):
+        obs = sim.step(rule.act(obs))
+    return sim
+
+
+def others(sim: Simulation) -> list:
+    env = sim.env.unwrapped
+    return [v for v in env.road.vehicles if v is not env.vehicle]
+
+
+def test_a_redrawn_future_keeps_what_the_ego_sees_and_draws_the_rest_again():
+    sim = started("left", 600)
+    seen = [(v.position.copy(), v.speed, v.heading, v.lane_index) for v in others(sim)]
+    routes = [list(v.route or []) for v in others(sim)]
+    styles = [(v.style, v.target_speed) for v in others(sim)]
+    futures = [redraw_hidden(sim.branch(), [600, 3, m]) for m in range(4)]
+    for future in futures:
+        for (position, speed, heading, lane), v in zip(seen, others(future)):
+            assert np.array_equal(position, v.position) and speed == v.speed and heading == v.heading
+            assert lane == v.lane_index
+    # the live episode is untouched
+    assert [list(v.route or []) for v in others(sim)] == routes
+    assert [(v.style, v.target_speed) for v in others(sim)] == styles
+    redrawn = [[(tuple(v.route[-1][:2]) if v.route else None, v.style, v.target_speed) for v in others(f)]
+               for f in futures]
+    assert any(r != redrawn[0] for r in redrawn[1:])  # the futures differ from each other
+    # the same seed draws the same future
+    again = redraw_hidden(sim.branch(), [600, 3, 0])
+    assert [(v.style, v.target_speed, list(v.route or [])) for v in others(again)] == \
+        [(v.style, v.target_speed, list(v.route or [])) for v in others(futures[0])]
+
+
+def test_only_cars_that_have_not_chosen_their_turn_get_a_new_destination():
+    sim = started("straight", 601, steps=6)
+    future = redraw_hidden(sim.branch(), [601, 6, 0])
+    for before, after in zip(others(sim), others(future)):
+        open_turn = before.lane_index[0].startswith("o") and before.target_lane_index[:2] == before.lane_index[:2]
+        if not open_turn:
+            assert list(after.route or []) == list(before.route or [])
+
+
+def test_it_reads_the_simulator_so_it_is_not_deployable_and_checks_its_parameters():
+    with pytest.raises(PolicyError, match="not deployable"):
+        make_policy("sampled")
+    with pytest.raises(PolicyError, match="futures >= 1"):
+        make_policy("sampled", simulator=Simulation(), futures=0)
+
+
+def test_it_drives_the_rule_except_where_a_sampled_future_overrules_it():
+    sim = Simulation()
+    policy = make_policy("sampled", simulator=sim)
+    rule = MapRulePolicy(**TEACHER)
+    obs = sim.start(0, "right", 604)
+    policy.reset("right", 604)
+    rule.reset("right", 604)
+    differ = 0
+    while not obs.done:
+        action, proposal = int(policy.act(obs)), int(rule.act(obs))
+        differ += action != proposal
+        obs = sim.step(action)
+    assert policy.checked > 0  # it reached the commitment and checked it
+    assert differ == policy.overruled
