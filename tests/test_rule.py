@@ -1,5 +1,7 @@
 """The rule baseline beats the naive policies where it matters most: left turns."""
 
+import numpy as np
+
 from mtd_ros.evaluation import evaluate
 from mtd_ros.messages import Observation
 from mtd_ros.policies import make_policy
@@ -258,3 +260,11 @@ def test_the_waiting_gap_ends_a_standoff_with_a_car_that_waits_for_the_ego():
             obs = sim.step(policy.act(obs))
         outcomes[name] = obs.outcome
     assert outcomes == {"base": "timeout", "wait": "arrived"}
+
+
+def test_squared_distances_are_what_summing_the_pair_axis_gives_bit_for_bit():
+    from mtd_ros.policies.rule import sq_dist
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(40, 2)) * 60.0, rng.normal(size=(90, 2)) * 60.0
+    assert np.array_equal(sq_dist(a, b), np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2))
