@@ -1,4 +1,4 @@
-"""``sampled``: the map rule, checked near and inside the junction on futures sampled for what the car cannot see.
+"""``sampled``: the map rule, checked at and after its commitment on futures sampled for what the car cannot see.
 
 The clairvoyant oracle plans on exact copies of the simulator, so it knows where every
 other car will turn, how it drives and which cars will spawn: labels no observation
@@ -7,14 +7,17 @@ heading and lane) and re-draws, on each of ``futures`` copies, what it cannot: t
 destination of every car still on its approach lane, every car's driving style (its
 IDM parameters and target speed, drawn as the env draws them) and the random stream
 that spawns new cars. It is a model-based planner that knows highway-env's driver model
-and the map, not the drivers' intentions.
+and the map, not the drivers' intentions. What stays as it is, though the ego does not
+observe it: the cars outside its observation, and the turn of a car in the last metres of
+its approach lane (highway-env has already made the junction lane its target).
 
 Each step the rule (``rule_map:merge_pet=1,lead_angle=60,waiting_gap=25``, the GPT's
 teacher) proposes an action. Where it matters (the proposal commits the ego, so that it
 could no longer stop before its line, or the ego is committed and not yet on its exit
-lane: the rule keeps it able to stop until then), the proposal is played on every future, the rule driving on for ``horizon`` decisions; if
-it crashes in none it is taken. Otherwise every action is played on the same futures and
-the one that crashes in the fewest is taken (ties: the rule's, then the faster).
+lane: the rule keeps it able to stop until then), the proposal is played on every future,
+the rule driving on for ``horizon`` decisions; if it crashes in none it is taken.
+Otherwise every action is played on the same futures and the one that crashes in the
+fewest is taken (ties: the rule's, then the faster).
 
 It reads the simulator (``needs_simulator``), so it runs in-process only: a teacher for
 labels and a measure of what sampled futures buy, not a deployable policy. Seeded from the
