@@ -104,7 +104,7 @@ def cmd_paired(args: argparse.Namespace) -> int:
     from mtd_ros.paired import compare, format_paired, load_episodes, pick_policies
 
     try:
-        episodes, _ = load_episodes(args.results)
+        episodes = load_episodes(args.results)
         label_a, label_b = pick_policies(episodes, args.policies)
         rows = compare(episodes[label_a], episodes[label_b])
     except ValueError as exc:

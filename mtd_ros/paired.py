@@ -87,8 +87,8 @@ class PairedTask:
                 "difference": self.difference, "ci95": [low, high], "mcnemar_p": self.mcnemar_p()}
 
 
-def load_episodes(paths: list[str]) -> tuple[dict[str, list[dict[str, Any]]], dict[str, Any]]:
-    """Every policy's episodes across ``mtd evaluate --json`` files, and their common scenario. Raises
+def load_episodes(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """Every policy's episodes across ``mtd evaluate --json`` files, which must share their scenario. Raises
     ``ValueError`` for an unreadable file, runs on different scenarios, or a policy in two files."""
     episodes: dict[str, list[dict[str, Any]]] = {}
     scenario: dict[str, Any] | None = None
@@ -101,7 +101,7 @@ def load_episodes(paths: list[str]) -> tuple[dict[str, list[dict[str, Any]]], di
             if label in episodes:
                 raise ValueError(f"{path}: policy {label!r} is in another of the files too; pass one of them")
             episodes[label] = rows
-    return episodes, scenario or {}
+    return episodes
 
 
 def pick_policies(episodes: dict[str, list[dict[str, Any]]], names: list[str] | None) -> tuple[str, str]:
