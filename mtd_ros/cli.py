@@ -63,6 +63,12 @@ def scenario_from_args(overrides: list[str] | None) -> "ScenarioConfig":
         raise UsageError(f"--scenario: {exc}") from None
 
 
+def write_json(path: str, doc: dict) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {path}")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from mtd_ros.evaluation import PolicySpec, evaluate, format_table, results_to_json, summarise
     from mtd_ros.policies import PolicyError
@@ -90,9 +96,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             "summary": summaries,
             "episodes_detail": episodes,
         }
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, doc)
     if args.plot:
         from mtd_ros.plots import outcome_bars
 
@@ -113,9 +117,7 @@ def cmd_paired(args: argparse.Namespace) -> int:
     if args.json:
         doc = {"command": " ".join(sys.argv), "results": args.results, "a": label_a, "b": label_b,
                "tasks": [row.to_dict() for row in rows]}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        write_json(args.json, doc)
     return 0
 
 

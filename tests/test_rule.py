@@ -268,3 +268,21 @@ def test_squared_distances_are_what_summing_the_pair_axis_gives_bit_for_bit():
     rng = np.random.default_rng(0)
     a, b = rng.normal(size=(40, 2)) * 60.0, rng.normal(size=(90, 2)) * 60.0
     assert np.array_equal(sq_dist(a, b), np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2))
+
+
+def test_staying_able_to_stop_is_what_the_assessment_says_without_predicting_the_others():
+    from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
+
+    rule, sim = MapRulePolicy(), Simulation()
+    obs = sim.start(0, "right", 604)
+    rule.reset("right", 604)
+    seen = set()
+    while not obs.done:
+        view = dict(zip(ASSESSMENT, rule.assess(obs.matrix, "right")))
+        after = {0: view["can_stop"], 1: view["stops_after_cruise"], 2: view["stops_after_speed_up"]}
+        for action, stops in after.items():
+            expected = bool(view["can_stop"] and stops)
+            assert rule.stays_able_to_stop(obs.matrix, "right", action) == expected
+            seen.add(expected)
+        obs = sim.step(rule.act(obs))
+    assert seen == {True, False}  # the episode passes its commitment

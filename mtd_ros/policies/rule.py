@@ -35,8 +35,8 @@ Where a predicted car drives along the route it is a car to follow, not a crossi
 wider gap of the paths that end on the ego's exit lane: a car that merges in ahead or behind is in the same lane
 afterwards, so 0.4 s between the two at the merge is a collision a second later. ``lead_angle`` widens the heading
 difference under which a car on the route ahead is the lead car (one turning onto the ego's lane ahead of it).
-``waiting_gap`` (off by default) predicts a standing car that near the standing ego standing only: it waits for the
-ego, and predicting it moving off would have the two wait for each other until the episode times out.
+``waiting_gap`` (off by default) predicts a standing car within that distance of the standing ego as standing
+only: it waits for the ego, and predicting it moving off would have the two wait for each other until the episode times out.
 
 ``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
 see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a
@@ -184,15 +184,27 @@ class RulePolicy:
     def _view(self, matrix: np.ndarray, task: str) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
         """The ego's position on ``task``'s route and its speed, the predicted conflict points (up to
         ``commit_horizon``) and the lead car."""
-        if self.route is None or self.route.task != task:
-            self.route = ego_route(task)
         m = np.asarray(matrix, dtype=float)
-        ego = m[0]
-        s0 = self.route.locate(ego[[_X, _Y]])
-        v0 = float(np.hypot(ego[_VX], ego[_VY]))
-        self._standing_ego = ego[[_X, _Y]] if self.waiting_gap > 0 and v0 < 0.5 else None
+        s0, v0 = self._ego_state(m, task)
+        self._standing_ego = m[0, [_X, _Y]] if self.waiting_gap > 0 and v0 < 0.5 else None
         points, lead = self._conflict_points(m[1:], s0)
         return s0, v0, points, lead
+
+    def _ego_state(self, m: np.ndarray, task: str) -> tuple[float, float]:
+        """The ego's position on ``task``'s route and its speed."""
+        if self.route is None or self.route.task != task:
+            self.route = ego_route(task)
+        ego = m[0]
+        return self.route.locate(ego[[_X, _Y]]), float(np.hypot(ego[_VX], ego[_VY]))
+
+    def stays_able_to_stop(self, matrix: np.ndarray, task: str, action: int) -> bool:
+        """Whether the ego can stop before its line now and, for speed up or cruise, still after holding ``action``
+        for one period (``assess``'s ``can_stop`` and ``stops_after_*``, without predicting the other cars)."""
+        s0, v0 = self._ego_state(np.asarray(matrix, dtype=float), task)
+        room = self._room(s0)
+        if room < braking_distance(v0, self.frame):
+            return False
+        return action == SLOW_DOWN or self._stops_after(room, v0, ACC if action == SPEED_UP else 0.0)
 
     def _following_cap(self, s0: float, v0: float, lead: tuple[float, float] | None) -> int:
         """The fastest action that keeps a stopping gap to the lead car on the route.
@@ -347,9 +359,9 @@ class RulePolicy:
 
     def _waits_for_ego(self, p0: np.ndarray, speed: float) -> bool:
         """Whether a car standing at ``p0`` is one that waits for the standing ego: both stand, within
-        ``waiting_gap`` (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a car they predict a conflict with or see ahead on a
-        connected lane, so such a car moves off only after the ego does; predicting it speeding up would have them
-        wait for each other until the episode times out."""
+        ``waiting_gap`` (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a
+        car they predict a conflict with or see ahead on a connected lane, so such a car moves off only after the
+        ego does; predicting it speeding up would have them wait for each other until the episode times out."""
         return (self._standing_ego is not None and speed < 0.5
                 and float(np.hypot(*(p0 - self._standing_ego))) < self.waiting_gap)
 

@@ -34,8 +34,7 @@ import numpy as np
 
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
-from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
-from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+from mtd_ros.policies.rule import MapRulePolicy
 
 TEACHER: dict[str, float] = {"merge_pet": 1.0, "lead_angle": 60.0, "waiting_gap": 25.0}
 """the rule the planner checks: the shipped GPT's teacher"""
@@ -100,10 +99,7 @@ class SampledFuturesPolicy:
         before its line (the rule keeps it able to stop until it accepts a gap), and it is not yet on its exit."""
         if self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il"):
             return False
-        view = dict(zip(ASSESSMENT, self.rule.assess(obs.matrix, obs.task)))
-        stops = {SPEED_UP: view["stops_after_speed_up"], CRUISE: view["stops_after_cruise"],
-                 SLOW_DOWN: view["can_stop"]}[proposal]
-        return not (view["can_stop"] and stops)
+        return not self.rule.stays_able_to_stop(obs.matrix, obs.task, proposal)
 
     def _crashes(self, futures: list[Any], action: int) -> int:
         """In how many of ``futures`` the ego crashes after ``action``, the rule driving on for ``horizon``."""
