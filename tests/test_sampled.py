@@ -62,6 +62,8 @@ def test_it_reads_the_simulator_so_it_is_not_deployable_and_checks_its_parameter
         make_policy("sampled")
     with pytest.raises(PolicyError, match="futures >= 1"):
         make_policy("sampled", simulator=Simulation(), futures=0)
+    with pytest.raises(PolicyError, match="frequency >= 1"):
+        make_policy("sampled", simulator=Simulation(), frequency=0)
 
 
 def test_it_drives_the_rule_except_where_a_sampled_future_overrules_it():

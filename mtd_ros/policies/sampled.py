@@ -19,11 +19,15 @@ the rule driving on for ``horizon`` decisions; if it crashes in none it is taken
 Otherwise every action is played on the same futures and the one that crashes in the
 fewest is taken (ties: the rule's, then the faster).
 
+The futures are simulated at ``frequency`` Hz (the live env at the scenario's 15): 5 Hz is a
+coarser model of the same drivers that costs about 0.6 of it per episode and drove as well
+on the tuning seeds (docs/scenario.md).
+
 It reads the simulator (``needs_simulator``), so it runs in-process only: a teacher for
 labels and a measure of what sampled futures buy, not a deployable policy. Seeded from the
 episode seed and step, so a run is reproducible.
 
-    sampled:futures=3,horizon=6
+    sampled:futures=3,horizon=6,frequency=15
 """
 
 from __future__ import annotations
@@ -64,11 +68,13 @@ class SampledFuturesPolicy:
 
     name = "sampled"
 
-    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, scenario: Any = None) -> None:
-        if int(futures) < 1 or int(horizon) < 0:
-            raise PolicyError(f"sampled: futures >= 1 and horizon >= 0, got {futures}, {horizon}")
+    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15,
+                 scenario: Any = None) -> None:
+        if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
+            raise PolicyError(f"sampled: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
+                              f"{frequency}")
         self.simulator = simulator
-        self.futures, self.horizon = int(futures), int(horizon)
+        self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -84,6 +90,8 @@ class SampledFuturesPolicy:
             return proposal
         self.checked += 1
         futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m]) for m in range(self.futures)]
+        for future in futures:
+            future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
         if crashes == 0:
             return proposal
