@@ -107,6 +107,24 @@ def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate()
     assert share == 5 / 8 and abs(entropy - 0.6616) < 1e-3
 
 
+def test_deviating_steps_count_which_action_became_which_and_the_speed_there():
+    from mtd_ros.data.deviations import deviating_steps, format_deviating
+    from mtd_ros.env import FEATURES
+
+    e = _episode("straight", 4, teacher=True)
+    e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 3.0, 4.0, 8.0], [0.0, 4.0, 0.0, 0.0]
+    e.teacher = np.array([2, 2, 1, -1], np.int8)
+    e.actions = np.array([1, 2, 0, 0], np.int8)
+    got = deviating_steps(Dataset.from_episodes([e]))
+    assert list(got) == ["straight"]  # the other tasks have no labelled step
+    row = got["straight"]
+    assert row["steps"] == 3 and row["left"] == 2  # the unlabelled step counts for neither
+    assert row["pairs"]["speed_up>cruise"] == 1 and row["pairs"]["cruise>slow_down"] == 1
+    assert sum(row["pairs"].values()) == 2
+    assert row["speed_left"] == 2.0 and row["speed_followed"] == 5.0
+    assert "speed_up>cruise" in format_deviating("d", got)
+
+
 def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp_path):
     """The driver is also the continuation, so the executed action's counterfactual outcome is the episode's own;
     branching never touches the live episode; the array round-trips and mixes with data that lacks it."""
@@ -172,6 +190,21 @@ def test_relabel_gives_the_experts_labels_and_probabilities_of_recorded_states(t
     back.arrays["teacher_probs"][0] = [0.5, 0.5, 0.5]
     with pytest.raises(DatasetError, match="teacher_probs"):
         back.check()
+
+
+def test_relabel_with_a_simulator_teacher_replays_each_episode_and_refuses_one_that_does_not_replay():
+    """The oracle reads the simulator: relabelling its own drive replays the episode from its seed, so every label
+    is the action it took; a recording the env does not reproduce is refused, not labelled."""
+    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.relabel import relabel
+
+    data = Dataset.from_episodes(record_episodes("oracle", ["right"], 1, 13))
+    out = relabel(data, "oracle", "src")
+    assert np.array_equal(out.arrays["teacher"], data.arrays["actions"])
+    assert (out.arrays["teacher_probs"].max(1) == 1.0).all() and out.manifest["relabel"]["teacher"] == "oracle"
+    data.arrays["obs"][3, 0, 1] += 1.0
+    with pytest.raises(DatasetError, match="does not replay: step 3"):
+        relabel(data, "oracle")
 
 
 def test_relabel_with_a_rule_gives_its_decisions_one_hot():

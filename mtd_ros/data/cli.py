@@ -50,9 +50,9 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_deviations(args: argparse.Namespace) -> int:
     from mtd_ros.data.dataset import Dataset
-    from mtd_ros.data.deviations import (arrival_base_rate, deviation_outcomes, format_confidence,
-                                         format_deviations, format_standstill, standstill_labels,
-                                         teacher_confidence)
+    from mtd_ros.data.deviations import (arrival_base_rate, deviating_steps, deviation_outcomes,
+                                         format_confidence, format_deviating, format_deviations,
+                                         format_standstill, standstill_labels, teacher_confidence)
 
     try:
         datasets = [Dataset.load(folder) for folder in args.datasets]
@@ -64,6 +64,8 @@ def cmd_deviations(args: argparse.Namespace) -> int:
 
     for folder, data in zip(args.datasets, datasets):
         print(format_deviations(folder, deviation_outcomes(data)))
+        if steps := deviating_steps(data):
+            print(format_deviating(folder, steps))
         if data.counterfactual_steps().any():
             print(format_counterfactual(folder, counterfactual_summary(data)))
         if data.shield_steps().any():

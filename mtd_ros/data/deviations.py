@@ -3,7 +3,8 @@
 Reads datasets whose steps carry teacher labels (``mtd dataset record --teacher``):
 per task, the arrival share of the episodes that executed a speed-up where the
 teacher did not, of those that executed a slow-down where the teacher did not, and
-of those that followed the teacher on every step; and, over all the steps, the
+of those that followed the teacher on every step; the steps themselves that left it
+(how many, which action became which, and how fast the ego was there); and, over all the steps, the
 share that belongs to an arrived episode with its binary entropy (the
 cross-entropy of always predicting that share: the floor an outcome head must get
 under to have learned anything).
@@ -40,6 +41,49 @@ def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
                 groups["none"].append(arrived)
         out[task] = {g: {"episodes": len(v), "arrived": float(np.mean(v)) if v else None} for g, v in groups.items()}
     return out
+
+
+def _ego_speed(a: dict[str, np.ndarray]) -> np.ndarray:
+    from mtd_ros.env import FEATURES
+
+    ego = a["obs"][:, 0]
+    return np.hypot(ego[:, FEATURES.index("vx")], ego[:, FEATURES.index("vy")])
+
+
+def deviating_steps(data: Dataset) -> dict[str, dict[str, Any]]:
+    """Per task, over the steps with a teacher label: how many, how many executed another action (``left``), how
+    often each teacher action became each other one (``"speed_up>cruise"``), and the ego's median speed [m/s] at
+    the steps that left the teacher and at those that followed it: where a driver that checks its teacher (e.g.
+    ``sampled`` against its rule, the rule's labels added by ``mtd dataset relabel``) overrules it."""
+    a = data.arrays
+    speed = _ego_speed(a)
+    labelled = a["teacher"] != NO_LABEL
+    left = labelled & (a["actions"] != a["teacher"])
+    step_task = np.repeat(a["episode_task"], a["episode_length"])
+    out: dict[str, dict[str, Any]] = {}
+    for k, task in enumerate(TASKS):
+        m = step_task == k
+        if not (m & labelled).any():
+            continue
+        pairs = {f"{ACTIONS[t]}>{ACTIONS[e]}": int(((a["teacher"] == t) & (a["actions"] == e) & m).sum())
+                 for t in range(3) for e in range(3) if t != e}
+        out[task] = {"steps": int((m & labelled).sum()), "left": int((m & left).sum()), "pairs": pairs,
+                     **{f"speed_{g}": float(np.median(speed[sel])) if sel.any() else None
+                        for g, sel in (("left", m & left), ("followed", m & labelled & ~left))}}
+    return out
+
+
+def format_deviating(name: str, table: dict[str, dict[str, Any]]) -> str:
+    names = [f"{t}>{e}" for t in ACTIONS for e in ACTIONS if t != e]
+    lines = [f"{name}: steps whose executed action left the teacher's, by teacher > executed; the ego's median "
+             "speed [m/s] there and where it followed",
+             f"{'task':<9} {'steps':>6} {'left':>6} " + " ".join(f"{n:>18}" for n in names)
+             + f" {'speed left':>10} {'followed':>9}"]
+    for t, r in table.items():
+        cell = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        lines.append(f"{t:<9} {r['steps']:>6} {r['left']:>6} " + " ".join(f"{r['pairs'][n]:>18}" for n in names)
+                     + f" {cell(r['speed_left']):>10} {cell(r['speed_followed']):>9}")
+    return "\n".join(lines)
 
 
 def arrival_base_rate(datasets: list[Dataset]) -> tuple[float, float]:
@@ -89,11 +133,8 @@ def standstill_labels(data: Dataset, speed: float = 1.0) -> dict[str, dict[str, 
     """Per task: the share of the steps at which the ego is slower than ``speed`` m/s, and the share of each label
     there (the teacher's where the step has one, else the executed action): how often a stopped car is told to
     go."""
-    from mtd_ros.env import FEATURES
-
     a = data.arrays
-    ego = a["obs"][:, 0]
-    slow = np.hypot(ego[:, FEATURES.index("vx")], ego[:, FEATURES.index("vy")]) < speed
+    slow = _ego_speed(a) < speed
     label = np.where(a["teacher"] != NO_LABEL, a["teacher"], a["actions"]).astype(np.int64)
     step_task = np.repeat(a["episode_task"], a["episode_length"])
     out = {}

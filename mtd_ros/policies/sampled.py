@@ -25,9 +25,11 @@ on the tuning seeds (docs/scenario.md).
 
 It reads the simulator (``needs_simulator``), so it runs in-process only: a teacher for
 labels and a measure of what sampled futures buy, not a deployable policy. Seeded from the
-episode seed and step, so a run is reproducible.
+episode seed and step, so a run is reproducible; ``draw`` picks another set of futures for the
+same states (``mtd dataset relabel --teacher sampled:draw=1`` on its drives: how often a
+decision repeats).
 
-    sampled:futures=3,horizon=6,frequency=15
+    sampled:futures=3,horizon=6,frequency=15,draw=0
 """
 
 from __future__ import annotations
@@ -68,13 +70,14 @@ class SampledFuturesPolicy:
 
     name = "sampled"
 
-    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15,
+    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
                  scenario: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"sampled: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
         self.simulator = simulator
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
+        self.draw = [int(draw)] if int(draw) else []
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -89,7 +92,8 @@ class SampledFuturesPolicy:
         if not self._matters(obs, proposal):
             return proposal
         self.checked += 1
-        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m]) for m in range(self.futures)]
+        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m, *self.draw])
+                   for m in range(self.futures)]
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
