@@ -8,6 +8,7 @@ import pytest
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.policies.rule import MapRulePolicy
 from mtd_ros.policies.sampled import TEACHER, redraw_hidden
+from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.simulation import Simulation
 
 
@@ -64,6 +65,8 @@ def test_it_reads_the_simulator_so_it_is_not_deployable_and_checks_its_parameter
         make_policy("sampled", simulator=Simulation(), futures=0)
     with pytest.raises(PolicyError, match="frequency >= 1"):
         make_policy("sampled", simulator=Simulation(), frequency=0)
+    with pytest.raises(PolicyError, match="multiple of the scenario's policy_frequency"):
+        make_policy("sampled", simulator=Simulation(), frequency=5, scenario=ScenarioConfig(policy_frequency=3))
 
 
 def test_it_drives_the_rule_except_where_a_sampled_future_overrules_it():

@@ -3,9 +3,9 @@
 Reads datasets whose steps carry teacher labels (``mtd dataset record --teacher``):
 per task, the arrival share of the episodes that executed a speed-up where the
 teacher did not, of those that executed a slow-down where the teacher did not, and
-of those that followed the teacher on every step; the steps themselves that left it
-(how many, which action became which, and how fast the ego was there); and, over all the steps, the
-share that belongs to an arrived episode with its binary entropy (the
+of those that followed the teacher on every step; the steps themselves that left
+it (how many, which action became which, and how fast the ego was there); and,
+over all the steps, the share that belongs to an arrived episode with its binary entropy (the
 cross-entropy of always predicting that share: the floor an outcome head must get
 under to have learned anything).
 """

@@ -32,7 +32,8 @@ from mtd_ros.tasks import TASKS
 
 
 def relabel(data: Dataset, teacher: str, source: str = "", command: str | None = None) -> Dataset:
-    """``data`` with every step labelled by ``teacher`` (a policy spec whose policy has ``action_probs``)."""
+    """``data`` with every step labelled by ``teacher``: a policy spec whose policy has ``action_probs``, or one that
+    reads the simulator (its one-hot labels on the replayed episodes, ``replayed_labels``)."""
     spec = PolicySpec.parse(teacher)
     scenario = ScenarioConfig.from_dict(data.manifest.get("scenario") or {})
     a = data.arrays
@@ -103,9 +104,9 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
 
 def add_parser(ds_sub: argparse._SubParsersAction) -> None:
-    r = ds_sub.add_parser("relabel", help="label every step of a dataset again with a memoryless teacher's action "
-                          "and action probabilities (for train-gpt --soft-labels): no simulator needed, or for a teacher that reads it "
-                          "(sampled, oracle) each episode replayed",
+    r = ds_sub.add_parser("relabel", help="label every step of a dataset again with a teacher's action and action "
+                          "probabilities (for train-gpt --soft-labels): a memoryless teacher needs no simulator, one "
+                          "that reads it (sampled, oracle) labels each episode replayed from its seed",
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     r.add_argument("dataset", help="dataset folder")
     r.add_argument("--teacher", default="expert", help="a memoryless policy spec with action probabilities "

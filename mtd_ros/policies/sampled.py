@@ -75,6 +75,10 @@ class SampledFuturesPolicy:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"sampled: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
+        per_decision = getattr(scenario, "policy_frequency", 1)
+        if int(frequency) % per_decision:
+            raise PolicyError(f"sampled: frequency must be a multiple of the scenario's policy_frequency "
+                              f"({per_decision}), got {frequency}")
         self.simulator = simulator
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw = [int(draw)] if int(draw) else []
