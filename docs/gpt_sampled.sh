@@ -14,13 +14,12 @@ $M dataset record --policy sampled:frequency=5 --episodes "$N" --seed 77500 --ch
   --quiet
 # 2. p2 fine-tuned on them, one thread each: p3 for 500 steps at a tenth of p2's learning rate, p3_long for 1,500 at
 # half of it
-tune() {  # tune NAME STEPS LR
+tune() {  # tune NAME STEPS LR MIN_LR
   [ -f $O/$1/gpt.json ] || $M train-gpt -o $O/$1 --init mtd_ros/gpt/shipped/gpt.json --preset 1.2M --threads 1 \
-    --eval-every 0 --inputs $INPUTS --labels teacher-else-executed --lr "$3" --min-lr "$(python3 -c "print($3 / 10)")" \
-    --steps "$2" --data $D/ds_sampled_f5 --snapshot-every 250 --quiet $([ -d $O/$1/last ] && echo --resume)
+    --eval-every 0 --inputs $INPUTS --labels teacher-else-executed --lr "$3" --min-lr "$4" --steps "$2" --data $D/ds_sampled_f5 --snapshot-every 250 --quiet $([ -d $O/$1/last ] && echo --resume)
 }
-tune p3 500 6e-5 &
-tune p3_long 1500 3e-4 &
+tune p3 500 6e-5 6e-6 &
+tune p3_long 1500 3e-4 3e-5 &
 wait
 # 3. tuning seeds 500-549, 50 per task
 for name in p3 p3_long; do
@@ -43,4 +42,5 @@ for pair in "00000 00001" "00002 00003"; do
   done
   wait
 done
-$M dataset deviations $D/sampled_f5_rule/0000[0-3] $D/sampled_f5_draw1/0000[0-3]
+$M dataset deviations $D/sampled_f5_rule/0000[0-3]  # its last table: the 4 chunks together
+$M dataset deviations $D/sampled_f5_draw1/0000[0-3]

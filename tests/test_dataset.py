@@ -125,6 +125,19 @@ def test_deviating_steps_count_which_action_became_which_and_the_speed_there():
     assert "speed_up>cruise" in format_deviating("d", got)
 
 
+def test_deviations_of_several_folders_end_with_their_steps_together(tmp_path, capsys):
+    from mtd_ros.cli import main
+
+    for name, executed in (("a", [1, 2, 0]), ("b", [2, 2, 2])):
+        e = _episode("left", 3, teacher=True)
+        e.teacher, e.actions = np.array([2, 2, 2], np.int8), np.array(executed, np.int8)
+        Dataset.from_episodes([e]).save(tmp_path / name)
+    assert main(["dataset", "deviations", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    together = capsys.readouterr().out.split("all 2 folders:")[1].splitlines()
+    left = next(line.split() for line in together if line.startswith("left"))
+    assert left[1:3] == ["6", "2"]  # 6 labelled steps, 2 that left the teacher, both in folder a
+
+
 def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp_path):
     """The driver is also the continuation, so the executed action's counterfactual outcome is the episode's own;
     branching never touches the live episode; the array round-trips and mixes with data that lacks it."""

@@ -73,6 +73,9 @@ def cmd_deviations(args: argparse.Namespace) -> int:
         if data.teacher_prob_steps().any():
             print(format_confidence(folder, teacher_confidence(data)))
         print(format_standstill(folder, standstill_labels(data)))
+    if len(datasets) > 1 and (steps := deviating_steps(Dataset.from_episodes(
+            [e for d in datasets for e in d.iter_episodes()]))):
+        print(format_deviating(f"all {len(datasets)} folders", steps))
     share, entropy = arrival_base_rate(datasets)
     print(f"all {sum(d.steps for d in datasets)} steps: {100 * share:.1f} % belong to an arrived episode; "
           f"predicting that share costs {entropy:.3f} nats (binary cross-entropy)")

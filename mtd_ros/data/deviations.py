@@ -4,9 +4,9 @@ Reads datasets whose steps carry teacher labels (``mtd dataset record --teacher`
 per task, the arrival share of the episodes that executed a speed-up where the
 teacher did not, of those that executed a slow-down where the teacher did not, and
 of those that followed the teacher on every step; the steps themselves that left
-it (how many, which action became which, and how fast the ego was there); and,
-over all the steps, the share that belongs to an arrived episode with its binary entropy (the
-cross-entropy of always predicting that share: the floor an outcome head must get
+it (how many, which action became which, and how fast the ego was there; per
+folder, and over all of them); and, over all the steps, the share that belongs
+to an arrived episode with its binary entropy (the cross-entropy of always predicting that share: the floor an outcome head must get
 under to have learned anything).
 """
 
@@ -80,9 +80,9 @@ def format_deviating(name: str, table: dict[str, dict[str, Any]]) -> str:
              f"{'task':<9} {'steps':>6} {'left':>6} " + " ".join(f"{n:>18}" for n in names)
              + f" {'speed left':>10} {'followed':>9}"]
     for t, r in table.items():
-        cell = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        speeds = ["-" if r[k] is None else f"{r[k]:.2f}" for k in ("speed_left", "speed_followed")]
         lines.append(f"{t:<9} {r['steps']:>6} {r['left']:>6} " + " ".join(f"{r['pairs'][n]:>18}" for n in names)
-                     + f" {cell(r['speed_left']):>10} {cell(r['speed_followed']):>9}")
+                     + f" {speeds[0]:>10} {speeds[1]:>9}")
     return "\n".join(lines)
 
 

@@ -36,7 +36,8 @@ wider gap of the paths that end on the ego's exit lane: a car that merges in ahe
 afterwards, so 0.4 s between the two at the merge is a collision a second later. ``lead_angle`` widens the heading
 difference under which a car on the route ahead is the lead car (one turning onto the ego's lane ahead of it).
 ``waiting_gap`` (off by default) predicts a standing car within that distance of the standing ego as standing
-only: it waits for the ego, and predicting it moving off would have the two wait for each other until the episode times out.
+only: it waits for the ego, and predicting it moving off would have the two wait for each other until the episode
+times out.
 
 ``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
 see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a

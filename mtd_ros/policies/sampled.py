@@ -81,7 +81,7 @@ class SampledFuturesPolicy:
                               f"({per_decision}), got {frequency}")
         self.simulator = simulator
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
-        self.draw = [int(draw)] if int(draw) else []
+        self.draw = int(draw)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -96,7 +96,8 @@ class SampledFuturesPolicy:
         if not self._matters(obs, proposal):
             return proposal
         self.checked += 1
-        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m, *self.draw])
+        extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
+        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m, *extra])
                    for m in range(self.futures)]
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
