@@ -103,12 +103,17 @@ class Simulation:
 
         if self.env is None or self.spec is None:
             raise RuntimeError("start an episode before branching it")
-        clone = Simulation(self.config)
-        clone.env = copy.deepcopy(self.env)
-        clone._envs = {self.spec.task: clone.env}
-        clone.spec, clone.step_index, clone.ret, clone.outcome = self.spec, self.step_index, self.ret, self.outcome
-        clone.background_crashes = self.background_crashes
+        clone = Simulation.around(copy.deepcopy(self.env), self.spec, self.step_index, self.config)
+        clone.ret, clone.outcome, clone.background_crashes = self.ret, self.outcome, self.background_crashes
         return clone
+
+    @classmethod
+    def around(cls, env: "IntersectionTaskEnv", spec: EpisodeSpec, step_index: int,
+               config: ScenarioConfig) -> "Simulation":
+        """A simulation of episode ``spec`` that goes on from ``env`` as it stands, at decision ``step_index``."""
+        sim = cls(config)
+        sim.env, sim._envs, sim.spec, sim.step_index = env, {spec.task: env}, spec, int(step_index)
+        return sim
 
     def end(self, outcome: str) -> None:
         """End the running episode from outside (a decision that never came)."""

@@ -571,3 +571,20 @@ def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
     assert "the action head (argmax)" in text
     with pytest.raises(ValueError, match="shield head"):
         ship(tmp_path / "run", dest=tmp_path / "shipped2", threshold=0.9)
+
+
+def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and_the_context_holds_it():
+    from mtd_ros.simulation import Simulation
+
+    policy = make_policy("gpt", check="imagined")
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    overruled = 0
+    while not obs.done:
+        action = policy.act(obs)
+        overruled += action != int(policy.last_logits[:3].argmax())
+        assert policy.prev_action == action  # the context's previous action is the checked one
+        obs = sim.step(action)
+    assert policy.check.checked > 0 and overruled == policy.check.overruled
+    with pytest.raises(PolicyError, match="check must be one of none, imagined"):
+        make_policy("gpt", check="sampled")

@@ -83,3 +83,73 @@ def test_it_drives_the_rule_except_where_a_sampled_future_overrules_it():
         obs = sim.step(action)
     assert policy.checked > 0  # it reached the commitment and checked it
     assert differ == policy.overruled
+
+
+def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed():
+    from mtd_ros.imagine import empty_template, imagine
+    from mtd_ros.env import ego_route
+
+    sim = started("left", 600, steps=4)
+    obs = sim._observation(sim.env.observation_type.observe(), 0.0)
+    template = empty_template("left", sim.config)
+    scenes = [imagine(obs, [600, 4, m], template, sim.config) for m in range(4)]
+    for scene in scenes:
+        assert np.allclose(scene.env.observation_type.observe(), obs.matrix, atol=1e-5)
+        ego = scene.env.vehicle
+        assert ego.lane_index in ego_route("left").lanes and ego.route[-1][1] == "o1"
+        assert scene.step_index == obs.step and scene.env.time == obs.stamp
+    assert template.road.vehicles == []  # the template stays empty
+
+    def hidden(scene):
+        return [(v.style, v.target_speed, tuple(v.route[-1][:2])) for v in others(scene)]
+
+    assert any(hidden(s) != hidden(scenes[0]) for s in scenes[1:])
+    assert hidden(imagine(obs, [600, 4, 0], template, sim.config)) == hidden(scenes[0])
+    for car in others(scenes[0]):  # a car past its approach lane keeps the exit its lane leads to
+        start, end = car.lane_index[:2]
+        if not start.startswith("o"):
+            assert car.route[-1][1] == ("o" + end[2:] if end.startswith("il") else end)
+
+
+def test_imagined_is_deployable_checks_its_parameters_and_refuses_a_matrix_without_an_ego():
+    from mtd_ros.imagine import empty_template, imagine
+    from mtd_ros.policies import needs_simulator
+
+    assert not needs_simulator("imagined")
+    with pytest.raises(PolicyError, match="imagined: futures >= 1"):
+        make_policy("imagined", futures=0)
+    with pytest.raises(PolicyError, match="multiple of the scenario's policy_frequency"):
+        make_policy("imagined", frequency=5, scenario=ScenarioConfig(policy_frequency=3))
+    sim = started("right", 602, steps=1)
+    obs = sim._observation(np.zeros_like(sim.env.observation_type.observe()), 0.0)
+    with pytest.raises(ValueError, match="first row is the ego"):
+        imagine(obs, 0, empty_template("right", sim.config), sim.config)
+
+
+def test_imagined_drives_the_rule_except_where_an_imagined_future_overrules_it():
+    sim = Simulation()
+    policy = make_policy("imagined")
+    rule = MapRulePolicy(**TEACHER)
+    obs = sim.start(0, "left", 604)
+    policy.reset("left", 604)
+    rule.reset("left", 604)
+    differ = 0
+    actions = []
+    while not obs.done:
+        action, proposal = int(policy.act(obs)), int(rule.act(obs))
+        differ += action != proposal
+        actions.append(action)
+        obs = sim.step(action)
+    assert policy.checked > 0
+    assert differ == policy.overruled
+    again = make_policy("imagined")  # the futures come from the episode's seed: a rerun decides the same
+    sim2 = Simulation()
+    obs = sim2.start(0, "left", 604)
+    again.reset("left", 604)
+    assert [again.act(o) for o in _replay(sim2, obs, actions)] == actions
+
+
+def _replay(sim: Simulation, obs, actions: list[int]):
+    for action in actions:
+        yield obs
+        obs = sim.step(action)

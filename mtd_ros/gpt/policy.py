@@ -25,6 +25,9 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           keeps a way out, else the safest (mtd_ros.data.shield.safe_action;
                                           the checkpoint's default, where it has a shield head)
     gpt:take_gaps=false                   ... the shield only vetoes: it never speeds up where the head would not
+    gpt:check=imagined                    the model's action, checked where it commits the ego on futures rebuilt
+                                          from the observation (``imagined``'s check, mtd_ros.policies.sampled):
+                                          where the action crashes in one of them, the action that crashes least
 """
 
 from __future__ import annotations
@@ -45,7 +48,10 @@ SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
 
 
-@register("gpt")
+CHECKS = ("none", "imagined")
+
+
+@register("gpt", takes_scenario=True)
 class GPTPolicy:
     name = "gpt"
 
@@ -54,7 +60,7 @@ class GPTPolicy:
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
-                 take_gaps: bool = True) -> None:
+                 take_gaps: bool = True, check: str = "none", scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -95,6 +101,13 @@ class GPTPolicy:
         if not 0.0 < self.threshold <= 1.0:
             raise PolicyError(f"gpt: threshold is a probability, in (0, 1], got {threshold}")
         self.take_gaps = bool(take_gaps)
+        if check not in CHECKS:
+            raise PolicyError(f"gpt: check must be one of {', '.join(CHECKS)}, got {check!r}")
+        self.check = None
+        if check == "imagined":
+            from mtd_ros.policies.sampled import imagined_check
+
+            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -165,6 +178,8 @@ class GPTPolicy:
         self._tokens: deque[Any] = deque(maxlen=self.context)
         self._prepared = False
         self._decoder.reset()
+        if self.check is not None:
+            self.check.reset(task, seed)
 
     def observe_executed(self, action: int) -> None:
         """The action the car executed on the last step, where it differs from what ``act`` answered."""
@@ -207,6 +222,8 @@ class GPTPolicy:
         self.steps += 1
         self.last_logits = self._torch.from_numpy(logits)
         self.prev_action = self._choose(logits)
+        if self.check is not None:
+            self.prev_action = self.check(obs, self.prev_action)
         return self.prev_action
 
     def _choose(self, logits: np.ndarray) -> int:

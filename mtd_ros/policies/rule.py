@@ -198,6 +198,11 @@ class RulePolicy:
         ego = m[0]
         return self.route.locate(ego[[_X, _Y]]), float(np.hypot(ego[_VX], ego[_VY]))
 
+    def on_exit(self, matrix: np.ndarray, task: str) -> bool:
+        """Whether the ego is past the junction, on its exit lane."""
+        s0, _ = self._ego_state(np.asarray(matrix, dtype=float), task)
+        return s0 >= self.route.starts[2]
+
     def stays_able_to_stop(self, matrix: np.ndarray, task: str, action: int) -> bool:
         """Whether the ego can stop before its line now and, for speed up or cruise, still after holding ``action``
         for one period (``assess``'s ``can_stop`` and ``stops_after_*``, without predicting the other cars)."""

@@ -34,7 +34,7 @@ decision repeats).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -64,22 +64,25 @@ def redraw_hidden(sim: Any, seed: Any) -> Any:
     return sim
 
 
-@register("sampled", needs_simulator=True, takes_scenario=True)
-class SampledFuturesPolicy:
-    """The rule, checked on sampled futures; see the module docstring."""
+class FuturesCheck:
+    """A proposal checked on sampled futures (the module docstring): ``check(obs, proposal) -> action``.
 
-    name = "sampled"
+    ``make_future`` builds one future of the step, a ``Simulation``, from the observation and a seed: a redrawn
+    copy of the live simulator (``sampled``) or the scene rebuilt from the observation (``imagined``); ``on_exit``
+    says whether the ego is on its exit lane already. After the first action the rule drives every future on.
+    """
 
-    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 scenario: Any = None) -> None:
+    def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
+                 futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, scenario: Any = None,
+                 name: str = "sampled") -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
-            raise PolicyError(f"sampled: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
+            raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
         per_decision = getattr(scenario, "policy_frequency", 1)
         if int(frequency) % per_decision:
-            raise PolicyError(f"sampled: frequency must be a multiple of the scenario's policy_frequency "
+            raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
                               f"({per_decision}), got {frequency}")
-        self.simulator = simulator
+        self.make_future, self.on_exit = make_future, on_exit
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw = int(draw)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
@@ -91,14 +94,12 @@ class SampledFuturesPolicy:
         self.seed = int(seed)
         self.checked = self.overruled = 0
 
-    def act(self, obs: Observation) -> int:
-        proposal = int(self.rule.act(obs))
+    def __call__(self, obs: Observation, proposal: int) -> int:
         if not self._matters(obs, proposal):
             return proposal
         self.checked += 1
         extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
-        futures = [redraw_hidden(self.simulator.branch(), [self.seed, obs.step, m, *extra])
-                   for m in range(self.futures)]
+        futures = [self.make_future(obs, [self.seed, obs.step, m, *extra]) for m in range(self.futures)]
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
@@ -114,7 +115,7 @@ class SampledFuturesPolicy:
     def _matters(self, obs: Observation, proposal: int) -> bool:
         """Where the proposal commits the ego or it is committed: after the proposal it could no longer stop
         before its line (the rule keeps it able to stop until it accepts a gap), and it is not yet on its exit."""
-        if self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il"):
+        if self.on_exit(obs):
             return False
         return not self.rule.stays_able_to_stop(obs.matrix, obs.task, proposal)
 
@@ -132,4 +133,82 @@ class SampledFuturesPolicy:
         return crashes
 
 
-__all__ = ["SampledFuturesPolicy", "redraw_hidden"]
+@register("sampled", needs_simulator=True, takes_scenario=True)
+class SampledFuturesPolicy:
+    """The rule, checked on redrawn copies of the simulator; see the module docstring."""
+
+    name = "sampled"
+
+    def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
+                 scenario: Any = None) -> None:
+        self.simulator = simulator
+        self.check = FuturesCheck(lambda obs, seed: redraw_hidden(self.simulator.branch(), seed), self._on_exit,
+                                  futures, horizon, frequency, draw, scenario, self.name)
+        self.rule = self.check.rule
+
+    @property
+    def checked(self) -> int:
+        return self.check.checked
+
+    @property
+    def overruled(self) -> int:
+        return self.check.overruled
+
+    def _on_exit(self, obs: Observation) -> bool:
+        return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
+
+    def reset(self, task: str, seed: int) -> None:
+        self.check.reset(task, seed)
+
+    def act(self, obs: Observation) -> int:
+        return self.check(obs, int(self.rule.act(obs)))
+
+
+@register("imagined", takes_scenario=True)
+class ImaginedFuturesPolicy:
+    """The rule, checked on futures rebuilt from the observation (``mtd_ros.imagine``): ``sampled`` that a
+    decision node can run."""
+
+    name = "imagined"
+
+    def __init__(self, futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0,
+                 scenario: Any = None) -> None:
+        self.check = imagined_check(futures, horizon, frequency, draw, scenario, self.name)
+        self.rule = self.check.rule
+
+    @property
+    def checked(self) -> int:
+        return self.check.checked
+
+    @property
+    def overruled(self) -> int:
+        return self.check.overruled
+
+    def reset(self, task: str, seed: int) -> None:
+        self.check.reset(task, seed)
+
+    def act(self, obs: Observation) -> int:
+        return self.check(obs, int(self.rule.act(obs)))
+
+
+def imagined_check(futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0, scenario: Any = None,
+                   name: str = "imagined") -> FuturesCheck:
+    """A ``FuturesCheck`` on scenes rebuilt from the observation alone (what ``imagined`` and ``gpt:check=imagined``
+    run)."""
+    from mtd_ros.imagine import empty_template, imagine
+    from mtd_ros.scenario import ScenarioConfig
+
+    config = scenario or ScenarioConfig()
+    templates: dict[str, Any] = {}
+
+    def make_future(obs: Observation, seed: list[int]) -> Any:
+        if obs.task not in templates:
+            templates[obs.task] = empty_template(obs.task, config)
+        return imagine(obs, seed, templates[obs.task], config)
+
+    check = FuturesCheck(make_future, lambda obs: check.rule.on_exit(obs.matrix, obs.task), futures, horizon,
+                         frequency, draw, config, name)
+    return check
+
+
+__all__ = ["FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check", "redraw_hidden"]

@@ -1,0 +1,90 @@
+"""A simulator rebuilt from what the ego observes, for a planner that cannot read the real one.
+
+``imagine(obs, seed, template)`` puts the ego and every car of the observation matrix on a
+copy of an empty intersection (``template``: the task's env after a reset, its traffic
+removed), each at its observed position, heading and speed, on the lane that fits it
+best. What the ego cannot observe is drawn from ``seed``: the destination of every car
+still on its approach lane, every car's driving style (as the env draws them) and the
+stream that spawns new cars. A car in the junction or on its exit keeps the exit its lane
+leads to. The ego's lane comes from its task's route, which it knows.
+
+What the rebuilt scene lacks against the real one: the cars beyond the observation's
+``vehicles_count - 1`` nearest, and the turn a car has already started to take in the
+last metres of its approach lane (the real env has made the junction lane its target).
+Everything here is a function of the observation, the static map and the seed, so a
+decision node can run it.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+
+from mtd_ros.messages import Observation
+from mtd_ros.scenario import FEATURES, ScenarioConfig
+from mtd_ros.simulation import EpisodeSpec, Simulation
+
+_F = {name: FEATURES.index(name) for name in FEATURES}
+
+
+def empty_template(task: str, config: ScenarioConfig) -> Any:
+    """``task``'s env after a reset, its traffic removed: what ``imagine`` copies."""
+    from mtd_ros.env import make_env
+
+    env = make_env(task, config)
+    env.reset(seed=0)
+    env.road.vehicles = []
+    env.controlled_vehicles = []
+    return env
+
+
+def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) -> Simulation:
+    """The scene of ``obs`` on a copy of ``template`` (``empty_template(obs.task, config)``), its hidden parts drawn
+    from ``seed`` (anything ``numpy.random.default_rng`` takes)."""
+    from mtd_ros.env import EgoVehicle, HumanVehicle, ego_route
+    from mtd_ros.tasks import DESTINATIONS
+
+    if obs.matrix.ndim != 2 or obs.matrix.shape[1] != len(FEATURES) or not obs.matrix[0, _F["presence"]]:
+        raise ValueError(f"imagine: needs a (vehicles, {len(FEATURES)}) observation whose first row is the ego, "
+                         f"got shape {obs.matrix.shape}")
+    env = copy.deepcopy(template)
+    rng = np.random.default_rng(seed)
+    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    road = env.road
+    road.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    road.vehicles = []
+    position, heading, speed = _state(obs.matrix[0])
+    ego = EgoVehicle(road, position, heading=heading, speed=speed)
+    ego.max_speed = config.max_speed
+    lanes = ego_route(obs.task).lanes
+    fit = [road.network.get_lane(index).distance_with_heading(position, heading) for index in lanes]
+    ego.lane_index = ego.target_lane_index = lanes[int(np.argmin(fit))]
+    ego.lane = road.network.get_lane(ego.lane_index)
+    ego.plan_route_to(DESTINATIONS[obs.task])
+    road.vehicles.append(ego)
+    env.controlled_vehicles = [ego]
+    for row in obs.matrix[1:]:
+        if row[_F["presence"]] < 0.5:
+            continue
+        position, heading, speed = _state(row)
+        car = HumanVehicle(road, position, heading=heading, speed=speed)
+        start, end = car.lane_index[:2]
+        if start.startswith("o"):  # on its approach lane: its turn is not seen
+            origin = int(start[1:])
+            car.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+        else:
+            car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
+        car.randomize_behavior()
+        road.vehicles.append(car)
+    env.time = float(obs.stamp)
+    return Simulation.around(env, EpisodeSpec(obs.episode, obs.task, obs.seed), obs.step, config)
+
+
+def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
+    position = np.array([row[_F["x"]], row[_F["y"]]], dtype=float)
+    return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
+
+
+__all__ = ["empty_template", "imagine"]
