@@ -35,6 +35,7 @@ BENCHES: dict[str, tuple[str, list[str]]] = {
     "recorder": ("recorder_throughput.py", ["--max", "--confirm", "60"]),
     "startup": ("startup.py", []),
     "gpt": ("gpt_latency.py", ["--episodes", "3"]),
+    "check": ("check_latency.py", ["--episodes", "3"]),
 }
 GPT_P99_MS, GPT_RATIO = 1.0, 0.25
 START, END = "<!-- bench:table -->", "<!-- /bench:table -->"

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ["codec.py", "roundtrip.py", "stack_overhead.py", "collect_throughput.py", "recorder_throughput.py",
-           "startup.py", "fast_road.py", "dataset_build.py", "soak.py"]
+           "startup.py", "fast_road.py", "dataset_build.py", "soak.py", "check_latency.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

@@ -153,3 +153,31 @@ def _replay(sim: Simulation, obs, actions: list[int]):
     for action in actions:
         yield obs
         obs = sim.step(action)
+
+
+def test_the_ego_stands_in_the_junction_only_past_its_line_before_its_exit_and_slow():
+    from mtd_ros.env import ego_route
+    from mtd_ros.scenario import FEATURES
+
+    route = ego_route("left")
+    rule = MapRulePolicy(**TEACHER)
+
+    def at(s: float, speed: float) -> np.ndarray:
+        m = np.zeros((10, len(FEATURES)))
+        i = int(np.argmin(abs(route.s - s)))
+        m[0, :] = [1, *route.xy[i], speed * np.cos(route.heading[i]), speed * np.sin(route.heading[i]),
+                   route.heading[i]]
+        return m
+
+    inside = (route.stop_line + route.starts[2]) / 2
+    assert rule.stands_in_junction(at(inside, 0.2), "left")
+    assert not rule.stands_in_junction(at(inside, 3.0), "left")
+    assert not rule.stands_in_junction(at(route.stop_line - 3, 0.0), "left")
+    assert not rule.stands_in_junction(at(route.starts[2] + 3, 0.0), "left") and rule.on_exit(at(route.starts[2] + 3, 0.0),
+                                                                                           "left")
+
+
+def test_accept_is_a_count_of_futures():
+    with pytest.raises(PolicyError, match="accept is how many of the 3 futures"):
+        make_policy("imagined", accept=3)
+    assert make_policy("imagined", futures=6, accept=1, stall=True).check.accept == 1

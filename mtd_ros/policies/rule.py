@@ -203,6 +203,11 @@ class RulePolicy:
         s0, _ = self._ego_state(np.asarray(matrix, dtype=float), task)
         return s0 >= self.route.starts[2]
 
+    def stands_in_junction(self, matrix: np.ndarray, task: str, speed: float = 1.0) -> bool:
+        """Whether the ego is past its stop line, not yet on its exit, and slower than ``speed`` [m/s]."""
+        s0, v0 = self._ego_state(np.asarray(matrix, dtype=float), task)
+        return self.route.stop_line < s0 < self.route.starts[2] and v0 < speed
+
     def stays_able_to_stop(self, matrix: np.ndarray, task: str, action: int) -> bool:
         """Whether the ego can stop before its line now and, for speed up or cruise, still after holding ``action``
         for one period (``assess``'s ``can_stop`` and ``stops_after_*``, without predicting the other cars)."""

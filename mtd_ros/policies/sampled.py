@@ -73,18 +73,21 @@ class FuturesCheck:
     """
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
-                 futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, scenario: Any = None,
-                 name: str = "sampled") -> None:
+                 futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
+                 stall: bool = False, scenario: Any = None, name: str = "sampled") -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
+        if not 0 <= int(accept) < int(futures):
+            raise PolicyError(f"{name}: accept is how many of the {futures} futures the proposal may crash in and still "
+                              f"be taken: 0..{int(futures) - 1}, got {accept}")
         per_decision = getattr(scenario, "policy_frequency", 1)
         if int(frequency) % per_decision:
             raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
                               f"({per_decision}), got {frequency}")
         self.make_future, self.on_exit = make_future, on_exit
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
-        self.draw = int(draw)
+        self.draw, self.accept, self.stall = int(draw), int(accept), bool(stall)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -103,7 +106,7 @@ class FuturesCheck:
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
-        if crashes == 0:
+        if crashes <= self.accept:
             return proposal
         best = (crashes, 0, -proposal)
         for action in sorted({0, 1, 2} - {proposal}, reverse=True):
@@ -129,7 +132,8 @@ class FuturesCheck:
                 if obs.done:
                     break
                 obs = branch.step(int(self.rule.act(obs)))
-            crashes += obs.outcome == "crashed"
+            crashes += obs.outcome == "crashed" or (self.stall and not obs.done
+                                                     and self.rule.stands_in_junction(obs.matrix, obs.task))
         return crashes
 
 
@@ -140,10 +144,10 @@ class SampledFuturesPolicy:
     name = "sampled"
 
     def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 scenario: Any = None) -> None:
+                 accept: int = 0, scenario: Any = None) -> None:
         self.simulator = simulator
         self.check = FuturesCheck(lambda obs, seed: redraw_hidden(self.simulator.branch(), seed), self._on_exit,
-                                  futures, horizon, frequency, draw, scenario, self.name)
+                                  futures, horizon, frequency, draw, accept, scenario, self.name)
         self.rule = self.check.rule
 
     @property
@@ -171,9 +175,10 @@ class ImaginedFuturesPolicy:
 
     name = "imagined"
 
-    def __init__(self, futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0,
-                 scenario: Any = None) -> None:
-        self.check = imagined_check(futures, horizon, frequency, draw, scenario, self.name)
+    def __init__(self, futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0, accept: int = 0,
+                 stall: bool = False, scenario: Any = None) -> None:
+        self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
+                                    draw=draw, accept=accept, stall=stall)
         self.rule = self.check.rule
 
     @property
@@ -191,10 +196,9 @@ class ImaginedFuturesPolicy:
         return self.check(obs, int(self.rule.act(obs)))
 
 
-def imagined_check(futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0, scenario: Any = None,
-                   name: str = "imagined") -> FuturesCheck:
+def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int) -> FuturesCheck:
     """A ``FuturesCheck`` on scenes rebuilt from the observation alone (what ``imagined`` and ``gpt:check=imagined``
-    run)."""
+    run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept)."""
     from mtd_ros.imagine import empty_template, imagine
     from mtd_ros.scenario import ScenarioConfig
 
@@ -206,8 +210,8 @@ def imagined_check(futures: int = 3, horizon: int = 6, frequency: int = 5, draw:
             templates[obs.task] = empty_template(obs.task, config)
         return imagine(obs, seed, templates[obs.task], config)
 
-    check = FuturesCheck(make_future, lambda obs: check.rule.on_exit(obs.matrix, obs.task), futures, horizon,
-                         frequency, draw, config, name)
+    check = FuturesCheck(make_future, lambda obs: check.rule.on_exit(obs.matrix, obs.task),
+                         **{"frequency": 5, **settings}, scenario=config, name=name)
     return check
 
 

@@ -1,0 +1,80 @@
+"""Decision latency of the futures check rebuilt from the observation (``imagined``) against ``sampled``'s, side by side.
+
+    .venv/bin/python bench/check_latency.py --episodes 5
+
+``imagined`` drives real episodes in-process; at every step the same state is also
+decided by ``sampled`` with the same settings (it branches the live simulator) and by
+the rule alone, in turn, so all three see the same states and the same load. A step
+is *checked* where the rule's proposal commits the ego (there the check plays its
+futures); elsewhere both cost the rule's decision. Prints p50 / p99 of the checked
+steps and of all steps, wall clock, against the decision period (a decision node
+must answer within it), and the ratio to ``sampled``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.common import Row, median, percentile, write_rows  # noqa: E402
+from mtd_ros.policies import make_policy  # noqa: E402
+from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
+from mtd_ros.tasks import TASKS  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per task")
+    parser.add_argument("--seed", type=int, default=900)
+    parser.add_argument("--frequency", type=int, default=5, help="Hz the futures are simulated at")
+    parser.add_argument("--json", help="write the rows here")
+    parser.add_argument("--quick", action="store_true", help="one episode per task")
+    args = parser.parse_args()
+    episodes = 1 if args.quick else args.episodes
+
+    sim = Simulation()
+    period_ms = 1000.0 / sim.config.policy_frequency
+    imagined = make_policy("imagined", frequency=args.frequency)
+    sampled = make_policy("sampled", simulator=sim, frequency=args.frequency)
+    rule = imagined.rule
+    times: dict[str, list[float]] = {"imagined": [], "sampled": [], "rule": []}
+    checked: list[bool] = []
+    same = 0
+    for spec in episode_plan(TASKS, episodes, args.seed):
+        obs = sim.start(spec.episode, spec.task, spec.seed)
+        for policy in (imagined, sampled, rule):
+            policy.reset(spec.task, spec.seed)
+        while not obs.done:
+            before = imagined.checked
+            answers = {}
+            for name, policy in (("imagined", imagined), ("sampled", sampled), ("rule", rule)):
+                t0 = time.perf_counter()
+                answers[name] = int(policy.act(obs))
+                times[name].append((time.perf_counter() - t0) * 1000.0)
+            checked.append(imagined.checked > before)
+            same += answers["imagined"] == answers["sampled"]
+            obs = sim.step(answers["imagined"])
+
+    def at(name: str, only_checked: bool) -> list[float]:
+        return [t for t, c in zip(times[name], checked) if c or not only_checked]
+
+    rows = []
+    for label, only in (("checked steps", True), ("all steps", False)):
+        ours, base = at("imagined", only), at("sampled", only)
+        for q in (50, 99):
+            o, b = percentile(ours, q), percentile(base, q)
+            rows.append(Row(f"imagined decision p{q}, {label} (frequency={args.frequency})", o, b, "ms", o / b,
+                            f"≤ {period_ms:.0f} ms (the decision period)", o <= period_ms,
+                            note=f"{len(ours)} steps; the rule alone p50 {median(at('rule', only)):.2f} ms"))
+    write_rows(args.json, rows, {"steps": len(checked), "checked": sum(checked), "same_action": same,
+                                 "episodes_per_task": episodes, "seed": args.seed})
+    print(f"{sum(checked)} of {len(checked)} steps checked; imagined and sampled chose the same action on {same}")
+
+
+if __name__ == "__main__":
+    main()
