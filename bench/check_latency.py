@@ -32,6 +32,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=5, help="episodes per task")
     parser.add_argument("--seed", type=int, default=900)
     parser.add_argument("--frequency", type=int, default=5, help="Hz the futures are simulated at")
+    parser.add_argument("--futures", type=int, default=6, help="futures per check")
+    parser.add_argument("--accept", type=int, default=1, help="futures the proposal may crash in and be taken")
     parser.add_argument("--json", help="write the rows here")
     parser.add_argument("--quick", action="store_true", help="one episode per task")
     args = parser.parse_args()
@@ -39,8 +41,9 @@ def main() -> None:
 
     sim = Simulation()
     period_ms = 1000.0 / sim.config.policy_frequency
-    imagined = make_policy("imagined", frequency=args.frequency)
-    sampled = make_policy("sampled", simulator=sim, frequency=args.frequency)
+    settings = {"frequency": args.frequency, "futures": args.futures, "accept": args.accept}
+    imagined = make_policy("imagined", **settings)
+    sampled = make_policy("sampled", simulator=sim, **settings)
     rule = imagined.rule
     times: dict[str, list[float]] = {"imagined": [], "sampled": [], "rule": []}
     checked: list[bool] = []
@@ -68,7 +71,7 @@ def main() -> None:
         ours, base = at("imagined", only), at("sampled", only)
         for q in (50, 99):
             o, b = percentile(ours, q), percentile(base, q)
-            rows.append(Row(f"imagined decision p{q}, {label} (frequency={args.frequency})", o, b, "ms", o / b,
+            rows.append(Row(f"imagined decision p{q}, {label} ({args.futures} futures at {args.frequency} Hz)", o, b, "ms", o / b,
                             f"≤ {period_ms:.0f} ms (the decision period)", o <= period_ms,
                             note=f"{len(ours)} steps; the rule alone p50 {median(at('rule', only)):.2f} ms"))
     write_rows(args.json, rows, {"steps": len(checked), "checked": sum(checked), "same_action": same,

@@ -109,8 +109,8 @@ class FuturesCheck:
         if crashes <= self.accept:
             return proposal
         best = (crashes, 0, -proposal)
-        for action in sorted({0, 1, 2} - {proposal}, reverse=True):
-            best = min(best, (self._crashes(futures, action), 1, -action))
+        for action in sorted({0, 1, 2} - {proposal}, reverse=True):  # only fewer crashes than the best beat it
+            best = min(best, (self._crashes(futures, action, stop_at=best[0]), 1, -action))
         action = -best[2]
         self.overruled += action != proposal
         return action
@@ -122,10 +122,13 @@ class FuturesCheck:
             return False
         return not self.rule.stays_able_to_stop(obs.matrix, obs.task, proposal)
 
-    def _crashes(self, futures: list[Any], action: int) -> int:
-        """In how many of ``futures`` the ego crashes after ``action``, the rule driving on for ``horizon``."""
+    def _crashes(self, futures: list[Any], action: int, stop_at: int | None = None) -> int:
+        """In how many of ``futures`` the ego crashes after ``action``, the rule driving on for ``horizon``
+        (counted up to ``stop_at``, where the count stops mattering)."""
         crashes = 0
         for future in futures:
+            if stop_at is not None and crashes >= stop_at:
+                break
             branch = future.branch()
             obs = branch.step(action)
             for _ in range(self.horizon):
@@ -147,7 +150,8 @@ class SampledFuturesPolicy:
                  accept: int = 0, scenario: Any = None) -> None:
         self.simulator = simulator
         self.check = FuturesCheck(lambda obs, seed: redraw_hidden(self.simulator.branch(), seed), self._on_exit,
-                                  futures, horizon, frequency, draw, accept, scenario, self.name)
+                                  futures=futures, horizon=horizon, frequency=frequency, draw=draw, accept=accept,
+                                  scenario=scenario, name=self.name)
         self.rule = self.check.rule
 
     @property
@@ -168,6 +172,10 @@ class SampledFuturesPolicy:
         return self.check(obs, int(self.rule.act(obs)))
 
 
+IMAGINED: dict[str, int] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1}
+"""``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
+
+
 @register("imagined", takes_scenario=True)
 class ImaginedFuturesPolicy:
     """The rule, checked on futures rebuilt from the observation (``mtd_ros.imagine``): ``sampled`` that a
@@ -175,7 +183,7 @@ class ImaginedFuturesPolicy:
 
     name = "imagined"
 
-    def __init__(self, futures: int = 3, horizon: int = 6, frequency: int = 5, draw: int = 0, accept: int = 0,
+    def __init__(self, futures: int = 6, horizon: int = 6, frequency: int = 5, draw: int = 0, accept: int = 1,
                  stall: bool = False, scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall)
@@ -211,7 +219,7 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int
         return imagine(obs, seed, templates[obs.task], config)
 
     check = FuturesCheck(make_future, lambda obs: check.rule.on_exit(obs.matrix, obs.task),
-                         **{"frequency": 5, **settings}, scenario=config, name=name)
+                         **{**IMAGINED, **settings}, scenario=config, name=name)
     return check
 
 
