@@ -179,5 +179,5 @@ def test_the_ego_stands_in_the_junction_only_past_its_line_before_its_exit_and_s
 
 def test_accept_is_a_count_of_futures():
     with pytest.raises(PolicyError, match="accept is how many of the 3 futures"):
-        make_policy("imagined", accept=3)
+        make_policy("imagined", futures=3, accept=3)
     assert make_policy("imagined", futures=6, accept=1, stall=True).check.accept == 1
