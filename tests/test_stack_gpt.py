@@ -16,13 +16,16 @@ TASKS = ["left", "straight", "right"]
 EPISODES, SEED = 1, 7
 
 
-def test_gpt_drive_matches_in_process_evaluation(tmp_path):
+@pytest.mark.parametrize("policy, tasks, seed", [("gpt", TASKS, SEED), ("gpt:check=imagined", ["left"], 9)])
+def test_gpt_drive_matches_in_process_evaluation(tmp_path, policy, tasks, seed):
+    """The check on imagined futures, too, decides in the decision node exactly as in-process: its scenes come
+    from the observation message alone (left, seed 9: 7 checks, one of them overrules the model)."""
     folder = tmp_path / "bag"
-    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "gpt", "--tasks", *TASKS,
-           "--episodes", str(EPISODES), "--seed", str(SEED), "--bag-dir", str(folder)]
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", policy, "--tasks", *tasks,
+           "--episodes", str(EPISODES), "--seed", str(seed), "--bag-dir", str(folder)]
     run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=4 * TIMEOUT)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    expected = evaluate("gpt", TASKS, EPISODES, SEED, progress=False)
+    expected = evaluate(policy, tasks, EPISODES, seed, progress=False)
     ends = [e for e in bag.episode_events(folder) if e["event"] == "end"]
     assert [(e["task"], e["seed"], e["outcome"], e["length"]) for e in ends] == \
         [(r.task, r.seed, r.outcome, r.length) for r in expected]

@@ -140,8 +140,32 @@ class FuturesCheck:
         return crashes
 
 
+class CheckedRule:
+    """The rule's proposal, through ``self.check`` (a ``FuturesCheck``)."""
+
+    check: FuturesCheck
+
+    @property
+    def rule(self) -> MapRulePolicy:
+        return self.check.rule
+
+    @property
+    def checked(self) -> int:
+        return self.check.checked
+
+    @property
+    def overruled(self) -> int:
+        return self.check.overruled
+
+    def reset(self, task: str, seed: int) -> None:
+        self.check.reset(task, seed)
+
+    def act(self, obs: Observation) -> int:
+        return self.check(obs, int(self.rule.act(obs)))
+
+
 @register("sampled", needs_simulator=True, takes_scenario=True)
-class SampledFuturesPolicy:
+class SampledFuturesPolicy(CheckedRule):
     """The rule, checked on redrawn copies of the simulator; see the module docstring."""
 
     name = "sampled"
@@ -152,24 +176,9 @@ class SampledFuturesPolicy:
         self.check = FuturesCheck(lambda obs, seed: redraw_hidden(self.simulator.branch(), seed), self._on_exit,
                                   futures=futures, horizon=horizon, frequency=frequency, draw=draw, accept=accept,
                                   scenario=scenario, name=self.name)
-        self.rule = self.check.rule
-
-    @property
-    def checked(self) -> int:
-        return self.check.checked
-
-    @property
-    def overruled(self) -> int:
-        return self.check.overruled
 
     def _on_exit(self, obs: Observation) -> bool:
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
-
-    def reset(self, task: str, seed: int) -> None:
-        self.check.reset(task, seed)
-
-    def act(self, obs: Observation) -> int:
-        return self.check(obs, int(self.rule.act(obs)))
 
 
 IMAGINED: dict[str, int] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1}
@@ -177,31 +186,17 @@ IMAGINED: dict[str, int] = {"futures": 6, "horizon": 6, "frequency": 5, "accept"
 
 
 @register("imagined", takes_scenario=True)
-class ImaginedFuturesPolicy:
+class ImaginedFuturesPolicy(CheckedRule):
     """The rule, checked on futures rebuilt from the observation (``mtd_ros.imagine``): ``sampled`` that a
     decision node can run."""
 
     name = "imagined"
 
-    def __init__(self, futures: int = 6, horizon: int = 6, frequency: int = 5, draw: int = 0, accept: int = 1,
+    def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
+                 frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
                  stall: bool = False, scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall)
-        self.rule = self.check.rule
-
-    @property
-    def checked(self) -> int:
-        return self.check.checked
-
-    @property
-    def overruled(self) -> int:
-        return self.check.overruled
-
-    def reset(self, task: str, seed: int) -> None:
-        self.check.reset(task, seed)
-
-    def act(self, obs: Observation) -> int:
-        return self.check(obs, int(self.rule.act(obs)))
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int) -> FuturesCheck:
@@ -223,4 +218,4 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int
     return check
 
 
-__all__ = ["FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check", "redraw_hidden"]
+__all__ = ["CheckedRule", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check", "redraw_hidden"]

@@ -1,0 +1,92 @@
+"""What `imagined` loses against `sampled`: the rule's proposal, played on futures built five ways, at the same states.
+
+    .venv/bin/python docs/imagined_fidelity.py --task left --episodes 12 --seed 700
+
+`imagined` (``--drive``, by default with 3 futures and accept 0) drives the episodes; at every step where its check runs (the proposal
+commits the ego), the proposal is played on ``--futures`` futures of each kind, the rule
+driving on for 6 decisions at 5 Hz, as the check plays them:
+
+- ``sampled``: a copy of the simulator, its hidden parts drawn again (`redraw_hidden`);
+- ``unseen_removed``: the same, without the cars the observation does not hold;
+- ``turns_redrawn``: the same, every car on its approach lane given a new destination,
+  also those whose turn highway-env has already set;
+- ``both``: both changes;
+- ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`).
+
+Prints, per kind, the share of futures the proposal crashes in and the share of states
+where it crashes in at least one. Seeds: tuning (500-999).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from mtd_ros.imagine import empty_template, imagine
+from mtd_ros.policies import make_policy
+from mtd_ros.policies.sampled import redraw_hidden
+from mtd_ros.simulation import Simulation
+
+KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined")
+
+
+def observed(sim: Simulation) -> set[int]:
+    env = sim.env
+    close = env.road.close_objects_to(env.vehicle, env.PERCEPTION_DISTANCE, count=sim.config.vehicles_count - 1,
+                                      see_behind=True, sort=True, vehicles_only=True)
+    return {id(v) for v in close}
+
+
+def future(sim: Simulation, seed: list[int], kind: str) -> Simulation:
+    branch = sim.branch()
+    road = branch.env.road
+    if kind in ("unseen_removed", "both"):
+        seen = observed(sim)
+        road.vehicles = [c for v, c in zip(sim.env.road.vehicles, road.vehicles)
+                         if v is sim.env.vehicle or id(v) in seen]
+    branch = redraw_hidden(branch, seed)
+    if kind in ("turns_redrawn", "both"):
+        rng = np.random.default_rng([*seed, 99])
+        for v in road.vehicles:
+            if v is not branch.env.vehicle and v.lane_index[0].startswith("o"):
+                v.target_lane_index = v.lane_index
+                origin = int(v.lane_index[0][1:])
+                v.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+    return branch
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="left")
+    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--seed", type=int, default=700)
+    parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
+    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    args = parser.parse_args()
+    counts: dict[str, list[int]] = {k: [] for k in KINDS}
+    for seed in range(args.seed, args.seed + args.episodes):
+        sim = Simulation()
+        policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
+        check = policy.check
+        template = empty_template(args.task, sim.config)
+        obs = sim.start(0, args.task, seed)
+        policy.reset(args.task, seed)
+        while not obs.done:
+            proposal = int(policy.rule.act(obs))
+            if check._matters(obs, proposal):
+                for kind in KINDS:
+                    futures = [imagine(obs, s, template, sim.config) if kind == "imagined" else future(sim, s, kind)
+                               for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
+                    for f in futures:
+                        f.env.config["simulation_frequency"] = check.frequency
+                    counts[kind].append(check._crashes(futures, proposal))
+            obs = sim.step(policy.act(obs))
+        print(f"seed {seed}: {obs.outcome}", flush=True)
+    for kind in KINDS:
+        c = np.array(counts[kind])
+        print(f"{kind:15s} states {len(c)}  crash share {c.mean() / args.futures:.3f}  any crash {np.mean(c > 0):.3f}")
+
+
+if __name__ == "__main__":
+    main()
