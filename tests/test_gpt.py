@@ -585,6 +585,6 @@ def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and
         overruled += action != int(policy.last_logits[:3].argmax())
         assert policy.prev_action == action  # the context's previous action is the checked one
         obs = sim.step(action)
-    assert policy.check.checked > 0 and overruled == policy.check.overruled
+    assert policy.check.checked > 0 and overruled == policy.check.overruled > 0  # left 604: 8 checks, 1 overrule
     with pytest.raises(PolicyError, match="check must be one of none, imagined"):
         make_policy("gpt", check="sampled")

@@ -15,9 +15,10 @@ Each step the rule (``rule_map:merge_pet=1,lead_angle=60,waiting_gap=25``, the G
 teacher) proposes an action. Where it matters (the proposal commits the ego, so that it
 could no longer stop before its line, or the ego is committed and not yet on its exit
 lane: the rule keeps it able to stop until then), the proposal is played on every future,
-the rule driving on for ``horizon`` decisions; if it crashes in none it is taken.
-Otherwise every action is played on the same futures and the one that crashes in the
-fewest is taken (ties: the rule's, then the faster).
+the rule driving on for ``horizon`` decisions; if it crashes in at most ``accept`` of them
+(0: none) it is taken. Otherwise every action is played on the same futures and the one
+that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall=true``
+also counts as failed a future in which the ego stands inside the junction at the end.
 
 The futures are simulated at ``frequency`` Hz (the live env at the scenario's 15): 5 Hz is a
 coarser model of the same drivers that costs about 0.6 of it per episode and drove as well
@@ -29,7 +30,15 @@ episode seed and step, so a run is reproducible; ``draw`` picks another set of f
 same states (``mtd dataset relabel --teacher sampled:draw=1`` on its drives: how often a
 decision repeats).
 
-    sampled:futures=3,horizon=6,frequency=15,draw=0
+    sampled:futures=3,horizon=6,frequency=15,draw=0,accept=0
+
+``imagined`` is the same check on futures rebuilt from the observation alone
+(``mtd_ros.imagine``: the ego and the observed cars placed on an empty copy of the map, the
+hidden parts drawn as above; it lacks the cars outside the observation). It needs no
+simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
+GPT's actions. Its defaults (``IMAGINED``) were chosen on the tuning seeds:
+
+    imagined:futures=6,horizon=6,frequency=5,accept=1
 """
 
 from __future__ import annotations
