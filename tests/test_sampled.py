@@ -141,7 +141,7 @@ def test_imagined_drives_the_rule_except_where_an_imagined_future_overrules_it()
         actions.append(action)
         obs = sim.step(action)
     assert policy.checked > 0
-    assert differ == policy.overruled
+    assert differ == policy.overruled > 0
     again = make_policy("imagined")  # the futures come from the episode's seed: a rerun decides the same
     sim2 = Simulation()
     obs = sim2.start(0, "left", 604)
