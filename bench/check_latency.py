@@ -1,4 +1,4 @@
-"""Decision latency of the futures check rebuilt from the observation (``imagined``) against ``sampled``'s, side by side.
+"""Decision latency of ``imagined`` (futures rebuilt from the observation) against ``sampled``'s, side by side.
 
     .venv/bin/python bench/check_latency.py --episodes 5
 
@@ -71,7 +71,8 @@ def main() -> None:
         ours, base = at("imagined", only), at("sampled", only)
         for q in (50, 99):
             o, b = percentile(ours, q), percentile(base, q)
-            rows.append(Row(f"imagined decision p{q}, {label} ({args.futures} futures at {args.frequency} Hz)", o, b, "ms", o / b,
+            what = f"imagined decision p{q}, {label} ({args.futures} futures at {args.frequency} Hz)"
+            rows.append(Row(what, o, b, "ms", o / b,
                             f"≤ {period_ms:.0f} ms (the decision period)", o <= period_ms,
                             note=f"{len(ours)} steps; the rule alone p50 {median(at('rule', only)):.2f} ms"))
     write_rows(args.json, rows, {"steps": len(checked), "checked": sum(checked), "same_action": same,

@@ -2,9 +2,10 @@
 
     .venv/bin/python docs/imagined_fidelity.py --task left --episodes 12 --seed 700
 
-`imagined` (``--drive``, by default with 3 futures and accept 0) drives the episodes; at every step where its check runs (the proposal
-commits the ego), the proposal is played on ``--futures`` futures of each kind, the rule
-driving on for 6 decisions at 5 Hz, as the check plays them:
+`imagined` (``--drive``, by default with 3 futures and accept 0) drives the episodes. At
+every step where its check runs (the proposal commits the ego), the proposal is played on
+``--futures`` futures of each kind, the rule driving on for 6 decisions at 5 Hz, as the
+check plays them:
 
 - ``sampled``: a copy of the simulator, its hidden parts drawn again (`redraw_hidden`);
 - ``unseen_removed``: the same, without the cars the observation does not hold;

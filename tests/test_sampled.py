@@ -173,8 +173,8 @@ def test_the_ego_stands_in_the_junction_only_past_its_line_before_its_exit_and_s
     assert rule.stands_in_junction(at(inside, 0.2), "left")
     assert not rule.stands_in_junction(at(inside, 3.0), "left")
     assert not rule.stands_in_junction(at(route.stop_line - 3, 0.0), "left")
-    assert not rule.stands_in_junction(at(route.starts[2] + 3, 0.0), "left") and rule.on_exit(at(route.starts[2] + 3, 0.0),
-                                                                                           "left")
+    past = at(route.starts[2] + 3, 0.0)
+    assert not rule.stands_in_junction(past, "left") and rule.on_exit(past, "left")
 
 
 def test_accept_is_a_count_of_futures():

@@ -26,8 +26,9 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           the checkpoint's default, where it has a shield head)
     gpt:take_gaps=false                   ... the shield only vetoes: it never speeds up where the head would not
     gpt:check=imagined                    the model's action, checked where it commits the ego on futures rebuilt
-                                          from the observation (``imagined``'s check, mtd_ros.policies.sampled):
-                                          where the action crashes in one of them, the action that crashes least
+                                          from the observation (``imagined``'s check with its defaults,
+                                          mtd_ros.policies.sampled): where the action crashes in more than one of
+                                          the 6, the action that crashes in the fewest; ~0.5 s per checked step
 """
 
 from __future__ import annotations

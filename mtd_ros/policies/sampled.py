@@ -88,8 +88,8 @@ class FuturesCheck:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
         if not 0 <= int(accept) < int(futures):
-            raise PolicyError(f"{name}: accept is how many of the {futures} futures the proposal may crash in and still "
-                              f"be taken: 0..{int(futures) - 1}, got {accept}")
+            raise PolicyError(f"{name}: accept is how many of the {futures} futures the proposal may crash in and "
+                              f"still be taken: 0..{int(futures) - 1}, got {accept}")
         per_decision = getattr(scenario, "policy_frequency", 1)
         if int(frequency) % per_decision:
             raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
@@ -227,4 +227,5 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int
     return check
 
 
-__all__ = ["CheckedRule", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check", "redraw_hidden"]
+__all__ = ["CheckedRule", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check",
+           "redraw_hidden"]
