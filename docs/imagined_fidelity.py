@@ -15,7 +15,9 @@ check plays them:
 - ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`).
 
 Prints, per kind, the share of futures the proposal crashes in and the share of states
-where it crashes in at least one. Seeds: tuning (500-999).
+where it crashes in at least one; and, over every step of the drives, how often the
+observation matrix is full (every row a car: there may be more it does not hold) and how far
+its farthest car is then. Seeds: tuning (500-999).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import argparse
 
 import numpy as np
 
-from mtd_ros.imagine import empty_template, imagine
+from mtd_ros.imagine import draw_turn, empty_template, imagine
 from mtd_ros.policies import make_policy
 from mtd_ros.policies.sampled import redraw_hidden
 from mtd_ros.simulation import Simulation
@@ -52,8 +54,7 @@ def future(sim: Simulation, seed: list[int], kind: str) -> Simulation:
         for v in road.vehicles:
             if v is not branch.env.vehicle and v.lane_index[0].startswith("o"):
                 v.target_lane_index = v.lane_index
-                origin = int(v.lane_index[0][1:])
-                v.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+                draw_turn(v, rng)
     return branch
 
 
@@ -66,6 +67,8 @@ def main() -> None:
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     args = parser.parse_args()
     counts: dict[str, list[int]] = {k: [] for k in KINDS}
+    full: list[bool] = []
+    farthest: list[float] = []
     for seed in range(args.seed, args.seed + args.episodes):
         sim = Simulation()
         policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
@@ -74,6 +77,10 @@ def main() -> None:
         obs = sim.start(0, args.task, seed)
         policy.reset(args.task, seed)
         while not obs.done:
+            m = obs.matrix
+            full.append(bool(m[:, 0].min() > 0.5))
+            if full[-1]:
+                farthest.append(float(np.hypot(*(m[-1, 1:3] - m[0, 1:3]))))
             proposal = int(policy.rule.act(obs))
             if check._matters(obs, proposal):
                 for kind in KINDS:
@@ -87,6 +94,8 @@ def main() -> None:
     for kind in KINDS:
         c = np.array(counts[kind])
         print(f"{kind:15s} states {len(c)}  crash share {c.mean() / args.futures:.3f}  any crash {np.mean(c > 0):.3f}")
+    print(f"observation full on {np.mean(full):.3f} of {len(full)} steps; its farthest car then at a median "
+          f"{np.median(farthest):.1f} m")
 
 
 if __name__ == "__main__":

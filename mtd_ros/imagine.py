@@ -51,9 +51,8 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) 
                          f"got shape {obs.matrix.shape}")
     env = copy.deepcopy(template)
     rng = np.random.default_rng(seed)
-    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    reseed(env, rng)
     road = env.road
-    road.np_random = np.random.default_rng(rng.integers(2 ** 63))
     road.vehicles = []
     position, heading, speed = _state(obs.matrix[0])
     ego = EgoVehicle(road, position, heading=heading, speed=speed)
@@ -72,8 +71,7 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) 
         car = HumanVehicle(road, position, heading=heading, speed=speed)
         start, end = car.lane_index[:2]
         if start.startswith("o"):  # on its approach lane: its turn is not seen
-            origin = int(start[1:])
-            car.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+            draw_turn(car, rng)
         else:
             car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
         car.randomize_behavior()
@@ -82,9 +80,21 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) 
     return Simulation.around(env, EpisodeSpec(obs.episode, obs.task, obs.seed), obs.step, config)
 
 
+def reseed(env: Any, rng: np.random.Generator) -> None:
+    """The env's and its road's random streams (the spawns, the drivers' styles) drawn again from ``rng``."""
+    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
+
+
+def draw_turn(car: Any, rng: np.random.Generator) -> None:
+    """A new destination for a car on its approach lane ``o{k} -> ir{k}``: any of the other three arms."""
+    origin = int(car.lane_index[0][1:])
+    car.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+
+
 def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     position = np.array([row[_F["x"]], row[_F["y"]]], dtype=float)
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["empty_template", "imagine"]
+__all__ = ["draw_turn", "empty_template", "imagine", "reseed"]

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -31,7 +32,8 @@ def test_gpt_drive_matches_in_process_evaluation(tmp_path, policy, tasks, seed):
         [(r.task, r.seed, r.outcome, r.length) for r in expected]
     for event, result in zip(ends, expected):
         assert event["return"] == pytest.approx(result.ret, abs=1e-9)
-    actions = [m for m in bag.read_messages(folder, ["/mtd/action"])]
+    actions = [json.loads(m.text()) for m in bag.read_messages(folder, ["/mtd/action"])]
     assert len(actions) == sum(r.length for r in expected)
+    assert [a["action"] for a in actions] == [a for r in expected for a in r.actions]  # the checked ones included
     (info,) = [m for m in bag.read_messages(folder, ["/mtd/policy"])]
     assert '"policy":"gpt"' in info.text() and "gpt.safetensors" in info.text()

@@ -47,6 +47,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from mtd_ros.imagine import draw_turn, empty_template, imagine, reseed
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.policies.rule import MapRulePolicy
@@ -60,15 +61,13 @@ def redraw_hidden(sim: Any, seed: Any) -> Any:
     have not yet entered the junction, every car's driving style and the stream that spawns new cars."""
     env = sim.env.unwrapped
     rng = np.random.default_rng(seed)
-    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
-    env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    reseed(env, rng)
     for v in env.road.vehicles:
         if v is env.vehicle:
             continue
         # a car near the end of its approach lane already targets the junction lane of its turn: that is seen
         if v.lane_index[0].startswith("o") and tuple(v.target_lane_index[:2]) == tuple(v.lane_index[:2]):
-            origin = int(v.lane_index[0][1:])
-            v.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+            draw_turn(v, rng)
         v.randomize_behavior()
     return sim
 
@@ -211,7 +210,6 @@ class ImaginedFuturesPolicy(CheckedRule):
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int) -> FuturesCheck:
     """A ``FuturesCheck`` on scenes rebuilt from the observation alone (what ``imagined`` and ``gpt:check=imagined``
     run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept)."""
-    from mtd_ros.imagine import empty_template, imagine
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
