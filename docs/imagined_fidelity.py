@@ -1,4 +1,4 @@
-"""What `imagined` loses against `sampled`: the rule's proposal, played on futures built five ways, at the same states.
+"""What `imagined` loses against `sampled`: the rule's proposal, played on futures built six ways, at the same states.
 
     .venv/bin/python docs/imagined_fidelity.py --task left --episodes 12 --seed 700
 
@@ -12,7 +12,9 @@ check plays them:
 - ``turns_redrawn``: the same, every car on its approach lane given a new destination,
   also those whose turn highway-env has already set;
 - ``both``: both changes;
-- ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`).
+- ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`);
+- ``remembered``: the same, with the cars that left the observation kept for ``--memory``
+  seconds (`mtd_ros.memory`; its memory follows every step of the drive).
 
 Prints, per kind, the share of futures the proposal crashes in and the share of states
 where it crashes in at least one; and, over every step of the drives, how often the
@@ -27,11 +29,12 @@ import argparse
 import numpy as np
 
 from mtd_ros.imagine import draw_turn, empty_template, imagine
+from mtd_ros.memory import Memory
 from mtd_ros.policies import make_policy
 from mtd_ros.policies.sampled import redraw_hidden
 from mtd_ros.simulation import Simulation
 
-KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined")
+KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered")
 
 
 def observed(sim: Simulation) -> set[int]:
@@ -65,26 +68,32 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=700)
     parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    parser.add_argument("--memory", type=float, default=10.0, help="seconds the remembered kind keeps a car")
     args = parser.parse_args()
     counts: dict[str, list[int]] = {k: [] for k in KINDS}
     full: list[bool] = []
+    added: list[int] = []
     farthest: list[float] = []
     for seed in range(args.seed, args.seed + args.episodes):
         sim = Simulation()
         policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
         check = policy.check
         template = empty_template(args.task, sim.config)
+        memory = Memory(lambda task: template.road.network, keep=args.memory)
         obs = sim.start(0, args.task, seed)
         policy.reset(args.task, seed)
         while not obs.done:
+            scene = memory(obs)
             m = obs.matrix
             full.append(bool(m[:, 0].min() > 0.5))
             if full[-1]:
                 farthest.append(float(np.hypot(*(m[-1, 1:3] - m[0, 1:3]))))
             proposal = int(policy.rule.act(obs))
             if check._matters(obs, proposal):
+                added.append(len(scene.matrix) - len(obs.matrix))
                 for kind in KINDS:
-                    futures = [imagine(obs, s, template, sim.config) if kind == "imagined" else future(sim, s, kind)
+                    futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config)
+                               if kind in ("imagined", "remembered") else future(sim, s, kind)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:
                         f.env.config["simulation_frequency"] = check.frequency
@@ -94,6 +103,7 @@ def main() -> None:
     for kind in KINDS:
         c = np.array(counts[kind])
         print(f"{kind:15s} states {len(c)}  crash share {c.mean() / args.futures:.3f}  any crash {np.mean(c > 0):.3f}")
+    print(f"the memory adds cars at {np.mean(np.array(added) > 0):.3f} of the states, {np.mean(added):.2f} a state")
     print(f"observation full on {np.mean(full):.3f} of {len(full)} steps; its farthest car then at a median "
           f"{np.median(farthest):.1f} m")
 

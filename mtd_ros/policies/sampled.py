@@ -48,6 +48,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mtd_ros.imagine import draw_turn, empty_template, imagine, reseed
+from mtd_ros.memory import Memory
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.policies.rule import MapRulePolicy
@@ -82,7 +83,7 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, scenario: Any = None, name: str = "sampled") -> None:
+                 stall: bool = False, scenario: Any = None, name: str = "sampled", memory: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
@@ -93,7 +94,7 @@ class FuturesCheck:
         if int(frequency) % per_decision:
             raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
                               f"({per_decision}), got {frequency}")
-        self.make_future, self.on_exit = make_future, on_exit
+        self.make_future, self.on_exit, self.memory = make_future, on_exit, memory
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall = int(draw), int(accept), bool(stall)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
@@ -102,15 +103,18 @@ class FuturesCheck:
 
     def reset(self, task: str, seed: int) -> None:
         self.rule.reset(task, seed)
+        if self.memory is not None:
+            self.memory.reset()
         self.seed = int(seed)
         self.checked = self.overruled = 0
 
     def __call__(self, obs: Observation, proposal: int) -> int:
+        scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
         if not self._matters(obs, proposal):
             return proposal
         self.checked += 1
         extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
-        futures = [self.make_future(obs, [self.seed, obs.step, m, *extra]) for m in range(self.futures)]
+        futures = [self.make_future(scene, [self.seed, obs.step, m, *extra]) for m in range(self.futures)]
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
@@ -189,7 +193,7 @@ class SampledFuturesPolicy(CheckedRule):
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
-IMAGINED: dict[str, int] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1}
+IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "memory": 0}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -202,26 +206,34 @@ class ImaginedFuturesPolicy(CheckedRule):
 
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
-                 stall: bool = False, scenario: Any = None) -> None:
+                 stall: bool = False, memory: float = IMAGINED["memory"], scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
-                                    draw=draw, accept=accept, stall=stall)
+                                    draw=draw, accept=accept, stall=stall, memory=memory)
 
 
-def imagined_check(scenario: Any = None, name: str = "imagined", **settings: int) -> FuturesCheck:
+def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
     """A ``FuturesCheck`` on scenes rebuilt from the observation alone (what ``imagined`` and ``gpt:check=imagined``
-    run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept)."""
+    run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept, stall), and
+    ``memory``: for how many seconds a car that left the observation is kept in the scenes (0: none;
+    ``mtd_ros.memory``)."""
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
     templates: dict[str, Any] = {}
 
-    def make_future(obs: Observation, seed: list[int]) -> Any:
-        if obs.task not in templates:
-            templates[obs.task] = empty_template(obs.task, config)
-        return imagine(obs, seed, templates[obs.task], config)
+    def template(task: str) -> Any:
+        if task not in templates:
+            templates[task] = empty_template(task, config)
+        return templates[task]
 
-    check = FuturesCheck(make_future, lambda obs: check.rule.on_exit(obs.matrix, obs.task),
-                         **{**IMAGINED, **settings}, scenario=config, name=name)
+    settings = {**IMAGINED, **settings}
+    keep = float(settings.pop("memory"))
+    if keep < 0:
+        raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
+    memory = Memory(lambda task: template(task).road.network, keep=keep) if keep else None
+    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task), config),
+                         lambda obs: check.rule.on_exit(obs.matrix, obs.task),
+                         **settings, scenario=config, name=name, memory=memory)
     return check
 
 
