@@ -112,3 +112,4 @@ def test_imagined_checks_its_memory_setting():
         memory(keep=-1.0)
     assert make_policy("imagined", memory=0).check.memory is None
     assert make_policy("imagined", memory=5).check.memory.keep == 5.0
+

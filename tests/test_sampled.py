@@ -181,3 +181,22 @@ def test_accept_is_a_count_of_futures():
     with pytest.raises(PolicyError, match="accept is how many of the 3 futures"):
         make_policy("imagined", futures=3, accept=3)
     assert make_policy("imagined", futures=6, accept=1, stall=True).check.accept == 1
+
+
+def test_patience_holds_accept_back_until_its_second():
+    with pytest.raises(PolicyError, match="patience is the episode time"):
+        make_policy("imagined", patience=-1)
+
+    def drive(**settings) -> list[int]:
+        sim, policy = Simulation(), make_policy("imagined", futures=3, **settings)
+        obs = sim.start(0, "left", 604)
+        policy.reset("left", 604)
+        actions = []
+        while not obs.done:
+            actions.append(int(policy.act(obs)))
+            obs = sim.step(actions[-1])
+        return actions
+
+    strict = drive(accept=0)
+    assert drive(accept=1, patience=1000) == strict
+    assert drive(accept=2, patience=0) != strict

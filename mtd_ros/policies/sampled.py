@@ -18,7 +18,9 @@ lane: the rule keeps it able to stop until then), the proposal is played on ever
 the rule driving on for ``horizon`` decisions; if it crashes in at most ``accept`` of them
 (0: none) it is taken. Otherwise every action is played on the same futures and the one
 that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall=true``
-also counts as failed a future in which the ego stands inside the junction at the end.
+also counts as failed a future in which the ego stands inside the junction at the end;
+``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
+tolerance of risk that grows as the episode's time runs out.
 
 The futures are simulated at ``frequency`` Hz (the live env at the scenario's 15): 5 Hz is a
 coarser model of the same drivers that costs about 0.6 of it per episode and drove as well
@@ -36,7 +38,9 @@ decision repeats).
 (``mtd_ros.imagine``: the ego and the observed cars placed on an empty copy of the map, the
 hidden parts drawn as above; it lacks the cars outside the observation). It needs no
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
-GPT's actions. Its defaults (``IMAGINED``) were chosen on the tuning seeds:
+GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
+full observation (``mtd_ros.memory``). Its defaults (``IMAGINED``) were chosen on the tuning
+seeds:
 
     imagined:futures=6,horizon=6,frequency=5,accept=1
 """
@@ -83,10 +87,14 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, scenario: Any = None, name: str = "sampled", memory: Any = None) -> None:
+                 stall: bool = False, patience: float = 0.0, scenario: Any = None, name: str = "sampled",
+                 memory: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
+        if float(patience) < 0:
+            raise PolicyError(f"{name}: patience is the episode time [s] from which accept applies, >= 0, "
+                              f"got {patience}")
         if not 0 <= int(accept) < int(futures):
             raise PolicyError(f"{name}: accept is how many of the {futures} futures the proposal may crash in and "
                               f"still be taken: 0..{int(futures) - 1}, got {accept}")
@@ -96,7 +104,7 @@ class FuturesCheck:
                               f"({per_decision}), got {frequency}")
         self.make_future, self.on_exit, self.memory = make_future, on_exit, memory
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
-        self.draw, self.accept, self.stall = int(draw), int(accept), bool(stall)
+        self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -118,7 +126,7 @@ class FuturesCheck:
         for future in futures:
             future.env.unwrapped.config["simulation_frequency"] = self.frequency
         crashes = self._crashes(futures, proposal)
-        if crashes <= self.accept:
+        if crashes <= (self.accept if obs.stamp >= self.patience else 0):
             return proposal
         best = (crashes, 0, -proposal)
         for action in sorted({0, 1, 2} - {proposal}, reverse=True):  # only fewer crashes than the best beat it
@@ -193,7 +201,7 @@ class SampledFuturesPolicy(CheckedRule):
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
-IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "memory": 0}
+IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "memory": 0}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -206,9 +214,10 @@ class ImaginedFuturesPolicy(CheckedRule):
 
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
-                 stall: bool = False, memory: float = IMAGINED["memory"], scenario: Any = None) -> None:
+                 stall: bool = False, patience: float = IMAGINED["patience"], memory: float = IMAGINED["memory"],
+                 scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
-                                    draw=draw, accept=accept, stall=stall, memory=memory)
+                                    draw=draw, accept=accept, stall=stall, patience=patience, memory=memory)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
