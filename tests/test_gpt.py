@@ -588,3 +588,6 @@ def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and
     assert policy.check.checked > 0 and overruled == policy.check.overruled > 0  # left 604: 8 checks, 1 overrule
     with pytest.raises(PolicyError, match="check must be one of none, imagined"):
         make_policy("gpt", check="sampled")
+    with pytest.raises(PolicyError, match="check_workers plays a check's futures"):
+        make_policy("gpt", check_workers=2)
+    assert make_policy("gpt", check="imagined", check_workers=2).check.pool.workers == 2

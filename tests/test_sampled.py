@@ -142,11 +142,13 @@ def test_imagined_drives_the_rule_except_where_an_imagined_future_overrules_it()
         obs = sim.step(action)
     assert policy.checked > 0
     assert differ == policy.overruled > 0
-    again = make_policy("imagined")  # the futures come from the episode's seed: a rerun decides the same
+    # the futures come from the episode's seed: a rerun decides the same, also with them played in 2 processes
+    again = make_policy("imagined", workers=2)
     sim2 = Simulation()
     obs = sim2.start(0, "left", 604)
     again.reset("left", 604)
     assert [again.act(o) for o in _replay(sim2, obs, actions)] == actions
+    assert again.check.pool.pool is not None  # its processes played them
 
 
 def _replay(sim: Simulation, obs, actions: list[int]):
@@ -177,9 +179,11 @@ def test_the_ego_stands_in_the_junction_only_past_its_line_before_its_exit_and_s
     assert not rule.stands_in_junction(past, "left") and rule.on_exit(past, "left")
 
 
-def test_accept_is_a_count_of_futures():
+def test_accept_is_a_count_of_futures_and_workers_a_count_of_processes():
     with pytest.raises(PolicyError, match="accept is how many of the 3 futures"):
         make_policy("imagined", futures=3, accept=3)
+    with pytest.raises(PolicyError, match="workers is how many processes"):
+        make_policy("imagined", workers=0)
     assert make_policy("imagined", futures=6, accept=1, stall=True).check.accept == 1
 
 

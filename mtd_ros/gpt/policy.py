@@ -29,6 +29,9 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           from the observation (``imagined``'s check with its defaults,
                                           mtd_ros.policies.sampled): where the action crashes in more than one of
                                           the 6, the action that crashes in the fewest; ~0.5 s per checked step
+    gpt:check=imagined,check_workers=2    ... its futures played in 2 processes (for realtime: about half the
+                                          latency on an idle 2-core machine; in lockstep runs of several
+                                          episodes at once, 1)
 """
 
 from __future__ import annotations
@@ -61,7 +64,7 @@ class GPTPolicy:
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
-                 take_gaps: bool = True, check: str = "none", scenario: Any = None) -> None:
+                 take_gaps: bool = True, check: str = "none", check_workers: int = 1, scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -108,7 +111,9 @@ class GPTPolicy:
         if check == "imagined":
             from mtd_ros.policies.sampled import imagined_check
 
-            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined")
+            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers)
+        elif int(check_workers) != 1:
+            raise PolicyError("gpt: check_workers plays a check's futures; give it with check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)

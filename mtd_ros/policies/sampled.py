@@ -47,6 +47,7 @@ seeds:
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable
 
 import numpy as np
@@ -88,7 +89,7 @@ class FuturesCheck:
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
                  stall: bool = False, patience: float = 0.0, scenario: Any = None, name: str = "sampled",
-                 memory: Any = None) -> None:
+                 memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
@@ -102,7 +103,7 @@ class FuturesCheck:
         if int(frequency) % per_decision:
             raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
                               f"({per_decision}), got {frequency}")
-        self.make_future, self.on_exit, self.memory = make_future, on_exit, memory
+        self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
@@ -113,6 +114,8 @@ class FuturesCheck:
         self.rule.reset(task, seed)
         if self.memory is not None:
             self.memory.reset()
+        if self.pool is not None and self.pool.pool is None:
+            self.pool.start(task)
         self.seed = int(seed)
         self.checked = self.overruled = 0
 
@@ -122,18 +125,31 @@ class FuturesCheck:
             return proposal
         self.checked += 1
         extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
-        futures = [self.make_future(scene, [self.seed, obs.step, m, *extra]) for m in range(self.futures)]
-        for future in futures:
-            future.env.unwrapped.config["simulation_frequency"] = self.frequency
-        crashes = self._crashes(futures, proposal)
+        seeds = [[self.seed, obs.step, m, *extra] for m in range(self.futures)]
+        if self.pool is not None:
+            def count(action: int, stop_at: int | None = None) -> int:
+                return self.pool.crashes(scene, seeds, action, stop_at)
+        else:
+            futures = self.build(scene, seeds)
+
+            def count(action: int, stop_at: int | None = None) -> int:
+                return self._crashes(futures, action, stop_at)
+        crashes = count(proposal)
         if crashes <= (self.accept if obs.stamp >= self.patience else 0):
             return proposal
         best = (crashes, 0, -proposal)
         for action in sorted({0, 1, 2} - {proposal}, reverse=True):  # only fewer crashes than the best beat it
-            best = min(best, (self._crashes(futures, action, stop_at=best[0]), 1, -action))
+            best = min(best, (count(action, stop_at=best[0]), 1, -action))
         action = -best[2]
         self.overruled += action != proposal
         return action
+
+    def build(self, scene: Observation, seeds: list[list[int]]) -> list[Any]:
+        """The futures of ``scene``, one per seed, simulated at the check's frequency."""
+        futures = [self.make_future(scene, seed) for seed in seeds]
+        for future in futures:
+            future.env.unwrapped.config["simulation_frequency"] = self.frequency
+        return futures
 
     def _matters(self, obs: Observation, proposal: int) -> bool:
         """Where the proposal commits the ego or it is committed: after the proposal it could no longer stop
@@ -201,7 +217,8 @@ class SampledFuturesPolicy(CheckedRule):
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
-IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "memory": 0}
+IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "memory": 0,
+                              "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -215,9 +232,10 @@ class ImaginedFuturesPolicy(CheckedRule):
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
                  stall: bool = False, patience: float = IMAGINED["patience"], memory: float = IMAGINED["memory"],
-                 scenario: Any = None) -> None:
+                 workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
-                                    draw=draw, accept=accept, stall=stall, patience=patience, memory=memory)
+                                    draw=draw, accept=accept, stall=stall, patience=patience, memory=memory,
+                                    workers=workers)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
@@ -228,23 +246,80 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
-    templates: dict[str, Any] = {}
-
-    def template(task: str) -> Any:
-        if task not in templates:
-            templates[task] = empty_template(task, config)
-        return templates[task]
-
     settings = {**IMAGINED, **settings}
-    keep = float(settings.pop("memory"))
+    keep, workers = float(settings.pop("memory")), int(settings.pop("workers"))
     if keep < 0:
         raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
-    memory = Memory(lambda task: template(task).road.network, keep=keep) if keep else None
-    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task), config),
+    if workers < 1:
+        raise PolicyError(f"{name}: workers is how many processes play the futures, >= 1, got {workers}")
+    memory = Memory(lambda task: template(task, config).road.network, keep=keep) if keep else None
+    pool = FuturePool(workers, config, settings) if workers > 1 else None
+    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task, config), config),
                          lambda obs: check.rule.on_exit(obs.matrix, obs.task),
-                         **settings, scenario=config, name=name, memory=memory)
+                         **settings, scenario=config, name=name, memory=memory, pool=pool)
     return check
 
 
-__all__ = ["CheckedRule", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check",
+class FuturePool:
+    """Imagined futures played in ``workers`` processes, each rebuilding its scenes from the observation and a
+    seed: the counts ``FuturesCheck._crashes`` gives, sooner. The processes start at the first check."""
+
+    def __init__(self, workers: int, config: Any, settings: dict[str, Any]) -> None:
+        self.workers, self.config, self.settings = int(workers), config, dict(settings)
+        self.pool: Any = None
+
+    def start(self, task: str) -> None:
+        """The processes started, and asked to build ``task``'s map, so that the first check does not wait for
+        them (a check waits, and on this machine starting them takes seconds)."""
+        if self.pool is None:
+            import multiprocessing
+            import weakref
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"),  # a node has threads
+                                            initializer=_start_worker, initargs=(self.config, self.settings))
+            weakref.finalize(self, self.pool.shutdown, cancel_futures=True)
+        for _ in range(self.workers):
+            self.pool.submit(_warm, task)
+
+    def crashes(self, scene: Observation, seeds: list[list[int]], action: int, stop_at: int | None = None) -> int:
+        """In how many futures of ``scene`` (one per seed) the ego crashes after ``action``; counted a batch of
+        ``workers`` futures at a time up to ``stop_at``, so a count at or past it may be larger than
+        ``_crashes`` gives (it still loses)."""
+        if self.pool is None:
+            self.start(scene.task)
+        crashes = 0
+        for first in range(0, len(seeds), self.workers):
+            if stop_at is not None and crashes >= stop_at:
+                break
+            crashes += sum(self.pool.map(_play, [(scene, seed, action) for seed in seeds[first:first + self.workers]]))
+        return crashes
+
+
+_WORKER: dict[str, Any] = {}
+"""a pool process's check and scenario"""
+
+
+def _start_worker(config: Any, settings: dict[str, Any]) -> None:
+    _WORKER.update(check=imagined_check(config, **settings), config=config)
+
+
+@functools.lru_cache(maxsize=None)
+def template(task: str, config: Any) -> Any:
+    """``task``'s empty intersection (``empty_template``), built once per process: ``imagine`` copies it."""
+    return empty_template(task, config)
+
+
+def _warm(task: str) -> None:
+    template(task, _WORKER["config"])
+
+
+def _play(job: tuple[Observation, list[int], int]) -> int:
+    scene, seed, action = job
+    check: FuturesCheck = _WORKER["check"]
+    check.rule.reset(scene.task, scene.seed)
+    return check._crashes(check.build(scene, [seed]), action)
+
+
+__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check",
            "redraw_hidden"]
