@@ -267,6 +267,7 @@ class FuturePool:
     def __init__(self, workers: int, config: Any, settings: dict[str, Any]) -> None:
         self.workers, self.config, self.settings = int(workers), config, dict(settings)
         self.pool: Any = None
+        self.warming: list[Any] = []
 
     def start(self, task: str) -> None:
         """The processes started, and asked to build ``task``'s map, so that the first check does not wait for
@@ -279,8 +280,12 @@ class FuturePool:
             self.pool = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"),  # a node has threads
                                             initializer=_start_worker, initargs=(self.config, self.settings))
             weakref.finalize(self, self.pool.shutdown, cancel_futures=True)
-        for _ in range(self.workers):
-            self.pool.submit(_warm, task)
+        self.warming = [self.pool.submit(_warm, task) for _ in range(self.workers)]
+
+    def wait(self) -> None:
+        """Until the processes started by ``start`` have built their map (a benchmark times warm processes)."""
+        for job in self.warming:
+            job.result()
 
     def crashes(self, scene: Observation, seeds: list[list[int]], action: int, stop_at: int | None = None) -> int:
         """In how many futures of ``scene`` (one per seed) the ego crashes after ``action``; counted a batch of
