@@ -8,8 +8,10 @@ nearest predicted conflict, the lead car) and, for each of the three actions, wh
 taken there and the policy drives on (on a deep copy of the env, so the traffic is the same). A step
 where the taken action fails and another arrives is where the decision went wrong (docs/gpt.md, "A GPT
 that sees the rule's assessment"). ``--cars N`` also prints, at each of those steps, the N other cars nearest the
-ego as the simulator holds them (lane, speed, target speed, whether highway-env has it yielding, distance). Use
-tuning seeds, never the reported ones.
+ego as the simulator holds them (lane, speed, target speed, whether highway-env has it yielding, distance, whether
+the observation holds it). Use
+tuning seeds, never the reported ones. For a checked policy (``--policy imagined``), each step
+also says in how many of its futures each action crashes.
 """
 
 from __future__ import annotations
@@ -37,8 +39,22 @@ def nearest_cars(sim: Simulation, n: int) -> list[str]:
     ego = env.vehicle
     others = sorted((float(np.linalg.norm(v.position - ego.position)), i, v)
                     for i, v in enumerate(env.road.vehicles) if v is not ego)
+    seen = {id(v) for v in env.road.close_objects_to(ego, env.PERCEPTION_DISTANCE, count=sim.config.vehicles_count - 1,
+                                                      see_behind=True, sort=True, vehicles_only=True)}
     return [f"{v.lane_index[0]}->{v.lane_index[1]} speed {v.speed:4.1f} target {v.target_speed:4.1f} "
-            f"yielding {int(bool(getattr(v, 'is_yielding', False)))} at {d:5.1f} m" for d, _, v in others[:n]]
+            f"yielding {int(bool(getattr(v, 'is_yielding', False)))} at {d:5.1f} m, observed {int(id(v) in seen)}"
+            for d, _, v in others[:n]]
+
+
+def futures_view(policy, obs) -> str:
+    """For a checked policy (``sampled``, ``imagined``): in how many of its futures each action crashes at this
+    state, the rule driving on (what its check weighs; also at steps where it does not check)."""
+    check = getattr(policy, "check", None)
+    if check is None:
+        return ""
+    seeds = [[check.seed, obs.step, m] for m in range(check.futures)]
+    counts = [check._crashes(check.build(obs, seeds), a) for a in range(3)]
+    return f"  crashes in its {check.futures} futures: {counts}"
 
 
 def main() -> None:
@@ -61,7 +77,7 @@ def main() -> None:
         while not obs.done:
             action = int(policy.act(obs))
             trace.append((obs.step, action, dict(zip(ASSESSMENT, view.assess(obs.matrix, args.task))), sim.branch(),
-                          nearest_cars(sim, args.cars)))
+                          nearest_cars(sim, args.cars), futures_view(policy, obs)))
             obs = sim.step(action)
         if obs.outcome == "arrived":
             continue
@@ -70,14 +86,14 @@ def main() -> None:
         other = f"; the other car on {hit[0].lane_index} at {hit[0].speed:.1f} m/s" if hit else ""
         print(f"== {args.task} {seed}: {obs.outcome} at step {obs.step}, the ego on {ego.lane_index} at "
               f"{ego.speed:.1f} m/s{other}")
-        for step, action, x, branch, cars in trace[-args.steps:]:
+        for step, action, x, branch, cars, futures in trace[-args.steps:]:
             outcomes = {a: drive_on(branch.branch(), a, spec) for a in range(3)}
             margins = ",".join(f"{x[f'margin_{p}'] * view.horizon:.2f}"
                                for p in ("speed_up", "cruise_then_speed_up", "slow_then_speed_up"))
             cap = int(np.argmax([x["cap_slow_down"], x["cap_cruise"], x["cap_speed_up"]]))
             print(f"  step {step:2d} action {action} room {x['room'] * 50:6.1f} m speed {x['speed'] * view.vmax:4.1f} "
                   f"can stop {int(x['can_stop'])} margins ({margins}) s lead {int(x['lead'])} gap "
-                  f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}")
+                  f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}{futures}")
             for car in cars:
                 print(f"      {car}")
 
