@@ -3,7 +3,7 @@
 The observation holds the ego's ``vehicles_count - 1`` nearest cars, nearest by distance
 *along the ego's lane*, so a car on a crossing arm can drop out of it while it is 20 m away
 and closing in (on the tuning seeds, one of the crashes of ``imagined`` came from a car
-unseen for the last 10 s before it struck). ``Memory`` keeps every car it has seen on an
+unseen for the 10 decisions before the last). ``Memory`` keeps every car it has seen on an
 approach or junction lane after it drops out, for up to ``keep`` seconds, moved on along its
 lane at its last seen speed: on an approach lane it stops at the lane's end (where it would
 wait or turn: ``imagine`` then draws its turn), on a junction lane it is forgotten once past
@@ -15,8 +15,12 @@ metres of where it was predicted is the same car, seen again; a car seen for the
 on the same arm (from the same approach), not ahead of where a remembered one was predicted,
 is that car, slower than predicted; what is left unmatched is appended to the observation
 matrix, as rows the observation itself would have held. An observation that is not full
-holds every car in range, so then nothing is remembered. It is a function of the episode's observations only, so a decision
-node runs it.
+holds every car in range, so then nothing is remembered. It is a function of the episode's
+observations only, so a decision node runs it.
+
+Measured (docs/scenario.md, "Object permanence"): with it, ``imagined``'s futures crash more
+often than copies of the real simulator, and ``imagined:memory=10`` drove worse on the tuning
+seeds, so it is off by default. Its kept cars keep their speed where the real ones slow down.
 """
 
 from __future__ import annotations

@@ -39,8 +39,9 @@ decision repeats).
 hidden parts drawn as above; it lacks the cars outside the observation). It needs no
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
 GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
-full observation (``mtd_ros.memory``). Its defaults (``IMAGINED``) were chosen on the tuning
-seeds:
+full observation (``mtd_ros.memory``); ``workers=N`` plays its futures in N processes
+(``FuturePool``), to the same decisions. Its defaults (``IMAGINED``) were chosen on the
+tuning seeds:
 
     imagined:futures=6,horizon=6,frequency=5,accept=1
 """
@@ -240,9 +241,9 @@ class ImaginedFuturesPolicy(CheckedRule):
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
     """A ``FuturesCheck`` on scenes rebuilt from the observation alone (what ``imagined`` and ``gpt:check=imagined``
-    run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept, stall), and
-    ``memory``: for how many seconds a car that left the observation is kept in the scenes (0: none;
-    ``mtd_ros.memory``)."""
+    run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept, stall,
+    patience), ``memory``: for how many seconds a car that left the observation is kept in the scenes (0: none;
+    ``mtd_ros.memory``), and ``workers``: how many processes play the futures (1: this one)."""
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
@@ -262,7 +263,8 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
 
 class FuturePool:
     """Imagined futures played in ``workers`` processes, each rebuilding its scenes from the observation and a
-    seed: the counts ``FuturesCheck._crashes`` gives, sooner. The processes start at the first check."""
+    seed: the counts ``FuturesCheck._crashes`` gives, sooner. The processes start at the first episode's reset
+    (or else at the first check)."""
 
     def __init__(self, workers: int, config: Any, settings: dict[str, Any]) -> None:
         self.workers, self.config, self.settings = int(workers), config, dict(settings)
@@ -326,5 +328,5 @@ def _play(job: tuple[Observation, list[int], int]) -> int:
     return check._crashes(check.build(scene, [seed]), action)
 
 
-__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy", "imagined_check",
-           "redraw_hidden"]
+__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy",
+           "imagined_check", "redraw_hidden", "template"]
