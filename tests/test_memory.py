@@ -113,3 +113,22 @@ def test_imagined_checks_its_memory_setting():
     assert make_policy("imagined", memory=0).check.memory is None
     assert make_policy("imagined", memory=5).check.memory.keep == 5.0
 
+
+
+def test_imagined_builds_its_futures_from_the_remembered_scene():
+    from mtd_ros.simulation import Simulation
+
+    policy = make_policy("imagined", futures=1, accept=0, memory=10)
+    make_future, rows = policy.check.make_future, []
+
+    def recording(scene, seed):
+        rows.append(len(scene.matrix))
+        return make_future(scene, seed)
+
+    policy.check.make_future = recording
+    sim = Simulation()
+    obs = sim.start(0, "left", 548)  # a tuning seed whose crash came from a car the observation lost
+    policy.reset("left", 548)
+    while not obs.done:
+        obs = sim.step(int(policy.act(obs)))
+    assert rows and max(rows) > sim.config.vehicles_count  # some futures held a car the observation did not
