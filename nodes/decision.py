@@ -24,6 +24,13 @@ slides at the next step), so that work is not in the next decision's latency.
 ``scenario`` takes the simulator's ``key=value`` overrides (``mtd-launch`` passes
 them), so that a policy that models the ego (the rule) sees the same max speed and
 decision period as the simulator.
+
+An observation that waited a whole decision period in the queue (its message info's
+``received_timestamp``: the node was busy with a slow decision, in realtime mode) can
+only be answered late, and the simulator has executed its fallback already. A policy
+with a ``late`` attribute (``imagined``, ``gpt:check=imagined``) gets it set, and skips
+its costly part: the policy still sees the step, but the node does not fall further
+behind. In lockstep nothing waits that long.
 """
 
 from __future__ import annotations
@@ -106,12 +113,16 @@ def policy_spec(spec_text: str, params_json: str) -> tuple[str, dict]:
     return spec.name, params
 
 
+def scenario_config(scenario: list[str] | None) -> ScenarioConfig:
+    """The simulator's scenario from its ``key=value`` overrides (the ``scenario`` parameter)."""
+    return ScenarioConfig().replace(**parse_assignments(filter(None, scenario or []), "scenario"))
+
+
 def build_policy(spec_text: str, params_json: str, scenario: list[str] | None = None):
     """``name[:key=value,...]`` plus a JSON object of further keyword arguments, for ``scenario`` overrides."""
     try:
         name, params = policy_spec(spec_text, params_json)
-        config = ScenarioConfig().replace(**parse_assignments(filter(None, scenario or []), "scenario"))
-        return make_policy(name, scenario=config, **params)
+        return make_policy(name, scenario=scenario_config(scenario), **params)
     except (PolicyError, ValueError, OSError) as exc:  # a bad name or parameter, a missing checkpoint
         raise StartupError(str(exc)) from None
 
@@ -125,6 +136,9 @@ class DecisionNode(StackNode):
         self.run_id = p["run_id"]
         peer_timeout = p["peer_timeout"]
         self.policy = build_policy(spec, params, list(p["scenario"]))
+        self.period_ns = int(1e9 / scenario_config(list(p["scenario"])).policy_frequency)
+        self.late = 0
+        """observations that had waited a decision period in the queue: answered late, cheaply (``policy.late``)"""
         self.episode: int | None = None
         self.last_step = -1
         self.last_answer: tuple[int, int, int] | None = None
@@ -163,8 +177,10 @@ class DecisionNode(StackNode):
         self.dropped[kind] += 1
         self.get_logger().warning(f"dropped observation: {reason}")
 
-    def on_observation(self, msg: String) -> None:
+    def on_observation(self, msg: String, info: dict) -> None:
         start = time.perf_counter()
+        received = int(info.get("received_timestamp") or 0) if isinstance(info, dict) else 0
+        late = received > 0 and time.time_ns() - received >= self.period_ns
         try:
             doc, obs = decode_observation(msg.data)
         except MessageError as exc:
@@ -196,6 +212,9 @@ class DecisionNode(StackNode):
         if (executed is not None and hasattr(self.policy, "observe_executed")
                 and self.last_answer != (obs.episode, obs.step - 1, executed)):
             self.policy.observe_executed(int(executed))
+        if hasattr(self.policy, "late"):
+            self.policy.late = late
+        self.late += late
         try:
             action = check_action(int(self.policy.act(obs)))
         except (ValueError, TypeError, KeyError, IndexError) as exc:
@@ -214,6 +233,7 @@ class DecisionNode(StackNode):
         self.wait_acked([self.action_pub], timeout=2.0)
         kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.items()))
         foreign = f", ignored {self.foreign} of other runs" if self.foreign else ""
+        foreign += f", {self.late} answered late (they had waited a period)" if self.late else ""
         self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.values())}"
                                + (f" ({kinds})" if kinds else "") + foreign)
 

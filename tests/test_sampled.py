@@ -204,3 +204,16 @@ def test_patience_holds_accept_back_until_its_second():
     strict = drive(accept=0)
     assert drive(accept=1, patience=1000) == strict
     assert drive(accept=2, patience=0) != strict
+
+
+def test_a_late_answer_goes_unchecked():
+    sim, policy, rule = Simulation(), make_policy("imagined"), MapRulePolicy(**TEACHER)
+    obs = sim.start(0, "left", 604)
+    policy.reset("left", 604)
+    rule.reset("left", 604)
+    policy.late = True  # what a realtime decision node sets when the observation waited a period
+    while not obs.done:
+        action = int(policy.act(obs))
+        assert action == int(rule.act(obs))
+        obs = sim.step(action)
+    assert policy.checked == 0 and policy.check.late

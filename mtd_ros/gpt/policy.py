@@ -256,6 +256,16 @@ class GPTPolicy:
 
     # ---- the two ways to the logits ----------------------------------------
 
+    @property
+    def late(self) -> bool:
+        """Set by a realtime decision node while the answer is late already: the check is skipped."""
+        return self.check is not None and self.check.late
+
+    @late.setter
+    def late(self, value: bool) -> None:
+        if self.check is not None:
+            self.check.late = bool(value)
+
     def full_logits(self):
         """Logits of the last step from ``GPT.forward`` over the whole window (the reference the fast path must equal)."""
         torch = self._torch

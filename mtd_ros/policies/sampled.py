@@ -110,6 +110,8 @@ class FuturesCheck:
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
+        self.late = False
+        """set by a realtime decision node while the answer is late already: then the proposal goes unchecked"""
 
     def reset(self, task: str, seed: int) -> None:
         self.rule.reset(task, seed)
@@ -122,7 +124,7 @@ class FuturesCheck:
 
     def __call__(self, obs: Observation, proposal: int) -> int:
         scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
-        if not self._matters(obs, proposal):
+        if self.late or not self._matters(obs, proposal):
             return proposal
         self.checked += 1
         extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
@@ -185,6 +187,14 @@ class CheckedRule:
     @property
     def rule(self) -> MapRulePolicy:
         return self.check.rule
+
+    @property
+    def late(self) -> bool:
+        return self.check.late
+
+    @late.setter
+    def late(self, value: bool) -> None:
+        self.check.late = bool(value)
 
     @property
     def checked(self) -> int:
