@@ -254,8 +254,6 @@ class GPTPolicy:
         first = len(ACTIONS) * (1 + int(self.config.value_head))
         return 1.0 / (1.0 + np.exp(-logits[first:first + 1 + len(ACTIONS)].astype(np.float64)))
 
-    # ---- the two ways to the logits ----------------------------------------
-
     @property
     def late(self) -> bool:
         """Set by a realtime decision node while the answer is late already: the check is skipped."""
@@ -265,6 +263,8 @@ class GPTPolicy:
     def late(self, value: bool) -> None:
         if self.check is not None:
             self.check.late = bool(value)
+
+    # ---- the two ways to the logits ----------------------------------------
 
     def full_logits(self):
         """Logits of the last step from ``GPT.forward`` over the whole window (the reference the fast path must equal)."""
