@@ -52,8 +52,8 @@ def futures_view(policy, obs) -> str:
     check = getattr(policy, "check", None)
     if check is None:
         return ""
-    seeds = [[check.seed, obs.step, m] for m in range(check.futures)]
-    counts = [check._crashes(check.build(obs, seeds), a) for a in range(3)]
+    futures = check.build(obs, check.seeds(obs))
+    counts = [check._crashes(futures, a) for a in range(3)]
     return f"  crashes in its {check.futures} futures: {counts}"
 
 
@@ -77,7 +77,7 @@ def main() -> None:
         while not obs.done:
             action = int(policy.act(obs))
             trace.append((obs.step, action, dict(zip(ASSESSMENT, view.assess(obs.matrix, args.task))), sim.branch(),
-                          nearest_cars(sim, args.cars), futures_view(policy, obs)))
+                          nearest_cars(sim, args.cars), obs))
             obs = sim.step(action)
         if obs.outcome == "arrived":
             continue
@@ -86,14 +86,15 @@ def main() -> None:
         other = f"; the other car on {hit[0].lane_index} at {hit[0].speed:.1f} m/s" if hit else ""
         print(f"== {args.task} {seed}: {obs.outcome} at step {obs.step}, the ego on {ego.lane_index} at "
               f"{ego.speed:.1f} m/s{other}")
-        for step, action, x, branch, cars, futures in trace[-args.steps:]:
+        for step, action, x, branch, cars, state in trace[-args.steps:]:
             outcomes = {a: drive_on(branch.branch(), a, spec) for a in range(3)}
             margins = ",".join(f"{x[f'margin_{p}'] * view.horizon:.2f}"
                                for p in ("speed_up", "cruise_then_speed_up", "slow_then_speed_up"))
             cap = int(np.argmax([x["cap_slow_down"], x["cap_cruise"], x["cap_speed_up"]]))
             print(f"  step {step:2d} action {action} room {x['room'] * 50:6.1f} m speed {x['speed'] * view.vmax:4.1f} "
                   f"can stop {int(x['can_stop'])} margins ({margins}) s lead {int(x['lead'])} gap "
-                  f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}{futures}")
+                  f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}"
+                  f"{futures_view(policy, state)}")
             for car in cars:
                 print(f"      {car}")
 

@@ -127,16 +127,14 @@ class FuturesCheck:
         if self.late or not self._matters(obs, proposal):
             return proposal
         self.checked += 1
-        extra = [self.draw] if self.draw else []  # draw 0: the futures its recorded drives used
-        seeds = [[self.seed, obs.step, m, *extra] for m in range(self.futures)]
-        if self.pool is not None:
-            def count(action: int, stop_at: int | None = None) -> int:
-                return self.pool.crashes(scene, seeds, action, stop_at)
-        else:
-            futures = self.build(scene, seeds)
+        seeds = self.seeds(obs)
+        futures = self.build(scene, seeds) if self.pool is None else []
 
-            def count(action: int, stop_at: int | None = None) -> int:
-                return self._crashes(futures, action, stop_at)
+        def count(action: int, stop_at: int | None = None) -> int:
+            if self.pool is not None:
+                return self.pool.crashes(scene, seeds, action, stop_at)
+            return self._crashes(futures, action, stop_at)
+
         crashes = count(proposal)
         if crashes <= (self.accept if obs.stamp >= self.patience else 0):
             return proposal
@@ -146,6 +144,12 @@ class FuturesCheck:
         action = -best[2]
         self.overruled += action != proposal
         return action
+
+    def seeds(self, obs: Observation) -> list[list[int]]:
+        """The seed of each of the step's futures: from the episode's seed and the step, so a rerun decides the
+        same (``draw`` 0: the futures its recorded drives used)."""
+        extra = [self.draw] if self.draw else []
+        return [[self.seed, obs.step, m, *extra] for m in range(self.futures)]
 
     def build(self, scene: Observation, seeds: list[list[int]]) -> list[Any]:
         """The futures of ``scene``, one per seed, simulated at the check's frequency."""
