@@ -67,10 +67,18 @@ class HumanVehicle(DeferredLaneUpdate, IDMVehicle):
 
     style: str = "normal"
 
-    def randomize_behavior(self) -> None:
+    def randomize_behavior(self, reaching: float | None = None) -> None:
+        """A style drawn by the road's ``style_weights``; with ``reaching``, only among the styles whose target
+        speed (capped by the lane's limit, as IDM caps it) reaches it: a car seen driving faster than a defensive
+        driver's target is not one. With none the draw is the env's own."""
         super().randomize_behavior()
-        env_weights = getattr(self.road, "style_weights", (0.3, 0.4, 0.3))
-        p = np.asarray(env_weights, dtype=float) / np.sum(env_weights)
+        weights = np.asarray(getattr(self.road, "style_weights", (0.3, 0.4, 0.3)), dtype=float)
+        if reaching is not None:
+            limit = self.lane.speed_limit
+            fits = np.array([min(limit * params["speed_gain"], limit) >= reaching for params in STYLES.values()])
+            if (weights * fits).sum() > 0:
+                weights = weights * fits
+        p = weights / np.sum(weights)
         self.style = list(STYLES)[int(self.road.np_random.choice(len(STYLES), p=p))]
         params = STYLES[self.style]
         for key in ("TIME_WANTED", "DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN"):

@@ -40,9 +40,15 @@ def empty_template(task: str, config: ScenarioConfig) -> Any:
     return env
 
 
-def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) -> Simulation:
+STYLE_SLACK = 0.1
+"""[m/s] a car seen this much faster than a style's target speed is not of that style (``fit_styles``)"""
+
+
+def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, fit_styles: bool = False
+            ) -> Simulation:
     """The scene of ``obs`` on a copy of ``template`` (``empty_template(obs.task, config)``), its hidden parts drawn
-    from ``seed`` (anything ``numpy.random.default_rng`` takes)."""
+    from ``seed`` (anything ``numpy.random.default_rng`` takes). ``fit_styles``: each car's style is drawn among
+    those whose target speed its seen speed does not exceed (``HumanVehicle.randomize_behavior``)."""
     from mtd_ros.env import EgoVehicle, HumanVehicle, ego_route
     from mtd_ros.tasks import DESTINATIONS
 
@@ -74,7 +80,7 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig) 
             draw_turn(car, rng)
         else:
             car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
-        car.randomize_behavior()
+        car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
         road.vehicles.append(car)
     env.time = float(obs.stamp)
     return Simulation.around(env, EpisodeSpec(obs.episode, obs.task, obs.seed), obs.step, config)
@@ -97,4 +103,4 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["draw_turn", "empty_template", "imagine", "reseed"]
+__all__ = ["STYLE_SLACK", "draw_turn", "empty_template", "imagine", "reseed"]

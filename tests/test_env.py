@@ -120,3 +120,26 @@ def test_bad_scenario_parameters_fail_fast():
         ScenarioConfig(spawn_distance=150.0)
     with pytest.raises(ValueError, match="unknown scenario parameter"):
         ScenarioConfig().replace(densiti=0.3)
+
+
+def test_a_style_can_be_drawn_among_those_that_reach_a_seen_speed():
+    from mtd_ros.env import HumanVehicle
+
+    env = make_env("left", ScenarioConfig())
+    env.reset(seed=3)
+    car = next(v for v in env.unwrapped.road.vehicles if isinstance(v, HumanVehicle))
+    road = env.unwrapped.road
+
+    def draws(reaching, n=60):
+        road.np_random = np.random.default_rng(0)
+        out = []
+        for _ in range(n):
+            car.randomize_behavior(reaching)
+            out.append(car.style)
+        return out
+
+    anything = draws(None)
+    assert set(anything) == {"aggressive", "normal", "defensive"}
+    assert draws(0.0) == anything  # every style reaches a standstill: the env's own draw
+    assert set(draws(9.5)) == {"aggressive", "normal"}  # a defensive driver's target is 8.5 m/s
+    assert set(draws(12.0)) == set(anything)  # no style reaches it: the draw is left as it is

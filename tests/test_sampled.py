@@ -217,3 +217,58 @@ def test_a_late_answer_goes_unchecked():
         assert action == int(rule.act(obs))
         obs = sim.step(action)
     assert policy.checked == 0 and policy.check.late
+
+
+class _Counted:
+    """A check whose futures crash as ``counts`` says, per (first action, held throughout)."""
+
+    def __init__(self, counts: dict[tuple[int, bool], int], **settings) -> None:
+        from mtd_ros.policies.sampled import FuturesCheck
+
+        class Check(FuturesCheck):
+            def _matters(self, obs, proposal):
+                return True
+
+            def build(self, scene, seeds):
+                return []
+
+            def _crashes(self, futures, action, stop_at=None, hold=False):
+                return counts[action, hold]
+
+        self.check = Check(lambda obs, seed: None, lambda obs: False, futures=6, **settings)
+
+
+def test_wait_weighs_waiting_throughout_beside_each_action():
+    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    # every action crashes in 3 of 6 with the rule driving on after it; waiting throughout in none
+    counts = {(SPEED_UP, False): 3, (CRUISE, False): 3, (SLOW_DOWN, False): 3, (SLOW_DOWN, True): 0}
+    assert _Counted(counts).check(obs, SPEED_UP) == SPEED_UP  # a tie keeps the proposal
+    assert _Counted(counts, wait=True).check(obs, SPEED_UP) == SLOW_DOWN
+    # waiting is weighed only where the proposal fails, and it must beat the best count
+    assert _Counted({**counts, (SPEED_UP, False): 0}, wait=True).check(obs, SPEED_UP) == SPEED_UP
+    assert _Counted({**counts, (CRUISE, False): 0}, wait=True).check(obs, SPEED_UP) == CRUISE
+    assert make_policy("imagined", wait=True).check.wait and not make_policy("imagined").check.wait
+
+
+def test_waiting_throughout_counts_the_same_in_processes():
+    from mtd_ros.policies.sampled import FuturePool, IMAGINED, imagined_check
+
+    sim, rule = Simulation(), MapRulePolicy(**TEACHER)
+    obs = sim.start(0, "left", 604)
+    rule.reset("left", 604)
+    for _ in range(5):  # left 604 at its 6th decision: slowing once crashes in 2 of 6 futures
+        obs = sim.step(rule.act(obs))
+    check = imagined_check()
+    check.reset("left", 604)
+    seeds = check.seeds(obs)
+    alone = [check._crashes(check.build(obs, seeds), action, hold=hold) for action in (0, 2) for hold in (False, True)]
+    pool = FuturePool(2, ScenarioConfig(), {k: v for k, v in IMAGINED.items() if k not in ("memory", "workers")})
+    try:
+        pool.start("left")
+        assert [pool.crashes(obs, seeds, action, hold=hold) for action in (0, 2) for hold in (False, True)] == alone
+    finally:
+        pool.pool.shutdown()
+    assert alone[1] < alone[0]  # here slowing down throughout is safer than slowing once, the rule driving on

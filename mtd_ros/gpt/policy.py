@@ -32,6 +32,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:check=imagined,check_workers=2    ... its futures played in 2 processes (for realtime: about half the
                                           latency on an idle 2-core machine; in lockstep runs of several
                                           episodes at once, 1)
+    gpt:check=imagined,check_wait=true    ... where the action fails, waiting throughout the futures is weighed
+                                          beside each action (``imagined:wait=true``)
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ class GPTPolicy:
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
-                 take_gaps: bool = True, check: str = "none", check_workers: int = 1, scenario: Any = None) -> None:
+                 take_gaps: bool = True, check: str = "none", check_workers: int = 1, check_wait: bool = False,
+                 scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -111,9 +114,11 @@ class GPTPolicy:
         if check == "imagined":
             from mtd_ros.policies.sampled import imagined_check
 
-            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers)
-        elif int(check_workers) != 1:
-            raise PolicyError("gpt: check_workers plays a check's futures; give it with check=imagined")
+            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers,
+                                        wait=check_wait)
+        elif int(check_workers) != 1 or check_wait:
+            raise PolicyError("gpt: check_workers and check_wait are settings of a check; give them with "
+                              "check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)

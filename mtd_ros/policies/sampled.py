@@ -58,6 +58,7 @@ from mtd_ros.memory import Memory
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.policies.rule import MapRulePolicy
+from mtd_ros.tasks import SLOW_DOWN
 
 TEACHER: dict[str, float] = {"merge_pet": 1.0, "lead_angle": 60.0, "waiting_gap": 25.0}
 """the rule the planner checks: the shipped GPT's teacher"""
@@ -89,8 +90,8 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, patience: float = 0.0, scenario: Any = None, name: str = "sampled",
-                 memory: Any = None, pool: Any = None) -> None:
+                 stall: bool = False, patience: float = 0.0, wait: bool = False, scenario: Any = None,
+                 name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
@@ -107,6 +108,7 @@ class FuturesCheck:
         self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
+        self.wait = bool(wait)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -130,10 +132,10 @@ class FuturesCheck:
         seeds = self.seeds(obs)
         futures = self.build(scene, seeds) if self.pool is None else []
 
-        def count(action: int, stop_at: int | None = None) -> int:
+        def count(action: int, stop_at: int | None = None, hold: bool = False) -> int:
             if self.pool is not None:
-                return self.pool.crashes(scene, seeds, action, stop_at)
-            return self._crashes(futures, action, stop_at)
+                return self.pool.crashes(scene, seeds, action, stop_at, hold)
+            return self._crashes(futures, action, stop_at, hold)
 
         crashes = count(proposal)
         if crashes <= (self.accept if obs.stamp >= self.patience else 0):
@@ -141,6 +143,8 @@ class FuturesCheck:
         best = (crashes, 0, -proposal)
         for action in sorted({0, 1, 2} - {proposal}, reverse=True):  # only fewer crashes than the best beat it
             best = min(best, (count(action, stop_at=best[0]), 1, -action))
+        if self.wait:
+            best = min(best, (count(SLOW_DOWN, stop_at=best[0], hold=True), 1, -SLOW_DOWN))
         action = -best[2]
         self.overruled += action != proposal
         return action
@@ -165,9 +169,10 @@ class FuturesCheck:
             return False
         return not self.rule.stays_able_to_stop(obs.matrix, obs.task, proposal)
 
-    def _crashes(self, futures: list[Any], action: int, stop_at: int | None = None) -> int:
+    def _crashes(self, futures: list[Any], action: int, stop_at: int | None = None, hold: bool = False) -> int:
         """In how many of ``futures`` the ego crashes after ``action``, the rule driving on for ``horizon``
-        (counted up to ``stop_at``, where the count stops mattering)."""
+        (``hold``: ``action`` held throughout instead; counted up to ``stop_at``, where the count stops
+        mattering)."""
         crashes = 0
         for future in futures:
             if stop_at is not None and crashes >= stop_at:
@@ -177,7 +182,7 @@ class FuturesCheck:
             for _ in range(self.horizon):
                 if obs.done:
                     break
-                obs = branch.step(int(self.rule.act(obs)))
+                obs = branch.step(action if hold else int(self.rule.act(obs)))
             crashes += obs.outcome == "crashed" or (self.stall and not obs.done
                                                      and self.rule.stands_in_junction(obs.matrix, obs.task))
         return crashes
@@ -232,8 +237,8 @@ class SampledFuturesPolicy(CheckedRule):
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
-IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "memory": 0,
-                              "workers": 1}
+IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
+                              "styles": False, "memory": 0, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -246,11 +251,12 @@ class ImaginedFuturesPolicy(CheckedRule):
 
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
-                 stall: bool = False, patience: float = IMAGINED["patience"], memory: float = IMAGINED["memory"],
+                 stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
+                 styles: bool = bool(IMAGINED["styles"]), memory: float = IMAGINED["memory"],
                  workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
-                                    draw=draw, accept=accept, stall=stall, patience=patience, memory=memory,
-                                    workers=workers)
+                                    draw=draw, accept=accept, stall=stall, patience=patience, wait=wait,
+                                    styles=styles, memory=memory, workers=workers)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
@@ -262,14 +268,14 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
 
     config = scenario or ScenarioConfig()
     settings = {**IMAGINED, **settings}
-    keep, workers = float(settings.pop("memory")), int(settings.pop("workers"))
+    keep, workers, styles = float(settings.pop("memory")), int(settings.pop("workers")), bool(settings.pop("styles"))
     if keep < 0:
         raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
     if workers < 1:
         raise PolicyError(f"{name}: workers is how many processes play the futures, >= 1, got {workers}")
     memory = Memory(lambda task: template(task, config).road.network, keep=keep) if keep else None
-    pool = FuturePool(workers, config, settings) if workers > 1 else None
-    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task, config), config),
+    pool = FuturePool(workers, config, {**settings, "styles": styles}) if workers > 1 else None
+    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task, config), config, styles),
                          lambda obs: check.rule.on_exit(obs.matrix, obs.task),
                          **settings, scenario=config, name=name, memory=memory, pool=pool)
     return check
@@ -303,7 +309,8 @@ class FuturePool:
         for job in self.warming:
             job.result()
 
-    def crashes(self, scene: Observation, seeds: list[list[int]], action: int, stop_at: int | None = None) -> int:
+    def crashes(self, scene: Observation, seeds: list[list[int]], action: int, stop_at: int | None = None,
+                hold: bool = False) -> int:
         """In how many futures of ``scene`` (one per seed) the ego crashes after ``action``; counted a batch of
         ``workers`` futures at a time up to ``stop_at``, so a count at or past it may be larger than
         ``_crashes`` gives (it still loses)."""
@@ -313,7 +320,8 @@ class FuturePool:
         for first in range(0, len(seeds), self.workers):
             if stop_at is not None and crashes >= stop_at:
                 break
-            crashes += sum(self.pool.map(_play, [(scene, seed, action) for seed in seeds[first:first + self.workers]]))
+            jobs = [(scene, seed, action, hold) for seed in seeds[first:first + self.workers]]
+            crashes += sum(self.pool.map(_play, jobs))
         return crashes
 
 
@@ -335,11 +343,11 @@ def _warm(task: str) -> None:
     template(task, _WORKER["config"])
 
 
-def _play(job: tuple[Observation, list[int], int]) -> int:
-    scene, seed, action = job
+def _play(job: tuple[Observation, list[int], int, bool]) -> int:
+    scene, seed, action, hold = job
     check: FuturesCheck = _WORKER["check"]
     check.rule.reset(scene.task, scene.seed)
-    return check._crashes(check.build(scene, [seed]), action)
+    return check._crashes(check.build(scene, [seed]), action, hold=hold)
 
 
 __all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy",
