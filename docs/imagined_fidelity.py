@@ -14,10 +14,16 @@ check plays them:
 - ``both``: both changes;
 - ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`);
 - ``remembered``: the same, with the cars that left the observation kept for ``--memory``
-  seconds (`mtd_ros.memory`; its memory follows every step of the drive).
+  seconds (`mtd_ros.memory`; its memory follows every step of the drive);
+- ``styled``: ``imagined``'s scene, each car's style drawn among those its seen speed fits
+  (``imagined:styles=true``).
+
+Beside them, once per state, the proposal is played on a copy of the simulator as it is
+(``truth``: what would happen, every hidden part as it is, at the live 15 Hz).
 
 Prints, per kind, the share of futures the proposal crashes in and the share of states
-where it crashes in at least one; and, over every step of the drives, how often the
+where it crashes in at least one; the kind's mean crash share at the states where the truth
+crashes and where it does not, and its Brier score against the truth (lower: closer); and, over every step of the drives, how often the
 observation matrix is full (every row a car: there may be more it does not hold) and how far
 its farthest car is then. Seeds: tuning (500-999).
 """
@@ -34,7 +40,8 @@ from mtd_ros.policies import make_policy
 from mtd_ros.policies.sampled import redraw_hidden
 from mtd_ros.simulation import Simulation
 
-KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered")
+KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled")
+IMAGINED = ("imagined", "remembered", "styled")
 
 
 def observed(sim: Simulation) -> set[int]:
@@ -69,8 +76,10 @@ def main() -> None:
     parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     parser.add_argument("--memory", type=float, default=10.0, help="seconds the remembered kind keeps a car")
+    parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="the kinds of future to play")
     args = parser.parse_args()
-    counts: dict[str, list[int]] = {k: [] for k in KINDS}
+    counts: dict[str, list[int]] = {k: [] for k in args.kinds}
+    truth: list[bool] = []
     full: list[bool] = []
     added: list[int] = []
     farthest: list[float] = []
@@ -91,18 +100,25 @@ def main() -> None:
             proposal = int(policy.rule.act(obs))
             if check._matters(obs, proposal):
                 added.append(len(scene.matrix) - len(obs.matrix))
-                for kind in KINDS:
-                    futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config)
-                               if kind in ("imagined", "remembered") else future(sim, s, kind)
+                truth.append(check._crashes([sim.branch()], proposal) > 0)
+                for kind in args.kinds:
+                    futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config,
+                                       fit_styles=kind == "styled")
+                               if kind in IMAGINED else future(sim, s, kind)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:
                         f.env.config["simulation_frequency"] = check.frequency
                     counts[kind].append(check._crashes(futures, proposal))
             obs = sim.step(policy.act(obs))
         print(f"seed {seed}: {obs.outcome}", flush=True)
-    for kind in KINDS:
+    crashed = np.array(truth)
+    print(f"truth           states {len(crashed)}  the proposal crashes at {crashed.mean():.3f} of them")
+    for kind in args.kinds:
         c = np.array(counts[kind])
-        print(f"{kind:15s} states {len(c)}  crash share {c.mean() / args.futures:.3f}  any crash {np.mean(c > 0):.3f}")
+        share = c / args.futures
+        print(f"{kind:15s} states {len(c)}  crash share {share.mean():.3f}  any crash {np.mean(c > 0):.3f}  "
+              f"share where the truth crashes {share[crashed].mean():.3f} / arrives {share[~crashed].mean():.3f}  "
+              f"Brier {np.mean((share - crashed) ** 2):.4f}")
     print(f"the memory adds cars at {np.mean(np.array(added) > 0):.3f} of the states, {np.mean(added):.2f} a state")
     print(f"observation full on {np.mean(full):.3f} of {len(full)} steps; its farthest car then at a median "
           f"{np.median(farthest):.1f} m")

@@ -30,7 +30,10 @@ An observation that waited a whole decision period in the queue (its message inf
 only be answered late, and the simulator has executed its fallback already. A policy
 with a ``late`` attribute (``imagined``, ``gpt:check=imagined``) gets it set, and skips
 its costly part: the policy still sees the step, but the node does not fall further
-behind. In lockstep nothing waits that long.
+behind. In lockstep nothing waits that long. With ``deadline`` (realtime: mtd-launch sets
+it), a policy with a ``deadline`` attribute is told when the answer is due (the
+observation's arrival plus that fraction of the period), and a check plays only the
+alternatives that fit before it.
 """
 
 from __future__ import annotations
@@ -89,8 +92,16 @@ def parameters(list_policies: bool = False) -> list[Param]:
                                    "the node"),
         Param("wait_action_subscribers", 0, "take observations only once this many subscribers (simulator, "
                                             "recorders) get the actions, so that none of them misses the first ones"),
+        Param("deadline", 0.0, "realtime: an answer is due this fraction of a decision period after its observation "
+                               "arrived, and a policy with a deadline (a check) plays only what fits before it; 0: "
+                               "none (lockstep: decisions must not depend on timing). mtd-launch --mode realtime "
+                               f"sets {REALTIME_DEADLINE}"),
         Param("run_id", "", RUN_ID_HELP),
     ]
+
+
+REALTIME_DEADLINE = 0.9
+"""the ``deadline`` mtd-launch gives a realtime decision node: a tenth of the period left for the answer's way"""
 
 
 def policy_spec(spec_text: str, params_json: str) -> tuple[str, dict]:
@@ -137,6 +148,9 @@ class DecisionNode(StackNode):
         peer_timeout = p["peer_timeout"]
         self.policy = build_policy(spec, params, list(p["scenario"]))
         self.period_ns = int(1e9 / scenario_config(list(p["scenario"])).policy_frequency)
+        if not 0.0 <= float(p["deadline"]) < 1.0:
+            raise StartupError(f"deadline is a fraction of the decision period in [0, 1) (0: none), got {p['deadline']}")
+        self.due_ns = int(float(p["deadline"]) * self.period_ns)
         self.late = 0
         """observations that had waited a decision period in the queue: answered late, cheaply (``policy.late``)"""
         self.episode: int | None = None
@@ -214,6 +228,8 @@ class DecisionNode(StackNode):
             self.policy.observe_executed(int(executed))
         if hasattr(self.policy, "late"):
             self.policy.late = late
+        if hasattr(self.policy, "deadline"):
+            self.policy.deadline = (received + self.due_ns) / 1e9 if self.due_ns and received else None
         self.late += late
         try:
             action = check_action(int(self.policy.act(obs)))

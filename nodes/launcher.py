@@ -408,6 +408,10 @@ def main(argv: list[str] | None = None) -> int:
         sim_params["scenario"] = args.scenario
     decision_params = {**given(args, "policy", "policy_params"), "run_id": run_id,
                        "wait_action_subscribers": 2}  # the simulator and the recorder
+    if sim_params.get("mode") == "realtime":  # answers are due within the period: a check plays what fits
+        from mtd_ros_nodes.decision import REALTIME_DEADLINE
+
+        decision_params["deadline"] = REALTIME_DEADLINE
     # the scenario the simulator runs, for a policy that models the ego (the rule: max speed, period)
     decision_scenario = [*args.scenario, *([f"policy_frequency={args.policy_frequency}"] if args.policy_frequency
                                            else [])]

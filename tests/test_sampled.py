@@ -272,3 +272,22 @@ def test_waiting_throughout_counts_the_same_in_processes():
     finally:
         pool.pool.shutdown()
     assert alone[1] < alone[0]  # here slowing down throughout is safer than slowing once, the rule driving on
+
+
+def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
+    import time
+
+    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    counts = {(SPEED_UP, False): 3, (CRUISE, False): 0, (SLOW_DOWN, False): 2, (SLOW_DOWN, True): 0}
+    check = _Counted(counts).check
+    check.deadline = time.time() + 3600
+    assert check(obs, SPEED_UP) == CRUISE and check.cut == 0  # time for every alternative: as without one
+    check.deadline = time.time() - 1  # due already: none is played, and the answer is the simulator's fallback
+    assert check(obs, SPEED_UP) == SLOW_DOWN and check.cut == 1
+    assert check(obs, CRUISE) == CRUISE  # a proposal that passes is taken, deadline or not
+    policy = make_policy("imagined")
+    policy.deadline = 5.0
+    assert policy.check.deadline == 5.0

@@ -166,6 +166,12 @@ def test_realtime_counts_fallbacks_for_missing_and_late_actions(tmp_path):
         probe.close()
 
 
+def test_the_decision_node_refuses_a_deadline_outside_the_period(tmp_path):
+    node = subprocess.run([sys.executable, "-m", "mtd_ros_nodes.decision", "--ros-args", "-p", "policy:=constant",
+                           "-p", "deadline:=1.5"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert node.returncode == 2 and "deadline is a fraction of the decision period" in node.stdout + node.stderr
+
+
 def test_the_decision_node_and_the_launcher_refuse_the_oracle(tmp_path):
     """The oracle reads simulator state: the decision node refuses it (exit 2), and mtd-launch before any node starts."""
     node = subprocess.run([sys.executable, "-m", "mtd_ros_nodes.decision", "--ros-args", "-p", "policy:=oracle"],

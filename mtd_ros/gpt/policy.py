@@ -34,6 +34,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           episodes at once, 1)
     gpt:check=imagined,check_wait=true    ... where the action fails, waiting throughout the futures is weighed
                                           beside each action (``imagined:wait=true``)
+    gpt:check=imagined,check_styles=true  ... each car's style in the futures drawn among those its seen speed
+                                          fits (``imagined:styles=true``; default: ``imagined``'s)
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ class GPTPolicy:
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
                  take_gaps: bool = True, check: str = "none", check_workers: int = 1, check_wait: bool = False,
-                 scenario: Any = None) -> None:
+                 check_styles: bool | None = None, scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -114,11 +116,12 @@ class GPTPolicy:
         if check == "imagined":
             from mtd_ros.policies.sampled import imagined_check
 
+            styles = {} if check_styles is None else {"styles": check_styles}
             self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers,
-                                        wait=check_wait)
-        elif int(check_workers) != 1 or check_wait:
-            raise PolicyError("gpt: check_workers and check_wait are settings of a check; give them with "
-                              "check=imagined")
+                                        wait=check_wait, **styles)
+        elif int(check_workers) != 1 or check_wait or check_styles is not None:
+            raise PolicyError("gpt: check_workers, check_wait and check_styles are settings of a check; give them "
+                              "with check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -268,6 +271,17 @@ class GPTPolicy:
     def late(self, value: bool) -> None:
         if self.check is not None:
             self.check.late = bool(value)
+
+    @property
+    def deadline(self) -> float | None:
+        """Set by a realtime decision node: when the answer is due; the check plays alternatives only while
+        they fit (``FuturesCheck.deadline``)."""
+        return None if self.check is None else self.check.deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        if self.check is not None:
+            self.check.deadline = value
 
     # ---- the two ways to the logits ----------------------------------------
 

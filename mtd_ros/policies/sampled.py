@@ -49,6 +49,7 @@ tuning seeds:
 from __future__ import annotations
 
 import functools
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -114,6 +115,12 @@ class FuturesCheck:
         self.checked = self.overruled = 0
         self.late = False
         """set by a realtime decision node while the answer is late already: then the proposal goes unchecked"""
+        self.deadline: float | None = None
+        """set by a realtime decision node: when the answer is due (``time.time()``). A failed proposal's
+        alternatives are played only while what the proposal's count took still fits before it; if none was,
+        the answer is slow down, the simulator's own fallback"""
+        self.cut = 0
+        """checks whose alternatives the deadline cut short"""
 
     def reset(self, task: str, seed: int) -> None:
         self.rule.reset(task, seed)
@@ -122,7 +129,7 @@ class FuturesCheck:
         if self.pool is not None and self.pool.pool is None:
             self.pool.start(task)
         self.seed = int(seed)
-        self.checked = self.overruled = 0
+        self.checked = self.overruled = self.cut = 0
 
     def __call__(self, obs: Observation, proposal: int) -> int:
         scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
@@ -137,14 +144,20 @@ class FuturesCheck:
                 return self.pool.crashes(scene, seeds, action, stop_at, hold)
             return self._crashes(futures, action, stop_at, hold)
 
+        started = time.time()
         crashes = count(proposal)
         if crashes <= (self.accept if obs.stamp >= self.patience else 0):
             return proposal
+        spent = time.time() - started
         best = (crashes, 0, -proposal)
-        for action in sorted({0, 1, 2} - {proposal}, reverse=True):  # only fewer crashes than the best beat it
-            best = min(best, (count(action, stop_at=best[0]), 1, -action))
-        if self.wait:
-            best = min(best, (count(SLOW_DOWN, stop_at=best[0], hold=True), 1, -SLOW_DOWN))
+        plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
+        for action, hold in plans + ([(SLOW_DOWN, True)] if self.wait else []):
+            if self.deadline is not None and time.time() + spent > self.deadline:
+                self.cut += 1
+                if best[2] == -proposal:  # nothing better found in time
+                    best = (best[0], 0, -SLOW_DOWN)
+                break
+            best = min(best, (count(action, stop_at=best[0], hold=hold), 1, -action))  # fewer crashes beat it
         action = -best[2]
         self.overruled += action != proposal
         return action
@@ -204,6 +217,14 @@ class CheckedRule:
     @late.setter
     def late(self, value: bool) -> None:
         self.check.late = bool(value)
+
+    @property
+    def deadline(self) -> float | None:
+        return self.check.deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        self.check.deadline = value
 
     @property
     def checked(self) -> int:
