@@ -250,6 +250,8 @@ class DecisionNode(StackNode):
         kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.items()))
         foreign = f", ignored {self.foreign} of other runs" if self.foreign else ""
         foreign += f", {self.late} answered late (they had waited a period)" if self.late else ""
+        cut = int(getattr(self.policy, "cut", 0))
+        foreign += f", {cut} checks cut short by the deadline" if cut else ""
         self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.values())}"
                                + (f" ({kinds})" if kinds else "") + foreign)
 

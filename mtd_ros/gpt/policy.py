@@ -283,6 +283,11 @@ class GPTPolicy:
         if self.check is not None:
             self.check.deadline = value
 
+    @property
+    def cut(self) -> int:
+        """Checks whose alternatives the deadline cut short."""
+        return 0 if self.check is None else self.check.cut
+
     # ---- the two ways to the logits ----------------------------------------
 
     def full_logits(self):

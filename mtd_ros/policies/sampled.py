@@ -120,7 +120,7 @@ class FuturesCheck:
         alternatives are played only while what the proposal's count took still fits before it; if none was,
         the answer is slow down, the simulator's own fallback"""
         self.cut = 0
-        """checks whose alternatives the deadline cut short"""
+        """checks whose alternatives the deadline cut short, over the check's life (a node logs it)"""
 
     def reset(self, task: str, seed: int) -> None:
         self.rule.reset(task, seed)
@@ -129,7 +129,7 @@ class FuturesCheck:
         if self.pool is not None and self.pool.pool is None:
             self.pool.start(task)
         self.seed = int(seed)
-        self.checked = self.overruled = self.cut = 0
+        self.checked = self.overruled = 0
 
     def __call__(self, obs: Observation, proposal: int) -> int:
         scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
@@ -225,6 +225,10 @@ class CheckedRule:
     @deadline.setter
     def deadline(self, value: float | None) -> None:
         self.check.deadline = value
+
+    @property
+    def cut(self) -> int:
+        return self.check.cut
 
     @property
     def checked(self) -> int:
