@@ -20,7 +20,10 @@ the rule driving on for ``horizon`` decisions; if it crashes in at most ``accept
 that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall=true``
 also counts as failed a future in which the ego stands inside the junction at the end;
 ``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
-tolerance of risk that grows as the episode's time runs out.
+tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
+each action, one plan: slowing down throughout the horizon. A realtime decision node sets
+``deadline`` (when the answer is due): a failed proposal's alternatives are then played only
+while they fit before it.
 
 The futures are simulated at ``frequency`` Hz (the live env at the scenario's 15): 5 Hz is a
 coarser model of the same drivers that costs about 0.6 of it per episode and drove as well
@@ -39,7 +42,8 @@ decision repeats).
 hidden parts drawn as above; it lacks the cars outside the observation). It needs no
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
 GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
-full observation (``mtd_ros.memory``); ``workers=N`` plays its futures in N processes
+full observation (``mtd_ros.memory``); ``styles=true`` draws each car's style among those its
+seen speed fits; ``workers=N`` plays its futures in N processes
 (``FuturePool``), to the same decisions. Its defaults (``IMAGINED``) were chosen on the
 tuning seeds:
 
