@@ -33,7 +33,7 @@ def main() -> None:
         proposal, checked = int(rule.act(obs)), check.checked
         action = int(policy.act(obs))
         if check.checked > checked:
-            futures = check.build(obs, check.seeds(obs))
+            futures = check.build(check.scene, check.seeds(obs))  # with the memory's cars, where it keeps any
             then_rule = [check._crashes(futures, a) for a in (0, 1, 2)]
             held = [check._crashes(futures, a, hold=True) for a in (0, 2)]
             print(f"step {obs.step:2d}: {s0 - rule.route.stop_line:+5.1f} m from the line at {v0:4.1f} m/s, "

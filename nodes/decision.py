@@ -146,10 +146,11 @@ class DecisionNode(StackNode):
         self.wait_listeners = p["wait_action_subscribers"]
         self.run_id = p["run_id"]
         peer_timeout = p["peer_timeout"]
+        if not 0.0 <= float(p["deadline"]) < 1.0:
+            raise StartupError(f"deadline is a fraction of the decision period in [0, 1) (0: none), "
+                               f"got {p['deadline']}")
         self.policy = build_policy(spec, params, list(p["scenario"]))
         self.period_ns = int(1e9 / scenario_config(list(p["scenario"])).policy_frequency)
-        if not 0.0 <= float(p["deadline"]) < 1.0:
-            raise StartupError(f"deadline is a fraction of the decision period in [0, 1) (0: none), got {p['deadline']}")
         self.due_ns = int(float(p["deadline"]) * self.period_ns)
         self.late = 0
         """observations that had waited a decision period in the queue: answered late, cheaply (``policy.late``)"""

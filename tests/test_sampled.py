@@ -291,3 +291,16 @@ def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
     policy = make_policy("imagined")
     policy.deadline = 5.0
     assert policy.check.deadline == 5.0
+
+
+def test_margin_keeps_a_failed_proposal_unless_another_action_is_clearly_safer():
+    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    counts = {(SPEED_UP, False): 3, (CRUISE, False): 2, (SLOW_DOWN, False): 4, (SLOW_DOWN, True): 0}
+    assert _Counted(counts).check(obs, SPEED_UP) == CRUISE  # one fewer crash is enough without a margin
+    assert _Counted(counts, margin=1).check(obs, SPEED_UP) == SPEED_UP
+    assert _Counted({**counts, (CRUISE, False): 1}, margin=1).check(obs, SPEED_UP) == CRUISE
+    with pytest.raises(PolicyError, match="margin: another action replaces a failed proposal"):
+        make_policy("imagined", margin=6)

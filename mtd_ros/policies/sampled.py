@@ -21,7 +21,8 @@ that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall
 also counts as failed a future in which the ego stands inside the junction at the end;
 ``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
 tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
-each action, one plan: slowing down throughout the horizon. A realtime decision node sets
+each action, one plan: slowing down throughout the horizon; ``margin=N``: another action
+replaces a failed proposal only if it crashes in more than N fewer futures (0: in fewer). A realtime decision node sets
 ``deadline`` (when the answer is due): a failed proposal's alternatives are then played only
 while they fit before it.
 
@@ -95,14 +96,17 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, patience: float = 0.0, wait: bool = False, scenario: Any = None,
-                 name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
+                 stall: bool = False, patience: float = 0.0, wait: bool = False, margin: int = 0,
+                 scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
         if float(patience) < 0:
             raise PolicyError(f"{name}: patience is the episode time [s] from which accept applies, >= 0, "
                               f"got {patience}")
+        if not 0 <= int(margin) < int(futures):
+            raise PolicyError(f"{name}: margin: another action replaces a failed proposal if it crashes in more "
+                              f"than margin fewer of the {futures} futures: 0..{int(futures) - 1}, got {margin}")
         if not 0 <= int(accept) < int(futures):
             raise PolicyError(f"{name}: accept is how many of the {futures} futures the proposal may crash in and "
                               f"still be taken: 0..{int(futures) - 1}, got {accept}")
@@ -113,7 +117,7 @@ class FuturesCheck:
         self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
-        self.wait = bool(wait)
+        self.wait, self.margin = bool(wait), int(margin)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -125,6 +129,8 @@ class FuturesCheck:
         the answer is slow down, the simulator's own fallback"""
         self.cut = 0
         """checks whose alternatives the deadline cut short, over the check's life (a node logs it)"""
+        self.scene: Observation | None = None
+        """the latest step's scene: the observation, with the memory's cars where it has one"""
 
     def reset(self, task: str, seed: int) -> None:
         self.rule.reset(task, seed)
@@ -136,7 +142,7 @@ class FuturesCheck:
         self.checked = self.overruled = 0
 
     def __call__(self, obs: Observation, proposal: int) -> int:
-        scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
+        scene = self.scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
         if self.late or not self._matters(obs, proposal):
             return proposal
         self.checked += 1
@@ -153,7 +159,7 @@ class FuturesCheck:
         if crashes <= (self.accept if obs.stamp >= self.patience else 0):
             return proposal
         spent = time.time() - started
-        best = (crashes, 0, -proposal)
+        best = (crashes - self.margin, 0, -proposal)  # another action beats it by crashing in fewer than that
         plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
         for action, hold in plans + ([(SLOW_DOWN, True)] if self.wait else []):
             if self.deadline is not None and time.time() + spent > self.deadline:
@@ -267,7 +273,7 @@ class SampledFuturesPolicy(CheckedRule):
 
 
 IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
-                              "styles": False, "memory": 0, "workers": 1}
+                              "margin": 0, "styles": False, "memory": 0, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -281,11 +287,11 @@ class ImaginedFuturesPolicy(CheckedRule):
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
                  stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
-                 styles: bool = bool(IMAGINED["styles"]), memory: float = IMAGINED["memory"],
-                 workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
+                 margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
+                 memory: float = IMAGINED["memory"], workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall, patience=patience, wait=wait,
-                                    styles=styles, memory=memory, workers=workers)
+                                    margin=margin, styles=styles, memory=memory, workers=workers)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
