@@ -272,7 +272,7 @@ class SampledFuturesPolicy(CheckedRule):
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
-IMAGINED: dict[str, float] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
+IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
                               "margin": 0, "styles": False, "memory": 0, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
