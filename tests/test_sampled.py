@@ -109,6 +109,13 @@ def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed
         start, end = car.lane_index[:2]
         if not start.startswith("o"):
             assert car.route[-1][1] == ("o" + end[2:] if end.startswith("il") else end)
+    # fit_styles: a car seen faster than a defensive driver's target (8.5 m/s) is never drawn as one
+    fitted = [imagine(obs, [600, 4, m], template, sim.config, fit_styles=True) for m in range(20)]
+    fast = [v for scene in fitted for v in others(scene) if v.speed > 8.6]
+    assert fast and all(v.style != "defensive" for v in fast)
+    plain = [v for scene in (imagine(obs, [600, 4, m], template, sim.config) for m in range(20))
+             for v in others(scene) if v.speed > 8.6]
+    assert any(v.style == "defensive" for v in plain)
 
 
 def test_imagined_is_deployable_checks_its_parameters_and_refuses_a_matrix_without_an_ego():
@@ -219,23 +226,21 @@ def test_a_late_answer_goes_unchecked():
     assert policy.checked == 0 and policy.check.late
 
 
-class _Counted:
-    """A check whose futures crash as ``counts`` says, per (first action, held throughout)."""
+def counted(counts: dict[tuple[int, bool], int], **settings):
+    """A check at every step whose 6 futures crash as ``counts`` says, per (first action, held throughout)."""
+    from mtd_ros.policies.sampled import FuturesCheck
 
-    def __init__(self, counts: dict[tuple[int, bool], int], **settings) -> None:
-        from mtd_ros.policies.sampled import FuturesCheck
+    class Check(FuturesCheck):
+        def _matters(self, obs, proposal):
+            return True
 
-        class Check(FuturesCheck):
-            def _matters(self, obs, proposal):
-                return True
+        def build(self, scene, seeds):
+            return []
 
-            def build(self, scene, seeds):
-                return []
+        def _crashes(self, futures, action, stop_at=None, hold=False):
+            return counts[action, hold]
 
-            def _crashes(self, futures, action, stop_at=None, hold=False):
-                return counts[action, hold]
-
-        self.check = Check(lambda obs, seed: None, lambda obs: False, futures=6, **settings)
+    return Check(lambda obs, seed: None, lambda obs: False, futures=6, **settings)
 
 
 def test_wait_weighs_waiting_throughout_beside_each_action():
@@ -245,11 +250,11 @@ def test_wait_weighs_waiting_throughout_beside_each_action():
     obs = sim.start(0, "left", 604)
     # every action crashes in 3 of 6 with the rule driving on after it; waiting throughout in none
     counts = {(SPEED_UP, False): 3, (CRUISE, False): 3, (SLOW_DOWN, False): 3, (SLOW_DOWN, True): 0}
-    assert _Counted(counts).check(obs, SPEED_UP) == SPEED_UP  # a tie keeps the proposal
-    assert _Counted(counts, wait=True).check(obs, SPEED_UP) == SLOW_DOWN
+    assert counted(counts)(obs, SPEED_UP) == SPEED_UP  # a tie keeps the proposal
+    assert counted(counts, wait=True)(obs, SPEED_UP) == SLOW_DOWN
     # waiting is weighed only where the proposal fails, and it must beat the best count
-    assert _Counted({**counts, (SPEED_UP, False): 0}, wait=True).check(obs, SPEED_UP) == SPEED_UP
-    assert _Counted({**counts, (CRUISE, False): 0}, wait=True).check(obs, SPEED_UP) == CRUISE
+    assert counted({**counts, (SPEED_UP, False): 0}, wait=True)(obs, SPEED_UP) == SPEED_UP
+    assert counted({**counts, (CRUISE, False): 0}, wait=True)(obs, SPEED_UP) == CRUISE
     assert make_policy("imagined", wait=True).check.wait and not make_policy("imagined").check.wait
 
 
@@ -282,7 +287,7 @@ def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
     sim = Simulation()
     obs = sim.start(0, "left", 604)
     counts = {(SPEED_UP, False): 3, (CRUISE, False): 0, (SLOW_DOWN, False): 2, (SLOW_DOWN, True): 0}
-    check = _Counted(counts).check
+    check = counted(counts)
     check.deadline = time.time() + 3600
     assert check(obs, SPEED_UP) == CRUISE and check.cut == 0  # time for every alternative: as without one
     check.deadline = time.time() - 1  # due already: none is played, and the answer is the simulator's fallback
@@ -299,8 +304,8 @@ def test_margin_keeps_a_failed_proposal_unless_another_action_is_clearly_safer()
     sim = Simulation()
     obs = sim.start(0, "left", 604)
     counts = {(SPEED_UP, False): 3, (CRUISE, False): 2, (SLOW_DOWN, False): 4, (SLOW_DOWN, True): 0}
-    assert _Counted(counts).check(obs, SPEED_UP) == CRUISE  # one fewer crash is enough without a margin
-    assert _Counted(counts, margin=1).check(obs, SPEED_UP) == SPEED_UP
-    assert _Counted({**counts, (CRUISE, False): 1}, margin=1).check(obs, SPEED_UP) == CRUISE
+    assert counted(counts)(obs, SPEED_UP) == CRUISE  # one fewer crash is enough without a margin
+    assert counted(counts, margin=1)(obs, SPEED_UP) == SPEED_UP
+    assert counted({**counts, (CRUISE, False): 1}, margin=1)(obs, SPEED_UP) == CRUISE
     with pytest.raises(PolicyError, match="margin: another action replaces a failed proposal"):
         make_policy("imagined", margin=6)
