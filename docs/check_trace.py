@@ -33,9 +33,8 @@ def main() -> None:
         proposal, checked = int(rule.act(obs)), check.checked
         action = int(policy.act(obs))
         if check.checked > checked:
-            futures = check.build(check.scene, check.seeds(obs))  # with the memory's cars, where it keeps any
-            then_rule = [check._crashes(futures, a) for a in (0, 1, 2)]
-            held = [check._crashes(futures, a, hold=True) for a in (0, 2)]
+            then_rule = check.counts(obs, check.scene)  # the check's scene: with a memory's cars
+            held = check.counts(obs, check.scene, hold=True)[::2]
             print(f"step {obs.step:2d}: {s0 - rule.route.stop_line:+5.1f} m from the line at {v0:4.1f} m/s, "
                   f"proposal {proposal}, took {action}; crashes of {check.futures}, the rule driving on after "
                   f"slow/cruise/speed up {then_rule}, slow/speed up held {held}", flush=True)

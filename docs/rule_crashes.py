@@ -46,15 +46,14 @@ def nearest_cars(sim: Simulation, n: int) -> list[str]:
             for d, _, v in others[:n]]
 
 
-def futures_view(policy, obs) -> str:
-    """For a checked policy (``sampled``, ``imagined``): in how many of its futures each action crashes at this
-    state, the rule driving on (what its check weighs; also at steps where it does not check)."""
+def futures_view(policy, obs, scene) -> str:
+    """For a checked policy (``sampled``, ``imagined``): in how many of its futures (of ``scene``: with a memory's
+    cars) each action crashes at this state, the rule driving on (what its check weighs; also at steps where it
+    does not check)."""
     check = getattr(policy, "check", None)
     if check is None:
         return ""
-    futures = check.build(obs, check.seeds(obs))
-    counts = [check._crashes(futures, a) for a in range(3)]
-    return f"  crashes in its {check.futures} futures: {counts}"
+    return f"  crashes in its {check.futures} futures: {check.counts(obs, scene)}"
 
 
 def main() -> None:
@@ -77,7 +76,7 @@ def main() -> None:
         while not obs.done:
             action = int(policy.act(obs))
             trace.append((obs.step, action, dict(zip(ASSESSMENT, view.assess(obs.matrix, args.task))), sim.branch(),
-                          nearest_cars(sim, args.cars), obs))
+                          nearest_cars(sim, args.cars), obs, getattr(getattr(policy, "check", None), "scene", None)))
             obs = sim.step(action)
         if obs.outcome == "arrived":
             continue
@@ -86,7 +85,7 @@ def main() -> None:
         other = f"; the other car on {hit[0].lane_index} at {hit[0].speed:.1f} m/s" if hit else ""
         print(f"== {args.task} {seed}: {obs.outcome} at step {obs.step}, the ego on {ego.lane_index} at "
               f"{ego.speed:.1f} m/s{other}")
-        for step, action, x, branch, cars, state in trace[-args.steps:]:
+        for step, action, x, branch, cars, state, scene in trace[-args.steps:]:
             outcomes = {a: drive_on(branch.branch(), a, spec) for a in range(3)}
             margins = ",".join(f"{x[f'margin_{p}'] * view.horizon:.2f}"
                                for p in ("speed_up", "cruise_then_speed_up", "slow_then_speed_up"))
@@ -94,7 +93,7 @@ def main() -> None:
             print(f"  step {step:2d} action {action} room {x['room'] * 50:6.1f} m speed {x['speed'] * view.vmax:4.1f} "
                   f"can stop {int(x['can_stop'])} margins ({margins}) s lead {int(x['lead'])} gap "
                   f"{x['lead_gap'] * 50:5.1f} m cap {cap}  each action, then the policy: {outcomes}"
-                  f"{futures_view(policy, state)}")
+                  f"{futures_view(policy, state, scene)}")
             for car in cars:
                 print(f"      {car}")
 

@@ -18,9 +18,11 @@ matrix, as rows the observation itself would have held. An observation that is n
 holds every car in range, so then nothing is remembered. It is a function of the episode's
 observations only, so a decision node runs it.
 
-Measured (docs/scenario.md, "Object permanence"): with it, ``imagined``'s futures crash more
-often than copies of the real simulator, and ``imagined:memory=10`` drove worse on the tuning
-seeds, so it is off by default. Its kept cars keep their speed where the real ones slow down.
+Measured (docs/scenario.md, "Object permanence" and "The futures against the truth"): with it,
+``imagined``'s futures find half the danger where the real future crashes (without it a third;
+Brier score 0.123 against 0.146), at a few more false alarms. Yet ``imagined:memory=10`` drove
+worse on the tuning seeds, so it is off by default. Its kept cars keep their speed where the
+real ones slow down.
 """
 
 from __future__ import annotations

@@ -49,6 +49,7 @@ import numpy as np
 from mtd_ros.data.shield import safe_action
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
+from mtd_ros.policies.sampled import RealtimeHooks
 from mtd_ros.tasks import ACTIONS, TASKS
 
 DECODES = ("policy", "value", "product", "shield")
@@ -60,7 +61,7 @@ CHECKS = ("none", "imagined")
 
 
 @register("gpt", takes_scenario=True)
-class GPTPolicy:
+class GPTPolicy(RealtimeHooks):
     name = "gpt"
 
     def __init__(self, checkpoint: str | None = None, target: float | str | None = None,
@@ -261,32 +262,6 @@ class GPTPolicy:
         """(4,) from one step's logits: the shield head's go chance, then its three stop chances."""
         first = len(ACTIONS) * (1 + int(self.config.value_head))
         return 1.0 / (1.0 + np.exp(-logits[first:first + 1 + len(ACTIONS)].astype(np.float64)))
-
-    @property
-    def late(self) -> bool:
-        """Set by a realtime decision node while the answer is late already: the check is skipped."""
-        return self.check is not None and self.check.late
-
-    @late.setter
-    def late(self, value: bool) -> None:
-        if self.check is not None:
-            self.check.late = bool(value)
-
-    @property
-    def deadline(self) -> float | None:
-        """Set by a realtime decision node: when the answer is due; the check plays alternatives only while
-        they fit (``FuturesCheck.deadline``)."""
-        return None if self.check is None else self.check.deadline
-
-    @deadline.setter
-    def deadline(self, value: float | None) -> None:
-        if self.check is not None:
-            self.check.deadline = value
-
-    @property
-    def cut(self) -> int:
-        """Checks whose alternatives the deadline cut short."""
-        return 0 if self.check is None else self.check.cut
 
     # ---- the two ways to the logits ----------------------------------------
 

@@ -178,6 +178,14 @@ class FuturesCheck:
         extra = [self.draw] if self.draw else []
         return [[self.seed, obs.step, m, *extra] for m in range(self.futures)]
 
+    def counts(self, obs: Observation, scene: Observation | None = None, hold: bool = False) -> list[int]:
+        """In how many of the step's futures each action (slow down, cruise, speed up) crashes, the rule driving on
+        (``hold``: the action held throughout): what the check weighs at ``obs``, on ``scene`` (default: ``obs``;
+        a memory's scene holds its kept cars). For tools that show a decision; the check itself stops counting
+        where a count no longer matters."""
+        futures = self.build(obs if scene is None else scene, self.seeds(obs))
+        return [self._crashes(futures, action, hold=hold) for action in (0, 1, 2)]
+
     def build(self, scene: Observation, seeds: list[list[int]]) -> list[Any]:
         """The futures of ``scene``, one per seed, simulated at the check's frequency."""
         futures = [self.make_future(scene, seed) for seed in seeds]
@@ -211,7 +219,39 @@ class FuturesCheck:
         return crashes
 
 
-class CheckedRule:
+class RealtimeHooks:
+    """What a realtime decision node sets and reads on a policy with a check (``self.check``, a ``FuturesCheck``,
+    or None where it has none): ``late``, ``deadline`` and ``cut``."""
+
+    check: FuturesCheck | None
+
+    @property
+    def late(self) -> bool:
+        """Set while the answer is late already: the check is skipped."""
+        return self.check is not None and self.check.late
+
+    @late.setter
+    def late(self, value: bool) -> None:
+        if self.check is not None:
+            self.check.late = bool(value)
+
+    @property
+    def deadline(self) -> float | None:
+        """When the answer is due: the check plays alternatives only while they fit (``FuturesCheck.deadline``)."""
+        return None if self.check is None else self.check.deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        if self.check is not None:
+            self.check.deadline = value
+
+    @property
+    def cut(self) -> int:
+        """Checks whose alternatives the deadline cut short."""
+        return 0 if self.check is None else self.check.cut
+
+
+class CheckedRule(RealtimeHooks):
     """The rule's proposal, through ``self.check`` (a ``FuturesCheck``)."""
 
     check: FuturesCheck
@@ -219,26 +259,6 @@ class CheckedRule:
     @property
     def rule(self) -> MapRulePolicy:
         return self.check.rule
-
-    @property
-    def late(self) -> bool:
-        return self.check.late
-
-    @late.setter
-    def late(self, value: bool) -> None:
-        self.check.late = bool(value)
-
-    @property
-    def deadline(self) -> float | None:
-        return self.check.deadline
-
-    @deadline.setter
-    def deadline(self, value: float | None) -> None:
-        self.check.deadline = value
-
-    @property
-    def cut(self) -> int:
-        return self.check.cut
 
     @property
     def checked(self) -> int:
@@ -385,5 +405,5 @@ def _play(job: tuple[Observation, list[int], int, bool]) -> int:
     return check._crashes(check.build(scene, [seed]), action, hold=hold)
 
 
-__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "SampledFuturesPolicy",
-           "imagined_check", "redraw_hidden", "template"]
+__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks",
+           "SampledFuturesPolicy", "imagined_check", "redraw_hidden", "template"]
