@@ -13,7 +13,10 @@ def test_every_socket_of_a_running_stack_is_bound_to_loopback(tmp_path):
     probe.subscribe("/mtd/observation")
     recorder = NodeRun.node("recorder", tmp_path, {"output": str(tmp_path / "bag")})
     decision = NodeRun.node("decision", tmp_path, {"policy": "constant:action=2", "wait_action_subscribers": 2})
-    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["right"], "episodes": 2, "seed": 0, "wait_recorders": 1})
+    # realtime: one step a second, so the stack still drives when this probe (which the simulator does not wait
+    # for) has found it; in lockstep the episodes could end before that
+    sim = NodeRun.node("simulator", tmp_path, {"tasks": ["right"], "episodes": 1, "seed": 0, "wait_recorders": 1,
+                                               "mode": "realtime"})
     nodes = (recorder, decision, sim)
     try:
         probe.spin_until(lambda: len(probe.received["/mtd/observation"]) >= 3, "the stack driving", procs=nodes)
