@@ -16,7 +16,9 @@ check plays them:
 - ``remembered``: the same, with the cars that left the observation kept for ``--memory``
   seconds (`mtd_ros.memory`; its memory follows every step of the drive);
 - ``styled``: ``imagined``'s scene, each car's style drawn among those its seen speed fits
-  (``imagined:styles=true``).
+  (``imagined:styles=true``);
+- ``unseen``: ``imagined``'s scene with cars drawn where a full observation cannot vouch for the road, at
+  ``--unseen`` cars per metre (``imagined:unseen=...``, ``mtd_ros.imagine.add_unseen``).
 
 Beside them, once per state, the proposal is played on a copy of the simulator as it is
 (``truth``: what would happen, every hidden part as it is, at the live 15 Hz).
@@ -25,7 +27,8 @@ Prints, per kind, the share of futures the proposal crashes in and the share of 
 where it crashes in at least one; the kind's mean crash share at the states where the truth
 crashes and where it does not, and its Brier score against the truth (lower: closer); and, over every step of the drives, how often the
 observation matrix is full (every row a car: there may be more it does not hold) and how far
-its farthest car is then. Seeds: tuning (500-999).
+its farthest car is then; and, for each ``accept``, how often a check that fails the proposal where it crashes
+in more than ``accept`` of the futures fails it where the truth crashes and where it arrives. Seeds: tuning (500-999).
 """
 
 from __future__ import annotations
@@ -34,14 +37,14 @@ import argparse
 
 import numpy as np
 
-from mtd_ros.imagine import draw_turn, empty_template, imagine
+from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
 from mtd_ros.memory import Memory
 from mtd_ros.policies import make_policy
 from mtd_ros.policies.sampled import redraw_hidden
 from mtd_ros.simulation import Simulation
 
-KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled")
-IMAGINED = ("imagined", "remembered", "styled")
+KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen")
+IMAGINED = ("imagined", "remembered", "styled", "unseen")
 
 
 def observed(sim: Simulation) -> set[int]:
@@ -76,6 +79,8 @@ def main() -> None:
     parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     parser.add_argument("--memory", type=float, default=10.0, help="seconds the remembered kind keeps a car")
+    parser.add_argument("--unseen", type=float, default=UNSEEN_DENSITY,
+                        help="cars per metre the unseen kind draws where the observation cannot vouch for the road")
     parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="the kinds of future to play")
     args = parser.parse_args()
     counts: dict[str, list[int]] = {k: [] for k in args.kinds}
@@ -103,7 +108,7 @@ def main() -> None:
                 truth.append(check._crashes([sim.branch()], proposal) > 0)
                 for kind in args.kinds:
                     futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config,
-                                       fit_styles=kind == "styled")
+                                       fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0)
                                if kind in IMAGINED else future(sim, s, kind)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:
@@ -119,6 +124,12 @@ def main() -> None:
         print(f"{kind:15s} states {len(c)}  crash share {share.mean():.3f}  any crash {np.mean(c > 0):.3f}  "
               f"share where the truth crashes {share[crashed].mean():.3f} / arrives {share[~crashed].mean():.3f}  "
               f"Brier {np.mean((share - crashed) ** 2):.4f}")
+    print("a check that fails the proposal where it crashes in more than `accept` futures: the share of the "
+          "states it fails where the truth crashes / where the truth arrives")
+    for kind in args.kinds:
+        c = np.array(counts[kind])
+        print(f"{kind:15s} " + "  ".join(f"accept={a}: {np.mean(c[crashed] > a):.2f} / {np.mean(c[~crashed] > a):.2f}"
+                                         for a in range(min(args.futures, 5))))
     print(f"the memory adds cars at {np.mean(np.array(added) > 0):.3f} of the states, {np.mean(added):.2f} a state")
     print(f"observation full on {np.mean(full):.3f} of {len(full)} steps; its farthest car then at a median "
           f"{np.median(farthest):.1f} m")

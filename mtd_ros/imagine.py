@@ -43,12 +43,23 @@ def empty_template(task: str, config: ScenarioConfig) -> Any:
 STYLE_SLACK = 0.1
 """[m/s] a car seen this much faster than a style's target speed is not of that style (``fit_styles``)"""
 
+UNSEEN_DENSITY = 0.013
+"""[cars/m] how many cars the approach lanes of the other three arms hold, 5 to 80 m from their start, in the
+scenario's traffic (0.97 an arm on 12 left turns of the rule, seeds 900-911: docs/scenario.md, "Cars the
+observation cannot vouch for"); ``imagine(..., unseen=UNSEEN_DENSITY)``"""
+UNSEEN_SPEED = (8.4, 1.1)
+"""[m/s] the mean and spread of those cars' speeds, measured with it"""
+SPAWN_GAP = 15.0
+"""[m] highway-env spawns no car this close to another (``IntersectionEnv._spawn_vehicle``)"""
 
-def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, fit_styles: bool = False
-            ) -> Simulation:
+
+def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, fit_styles: bool = False,
+            unseen: float = 0.0) -> Simulation:
     """The scene of ``obs`` on a copy of ``template`` (``empty_template(obs.task, config)``), its hidden parts drawn
     from ``seed`` (anything ``numpy.random.default_rng`` takes). ``fit_styles``: each car's style is drawn among
-    those whose target speed its seen speed does not exceed (``HumanVehicle.randomize_behavior``)."""
+    those whose target speed its seen speed does not exceed (``HumanVehicle.randomize_behavior``). ``unseen``
+    [cars/m]: where the observation is full, cars drawn at that density where it cannot vouch for the road
+    (``add_unseen``); 0: none."""
     from mtd_ros.env import EgoVehicle, HumanVehicle, ego_route
     from mtd_ros.tasks import DESTINATIONS
 
@@ -82,8 +93,43 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
             car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
         car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
         road.vehicles.append(car)
+    if unseen > 0 and obs.matrix[:config.vehicles_count, _F["presence"]].min() > 0.5:
+        add_unseen(road, ego, road.vehicles[1:config.vehicles_count], unseen, rng)
     env.time = float(obs.stamp)
     return Simulation.around(env, EpisodeSpec(obs.episode, obs.task, obs.seed), obs.step, config)
+
+
+def add_unseen(road: Any, ego: Any, observed: list[Any], density: float, rng: np.random.Generator) -> list[Any]:
+    """Cars drawn where a full observation cannot vouch that there are none, added to ``road``.
+
+    highway-env observes the ego's nearest cars by distance *along the ego's lane*
+    (``Road.close_objects_to``), so a full observation says only that no car lies nearer, by that measure, than
+    its farthest one. On the approach lanes of the other three arms, a stretch farther than that may hold
+    cars: they are drawn there uniformly at ``density`` [cars/m] (the scenario's traffic), none within
+    ``SPAWN_GAP`` of another car, each at a speed drawn from ``UNSEEN_SPEED``, with a drawn turn and style.
+    Returns the cars added."""
+    from mtd_ros.env import HumanVehicle
+
+    def along(position: np.ndarray) -> float:
+        return abs(ego.lane.local_coordinates(position)[0] - ego.lane.local_coordinates(ego.position)[0])
+
+    vouched = max(along(car.position) for car in observed)
+    added = []
+    for k in (1, 2, 3):  # the ego's own arm, 0, lies behind it
+        index = (f"o{k}", f"ir{k}", 0)
+        lane = road.network.get_lane(index)
+        for s in np.sort(rng.uniform(0.0, lane.length, rng.poisson(density * lane.length))):
+            position = lane.position(s, 0.0)
+            if along(position) <= vouched or any(np.linalg.norm(v.position - position) < SPAWN_GAP
+                                                 for v in road.vehicles):
+                continue
+            speed = float(np.clip(rng.normal(*UNSEEN_SPEED), 0.0, lane.speed_limit))
+            car = HumanVehicle.make_on_lane(road, index, longitudinal=float(s), speed=speed)
+            draw_turn(car, rng)
+            car.randomize_behavior()
+            road.vehicles.append(car)
+            added.append(car)
+    return added
 
 
 def reseed(env: Any, rng: np.random.Generator) -> None:
@@ -103,4 +149,4 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["STYLE_SLACK", "draw_turn", "empty_template", "imagine", "reseed"]
+__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "empty_template", "imagine", "reseed"]

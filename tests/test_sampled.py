@@ -118,6 +118,37 @@ def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed
     assert any(v.style == "defensive" for v in plain)
 
 
+def test_unseen_cars_are_drawn_only_where_a_full_observation_cannot_vouch_for_the_road():
+    from mtd_ros.imagine import SPAWN_GAP, empty_template, imagine
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 700)
+    template = empty_template("left", sim.config)
+    full = added = 0
+    while not obs.done and obs.step < 12:
+        scenes = [imagine(obs, [700, obs.step, m], template, sim.config, unseen=0.05) for m in range(3)]
+        plain = imagine(obs, [700, obs.step, 0], template, sim.config)
+        is_full = bool(obs.matrix[:, 0].min() > 0.5)
+        full += is_full
+        for scene in scenes:
+            # the drawn cars lie beyond what the ego observes: the scene still observes as the real one
+            assert np.allclose(scene.env.observation_type.observe(), obs.matrix, atol=1e-5)
+            extra = scene.env.road.vehicles[len(plain.env.road.vehicles):]
+            added += len(extra)
+            assert is_full or not extra  # an observation that is not full holds every car in range
+            for car in extra:
+                assert car.lane_index[0] in ("o1", "o2", "o3") and car.lane_index[1].startswith("ir")
+                assert min(np.linalg.norm(v.position - car.position) for v in scene.env.road.vehicles
+                           if v is not car) >= SPAWN_GAP
+        # the observed cars and their draws are the plain scene's: the unseen ones are drawn after them
+        assert [(v.style, tuple(v.route[-1][:2])) for v in others(scenes[0])][:len(others(plain))] == \
+            [(v.style, tuple(v.route[-1][:2])) for v in others(plain)]
+        obs = sim.step(1)
+    assert full and added
+    with pytest.raises(PolicyError, match="unseen is a density of cars per metre"):
+        make_policy("imagined", unseen=1.0)
+
+
 def test_imagined_is_deployable_checks_its_parameters_and_refuses_a_matrix_without_an_ego():
     from mtd_ros.imagine import empty_template, imagine
     from mtd_ros.policies import needs_simulator

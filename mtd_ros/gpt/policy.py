@@ -36,6 +36,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           beside each action (``imagined:wait=true``)
     gpt:check=imagined,check_styles=true  ... each car's style in the futures drawn among those its seen speed
                                           fits (``imagined:styles=true``; default: ``imagined``'s)
+    gpt:check=imagined,check_unseen=0.013 ... cars drawn in the futures where a full observation cannot vouch
+                                          for the road, at that density per metre (``imagined:unseen=0.013``)
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class GPTPolicy(RealtimeHooks):
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
                  take_gaps: bool = True, check: str = "none", check_workers: int = 1, check_wait: bool = False,
-                 check_styles: bool | None = None, scenario: Any = None) -> None:
+                 check_styles: bool | None = None, check_unseen: float | None = None, scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -117,12 +119,12 @@ class GPTPolicy(RealtimeHooks):
         if check == "imagined":
             from mtd_ros.policies.sampled import imagined_check
 
-            styles = {} if check_styles is None else {"styles": check_styles}
+            given = {"styles": check_styles, "unseen": check_unseen}
             self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers,
-                                        wait=check_wait, **styles)
-        elif int(check_workers) != 1 or check_wait or check_styles is not None:
-            raise PolicyError("gpt: check_workers, check_wait and check_styles are settings of a check; give them "
-                              "with check=imagined")
+                                        wait=check_wait, **{k: v for k, v in given.items() if v is not None})
+        elif int(check_workers) != 1 or check_wait or check_styles is not None or check_unseen is not None:
+            raise PolicyError("gpt: check_workers, check_wait, check_styles and check_unseen are settings of a "
+                              "check; give them with check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)

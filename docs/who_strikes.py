@@ -1,0 +1,67 @@
+"""Where the check's proposal really crashes, which car strikes the ego: one the ego observes at the decision,
+one it does not observe, or one not yet spawned.
+
+    .venv/bin/python docs/who_strikes.py --task left --episodes 12 --seed 700
+
+``imagined`` (``--drive``, as ``docs/imagined_fidelity.py`` drives) drives the episodes. At every step where its
+check runs, the rule's proposal is played once on a copy of the simulator as it is (the truth, as in
+``imagined_fidelity.py``), the rule driving on for the check's horizon; where it crashes, the car nearest the
+ego at the crash is traced back to the decision's step. Seeds: tuning (500-999).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+import numpy as np
+
+from imagined_fidelity import observed
+from mtd_ros.policies import make_policy
+from mtd_ros.simulation import Simulation
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="left")
+    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--seed", type=int, default=700)
+    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    args = parser.parse_args()
+    kinds: Counter[str] = Counter()
+    states = 0
+    for seed in range(args.seed, args.seed + args.episodes):
+        sim = Simulation()
+        policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
+        check = policy.check
+        obs = sim.start(0, args.task, seed)
+        policy.reset(args.task, seed)
+        while not obs.done:
+            proposal = int(policy.rule.act(obs))
+            if check._matters(obs, proposal):
+                states += 1
+                seen = observed(sim)
+                truth = sim.branch()
+                origin = {id(copy): id(v) for v, copy in zip(sim.env.road.vehicles, truth.env.road.vehicles)}
+                played = truth.step(proposal)
+                for _ in range(check.horizon):
+                    if played.done:
+                        break
+                    played = truth.step(int(check.rule.act(played)))
+                if played.outcome == "crashed":
+                    ego = truth.env.vehicle
+                    car = min((v for v in truth.env.road.vehicles if v is not ego),
+                              key=lambda v: float(np.linalg.norm(v.position - ego.position)))
+                    was = origin.get(id(car))
+                    kind = "not yet spawned" if was is None else "observed" if was in seen else "not observed"
+                    kinds[kind] += 1
+                    print(f"seed {seed} step {obs.step}: struck by a car {kind} at the decision, on "
+                          f"{car.lane_index[0]} -> {car.lane_index[1]} at the crash", flush=True)
+            obs = sim.step(policy.act(obs))
+    crashes = sum(kinds.values())
+    print(f"{states} checked states; the proposal really crashes at {crashes}: "
+          + ", ".join(f"{n} by a car {kind}" for kind, n in kinds.most_common()))
+
+
+if __name__ == "__main__":
+    main()
