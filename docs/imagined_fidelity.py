@@ -18,7 +18,9 @@ check plays them:
 - ``styled``: ``imagined``'s scene, each car's style drawn among those its seen speed fits
   (``imagined:styles=true``);
 - ``unseen``: ``imagined``'s scene with cars drawn where a full observation cannot vouch for the road, at
-  ``--unseen`` cars per metre (``imagined:unseen=...``, ``mtd_ros.imagine.add_unseen``).
+  ``--unseen`` cars per metre (``imagined:unseen=...``, ``mtd_ros.imagine.add_unseen``);
+- ``stratified``: ``imagined``'s scene, the approaching cars' turns stratified over the futures
+  (``imagined:stratify=true``, ``mtd_ros.imagine.stratified_turns``).
 
 Beside them, once per state, the proposal is played on a copy of the simulator as it is
 (``truth``: what would happen, every hidden part as it is, at the live 15 Hz).
@@ -43,8 +45,8 @@ from mtd_ros.policies import make_policy
 from mtd_ros.policies.sampled import redraw_hidden
 from mtd_ros.simulation import Simulation
 
-KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen")
-IMAGINED = ("imagined", "remembered", "styled", "unseen")
+KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen", "stratified")
+IMAGINED = ("imagined", "remembered", "styled", "unseen", "stratified")
 
 
 def observed(sim: Simulation) -> set[int]:
@@ -108,7 +110,8 @@ def main() -> None:
                 truth.append(check._crashes([sim.branch()], proposal) > 0)
                 for kind in args.kinds:
                     futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config,
-                                       fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0)
+                                       fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0,
+                                       stratum=(s[2], [s[0], s[1], s[3]]) if kind == "stratified" else None)
                                if kind in IMAGINED else future(sim, s, kind)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:

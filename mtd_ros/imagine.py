@@ -54,12 +54,14 @@ SPAWN_GAP = 15.0
 
 
 def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, fit_styles: bool = False,
-            unseen: float = 0.0) -> Simulation:
+            unseen: float = 0.0, stratum: tuple[int, Any] | None = None) -> Simulation:
     """The scene of ``obs`` on a copy of ``template`` (``empty_template(obs.task, config)``), its hidden parts drawn
     from ``seed`` (anything ``numpy.random.default_rng`` takes). ``fit_styles``: each car's style is drawn among
     those whose target speed its seen speed does not exceed (``HumanVehicle.randomize_behavior``). ``unseen``
     [cars/m]: where the observation is full, cars drawn at that density where it cannot vouch for the road
-    (``add_unseen``); 0: none."""
+    (``add_unseen``); 0: none. ``stratum``, ``(index, shared)``: the turns are stratified over the step's futures
+    instead of drawn independently (``stratified_turns``): ``index`` is this future's among them, ``shared`` a seed
+    they all share."""
     from mtd_ros.env import EgoVehicle, HumanVehicle, ego_route
     from mtd_ros.tasks import DESTINATIONS
 
@@ -81,6 +83,7 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
     ego.plan_route_to(DESTINATIONS[obs.task])
     road.vehicles.append(ego)
     env.controlled_vehicles = [ego]
+    turns = None if stratum is None else stratified_turns(*stratum)
     for row in obs.matrix[1:]:
         if row[_F["presence"]] < 0.5:
             continue
@@ -88,7 +91,10 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
         car = HumanVehicle(road, position, heading=heading, speed=speed)
         start, end = car.lane_index[:2]
         if start.startswith("o"):  # on its approach lane: its turn is not seen
-            draw_turn(car, rng)
+            if turns is None:
+                draw_turn(car, rng)
+            else:
+                car.plan_route_to("o" + str(next(turns)[int(start[1:])]))
         else:
             car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
         car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
@@ -138,6 +144,19 @@ def reseed(env: Any, rng: np.random.Generator) -> None:
     env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
 
 
+def stratified_turns(index: int, shared: Any) -> Any:
+    """Each approaching car's turn in future ``index`` of a step whose futures share the seed ``shared``: the
+    ``n``-th car of every future gets an order of its three turns drawn from ``shared``, and future ``index`` takes
+    the turn at ``index % 3`` of it (a map from the car's origin arm to a destination arm). Over 3 futures each
+    car takes each of its turns once, over 6 twice: a proposal that crashes for one turn of one car crashes in
+    a third of them, not in a binomial count around it (independent draws: 6 futures hold that turn no more than
+    once with chance 0.35)."""
+    rng = np.random.default_rng(shared)
+    while True:
+        order = rng.permutation(3)
+        yield {origin: [d for d in range(4) if d != origin][order[index % 3]] for origin in range(4)}
+
+
 def draw_turn(car: Any, rng: np.random.Generator) -> None:
     """A new destination for a car on its approach lane ``o{k} -> ir{k}``: any of the other three arms."""
     origin = int(car.lane_index[0][1:])
@@ -149,4 +168,4 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "empty_template", "imagine", "reseed"]
+__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "stratified_turns", "empty_template", "imagine", "reseed"]

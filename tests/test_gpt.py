@@ -588,8 +588,9 @@ def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and
     assert policy.check.checked > 0 and overruled == policy.check.overruled > 0  # left 604: 8 checks, 1 overrule
     with pytest.raises(PolicyError, match="check must be one of none, imagined"):
         make_policy("gpt", check="sampled")
-    for setting in ({"check_workers": 2}, {"check_wait": True}, {"check_styles": False}, {"check_unseen": 0.01}):
-        with pytest.raises(PolicyError, match="check_workers, check_wait, check_styles and check_unseen are settings"):
+    for setting in ({"check_workers": 2}, {"check_wait": True}, {"check_styles": False}, {"check_unseen": 0.01},
+                    {"check_stratify": True}):
+        with pytest.raises(PolicyError, match="check_stratify are settings of a check"):
             make_policy("gpt", **setting)
     assert make_policy("gpt", check="imagined", check_workers=2).check.pool.workers == 2
     assert make_policy("gpt", check="imagined", check_wait=True).check.wait

@@ -118,6 +118,26 @@ def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed
     assert any(v.style == "defensive" for v in plain)
 
 
+def test_stratified_turns_play_each_turn_of_each_approaching_car_equally_often():
+    from collections import Counter
+
+    from mtd_ros.imagine import empty_template, imagine
+
+    sim = started("left", 600, steps=4)
+    obs = sim._observation(sim.env.observation_type.observe(), 0.0)
+    template = empty_template("left", sim.config)
+    scenes = [imagine(obs, [600, 4, m], template, sim.config, stratum=(m, [600, 4])) for m in range(6)]
+    approaching = [i for i, v in enumerate(others(scenes[0])) if v.lane_index[0].startswith("o")]
+    assert approaching
+    for i in approaching:
+        turns = Counter(tuple(others(scene)[i].route[-1][:2]) for scene in scenes)
+        assert len(turns) == 3 and set(turns.values()) == {2}
+    for scene in scenes:  # only the turns are stratified: the observation is the same
+        assert np.allclose(scene.env.observation_type.observe(), obs.matrix, atol=1e-5)
+    again = imagine(obs, [600, 4, 1], template, sim.config, stratum=(1, [600, 4]))
+    assert [v.route for v in others(again)] == [v.route for v in others(scenes[1])]
+
+
 def test_unseen_cars_are_drawn_only_where_a_full_observation_cannot_vouch_for_the_road():
     from mtd_ros.imagine import SPAWN_GAP, empty_template, imagine
 

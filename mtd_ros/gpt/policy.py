@@ -38,6 +38,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           fits (``imagined:styles=true``; default: ``imagined``'s)
     gpt:check=imagined,check_unseen=0.013 ... cars drawn in the futures where a full observation cannot vouch
                                           for the road, at that density per metre (``imagined:unseen=0.013``)
+    gpt:check=imagined,check_stratify=true ... the approaching cars' turns stratified over the futures
+                                          (``imagined:stratify=true``)
 """
 
 from __future__ import annotations
@@ -72,7 +74,8 @@ class GPTPolicy(RealtimeHooks):
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
                  take_gaps: bool = True, check: str = "none", check_workers: int = 1, check_wait: bool = False,
-                 check_styles: bool | None = None, check_unseen: float | None = None, scenario: Any = None) -> None:
+                 check_styles: bool | None = None, check_unseen: float | None = None,
+                 check_stratify: bool | None = None, scenario: Any = None) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -119,12 +122,13 @@ class GPTPolicy(RealtimeHooks):
         if check == "imagined":
             from mtd_ros.policies.sampled import imagined_check
 
-            given = {"styles": check_styles, "unseen": check_unseen}
+            given = {"styles": check_styles, "unseen": check_unseen, "stratify": check_stratify}
             self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers,
                                         wait=check_wait, **{k: v for k, v in given.items() if v is not None})
-        elif int(check_workers) != 1 or check_wait or check_styles is not None or check_unseen is not None:
-            raise PolicyError("gpt: check_workers, check_wait, check_styles and check_unseen are settings of a "
-                              "check; give them with check=imagined")
+        elif int(check_workers) != 1 or check_wait or any(v is not None for v in (check_styles, check_unseen,
+                                                                                    check_stratify)):
+            raise PolicyError("gpt: check_workers, check_wait, check_styles, check_unseen and check_stratify are "
+                              "settings of a check; give them with check=imagined")
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)

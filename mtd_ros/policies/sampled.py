@@ -44,7 +44,9 @@ hidden parts drawn as above; it lacks the cars outside the observation). It need
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
 GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
 full observation (``mtd_ros.memory``); ``unseen=D`` adds cars at D per metre where a full observation cannot
-vouch for the road (``mtd_ros.imagine.add_unseen``); ``styles=true`` draws each car's style among those its
+vouch for the road (``mtd_ros.imagine.add_unseen``); ``stratify=true`` stratifies the approaching cars' turns
+over the step's futures, so that each turn of each car is played equally often (``mtd_ros.imagine.stratified_turns``);
+``styles=true`` draws each car's style among those its
 seen speed fits; ``workers=N`` plays its futures in N processes
 (``FuturePool``), to the same decisions. Its defaults (``IMAGINED``) were chosen on the
 tuning seeds:
@@ -295,7 +297,7 @@ class SampledFuturesPolicy(CheckedRule):
 
 IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
                               "margin": 0, "styles": False, "memory": 0, "unseen": 0.0,
-                              "workers": 1}
+                              "stratify": False, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -311,10 +313,12 @@ class ImaginedFuturesPolicy(CheckedRule):
                  stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
                  margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
                  memory: float = IMAGINED["memory"], unseen: float = IMAGINED["unseen"],
-                 workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
+                 stratify: bool = bool(IMAGINED["stratify"]), workers: int = IMAGINED["workers"],
+                 scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall, patience=patience, wait=wait,
-                                    margin=margin, styles=styles, memory=memory, unseen=unseen, workers=workers)
+                                    margin=margin, styles=styles, memory=memory, unseen=unseen, stratify=stratify,
+                                    workers=workers)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
@@ -322,13 +326,14 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     run); ``settings`` as ``FuturesCheck`` takes them (futures, horizon, frequency, draw, accept, stall,
     patience), ``memory``: for how many seconds a car that left the observation is kept in the scenes (0: none;
     ``mtd_ros.memory``), ``unseen``: the density [cars/m] of the cars drawn where a full observation cannot vouch
-    for the road (0: none; ``mtd_ros.imagine.add_unseen``), and ``workers``: how many processes play the futures (1: this one)."""
+    for the road (0: none; ``mtd_ros.imagine.add_unseen``), ``stratify``: the approaching cars' turns stratified
+    over the step's futures (``mtd_ros.imagine.stratified_turns``), and ``workers``: how many processes play the futures (1: this one)."""
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
     settings = {**IMAGINED, **settings}
     keep, workers, styles = float(settings.pop("memory")), int(settings.pop("workers")), bool(settings.pop("styles"))
-    unseen = float(settings.pop("unseen"))
+    unseen, stratify = float(settings.pop("unseen")), bool(settings.pop("stratify"))
     if keep < 0:
         raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
     if not 0 <= unseen <= 0.1:
@@ -337,8 +342,14 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     if workers < 1:
         raise PolicyError(f"{name}: workers is how many processes play the futures, >= 1, got {workers}")
     memory = Memory(lambda task: template(task, config).road.network, keep=keep) if keep else None
-    pool = FuturePool(workers, config, {**settings, "styles": styles, "unseen": unseen}) if workers > 1 else None
-    check = FuturesCheck(lambda obs, seed: imagine(obs, seed, template(obs.task, config), config, styles, unseen),
+    pool = FuturePool(workers, config, {**settings, "styles": styles, "unseen": unseen, "stratify": stratify}
+                      ) if workers > 1 else None
+
+    def make_future(obs: Observation, seed: list[int]) -> Any:
+        stratum = (seed[2], [*seed[:2], *seed[3:]]) if stratify else None  # seed: [episode seed, step, future, ...]
+        return imagine(obs, seed, template(obs.task, config), config, styles, unseen, stratum)
+
+    check = FuturesCheck(make_future,
                          lambda obs: check.rule.on_exit(obs.matrix, obs.task),
                          **settings, scenario=config, name=name, memory=memory, pool=pool)
     return check
