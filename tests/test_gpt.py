@@ -588,12 +588,17 @@ def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and
     assert policy.check.checked > 0 and overruled == policy.check.overruled > 0  # left 604: 8 checks, 1 overrule
     with pytest.raises(PolicyError, match="check must be one of none, imagined"):
         make_policy("gpt", check="sampled")
-    for setting in ({"check_workers": 2}, {"check_wait": True}, {"check_styles": False}, {"check_unseen": 0.01},
-                    {"check_stratify": True}):
-        with pytest.raises(PolicyError, match="check_stratify are settings of a check"):
+    for setting in ({"check_workers": 2}, {"check_wait": True}, {"check_styles": False}):
+        with pytest.raises(PolicyError, match="settings of a check; give them with check=imagined"):
             make_policy("gpt", **setting)
+    with pytest.raises(PolicyError, match="no parameter check_futurs; the check takes check_futures"):
+        make_policy("gpt", check="imagined", check_futurs=12)
+    with pytest.raises(PolicyError, match="no parameter futures"):
+        make_policy("gpt", check="imagined", futures=12)
     assert make_policy("gpt", check="imagined", check_workers=2).check.pool.workers == 2
     assert make_policy("gpt", check="imagined", check_wait=True).check.wait
+    tuned = make_policy("gpt", check="imagined", check_futures=12, check_accept=2).check
+    assert (tuned.futures, tuned.accept, tuned.horizon) == (12, 2, 6)
     policy.deadline = 12.5  # what a realtime decision node sets: the check's
     assert policy.check.deadline == 12.5
     plain = make_policy("gpt")

@@ -32,14 +32,11 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:check=imagined,check_workers=2    ... its futures played in 2 processes (for realtime: about half the
                                           latency on an idle 2-core machine; in lockstep runs of several
                                           episodes at once, 1)
-    gpt:check=imagined,check_wait=true    ... where the action fails, waiting throughout the futures is weighed
-                                          beside each action (``imagined:wait=true``)
-    gpt:check=imagined,check_styles=true  ... each car's style in the futures drawn among those its seen speed
-                                          fits (``imagined:styles=true``; default: ``imagined``'s)
-    gpt:check=imagined,check_unseen=0.013 ... cars drawn in the futures where a full observation cannot vouch
-                                          for the road, at that density per metre (``imagined:unseen=0.013``)
-    gpt:check=imagined,check_stratify=true ... the approaching cars' turns stratified over the futures
-                                          (``imagined:stratify=true``)
+    gpt:check=imagined,check_futures=12,check_accept=2
+                                          ... any of ``imagined``'s settings as ``check_<name>`` (``IMAGINED`` in
+                                          mtd_ros.policies.sampled: futures, horizon, frequency, accept,
+                                          patience, wait, margin, styles, memory, unseen, stratify, workers);
+                                          unset, ``imagined``'s default
 """
 
 from __future__ import annotations
@@ -73,9 +70,7 @@ class GPTPolicy(RealtimeHooks):
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
                  decode: str | None = None, margin: float | None = None, threshold: float | None = None,
-                 take_gaps: bool = True, check: str = "none", check_workers: int = 1, check_wait: bool = False,
-                 check_styles: bool | None = None, check_unseen: float | None = None,
-                 check_stratify: bool | None = None, scenario: Any = None) -> None:
+                 take_gaps: bool = True, check: str = "none", scenario: Any = None, **check_settings: Any) -> None:
         import torch
 
         from mtd_ros.gpt.checkpoint import CheckpointError, load
@@ -119,16 +114,18 @@ class GPTPolicy(RealtimeHooks):
         if check not in CHECKS:
             raise PolicyError(f"gpt: check must be one of {', '.join(CHECKS)}, got {check!r}")
         self.check = None
+        if check_settings and check != "imagined":
+            raise PolicyError(f"gpt: {', '.join(sorted(check_settings))}: settings of a check; give them with "
+                              "check=imagined")
         if check == "imagined":
-            from mtd_ros.policies.sampled import imagined_check
+            from mtd_ros.policies.sampled import IMAGINED, imagined_check
 
-            given = {"styles": check_styles, "unseen": check_unseen, "stratify": check_stratify}
-            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined", workers=check_workers,
-                                        wait=check_wait, **{k: v for k, v in given.items() if v is not None})
-        elif int(check_workers) != 1 or check_wait or any(v is not None for v in (check_styles, check_unseen,
-                                                                                    check_stratify)):
-            raise PolicyError("gpt: check_workers, check_wait, check_styles, check_unseen and check_stratify are "
-                              "settings of a check; give them with check=imagined")
+            wrong = sorted(k for k in check_settings if not k.startswith("check_") or k[6:] not in IMAGINED)
+            if wrong:
+                raise PolicyError(f"gpt: no parameter {', '.join(wrong)}; the check takes "
+                                  f"{', '.join('check_' + k for k in IMAGINED)} (imagined's settings)")
+            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined",
+                                        **{k[6:]: v for k, v in check_settings.items()})
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
