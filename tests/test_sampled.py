@@ -317,17 +317,22 @@ def test_waiting_throughout_counts_the_same_in_processes():
     rule.reset("left", 604)
     for _ in range(5):  # left 604 at its 6th decision: slowing once crashes in 2 of 6 futures
         obs = sim.step(rule.act(obs))
-    check = imagined_check()
-    check.reset("left", 604)
-    seeds = check.seeds(obs)
-    alone = [check._crashes(check.build(obs, seeds), action, hold=hold) for action in (0, 2) for hold in (False, True)]
-    pool = FuturePool(2, ScenarioConfig(), {k: v for k, v in IMAGINED.items() if k not in ("memory", "workers")})
-    try:
-        pool.start("left")
-        assert [pool.crashes(obs, seeds, action, hold=hold) for action in (0, 2) for hold in (False, True)] == alone
-    finally:
-        pool.pool.shutdown()
-    assert alone[1] < alone[0]  # here slowing down throughout is safer than slowing once, the rule driving on
+    for changed in ({}, {"stratify": True, "unseen": 0.05}):  # the scenes' settings reach the processes
+        check = imagined_check(**changed)
+        check.reset("left", 604)
+        seeds = check.seeds(obs)
+        alone = [check._crashes(check.build(obs, seeds), action, hold=hold) for action in (0, 2)
+                 for hold in (False, True)]
+        settings = {k: v for k, v in IMAGINED.items() if k not in ("memory", "workers")}
+        pool = FuturePool(2, ScenarioConfig(), {**settings, **changed})
+        try:
+            pool.start("left")
+            assert [pool.crashes(obs, seeds, action, hold=hold) for action in (0, 2) for hold in (False, True)] \
+                == alone
+        finally:
+            pool.pool.shutdown()
+        if not changed:
+            assert alone[1] < alone[0]  # here slowing down throughout is safer than slowing once, the rule driving on
 
 
 def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
