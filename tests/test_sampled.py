@@ -309,6 +309,22 @@ def test_wait_weighs_waiting_throughout_beside_each_action():
     assert make_policy("imagined", wait=True).check.wait and not make_policy("imagined").check.wait
 
 
+def test_rush_weighs_speeding_up_throughout_beside_each_action():
+    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    # inside the junction every action crashes in 3 of 6, the rule driving on; speeding up throughout in 1
+    counts = {(SPEED_UP, False): 3, (CRUISE, False): 3, (SLOW_DOWN, False): 3, (SPEED_UP, True): 1,
+              (SLOW_DOWN, True): 0}
+    assert counted(counts)(obs, CRUISE) == CRUISE
+    assert counted(counts, rush=True)(obs, CRUISE) == SPEED_UP
+    assert counted(counts, rush=True, wait=True)(obs, CRUISE) == SLOW_DOWN  # the fewest crashes still wins
+    check = counted({**counts, (CRUISE, False): 4}, rush=True)
+    assert check(obs, SPEED_UP) == SPEED_UP and check.overruled == 0  # the proposal's own action, held: no overrule
+    assert make_policy("imagined", rush=True).check.rush and not make_policy("imagined").check.rush
+
+
 def test_waiting_throughout_counts_the_same_in_processes():
     from mtd_ros.policies.sampled import FuturePool, IMAGINED, imagined_check
 

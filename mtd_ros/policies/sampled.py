@@ -21,7 +21,8 @@ that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall
 also counts as failed a future in which the ego stands inside the junction at the end;
 ``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
 tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
-each action, one plan: slowing down throughout the horizon; ``margin=N``: another action
+each action, one plan: slowing down throughout the horizon; ``rush=true`` another: speeding up
+throughout (through the junction without the rule's second thoughts); ``margin=N``: another action
 replaces a failed proposal only if it crashes in more than N fewer futures (0: in fewer). A realtime decision node sets
 ``deadline`` (when the answer is due): a failed proposal's alternatives are then played only
 while they fit before it.
@@ -67,7 +68,7 @@ from mtd_ros.memory import Memory
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.policies.rule import MapRulePolicy
-from mtd_ros.tasks import SLOW_DOWN
+from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
 
 TEACHER: dict[str, float] = {"merge_pet": 1.0, "lead_angle": 60.0, "waiting_gap": 25.0}
 """the rule the planner checks: the shipped GPT's teacher"""
@@ -99,7 +100,7 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, patience: float = 0.0, wait: bool = False, margin: int = 0,
+                 stall: bool = False, patience: float = 0.0, wait: bool = False, rush: bool = False, margin: int = 0,
                  scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
@@ -120,7 +121,7 @@ class FuturesCheck:
         self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
-        self.wait, self.margin = bool(wait), int(margin)
+        self.wait, self.rush, self.margin = bool(wait), bool(rush), int(margin)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -164,7 +165,8 @@ class FuturesCheck:
         spent = time.time() - started
         best = (crashes - self.margin, 0, -proposal)  # another action beats it by crashing in fewer than that
         plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
-        for action, hold in plans + ([(SLOW_DOWN, True)] if self.wait else []):
+        plans += [(SLOW_DOWN, True)] * self.wait + [(SPEED_UP, True)] * self.rush
+        for action, hold in plans:
             if self.deadline is not None and time.time() + spent > self.deadline:
                 self.cut += 1
                 if best[2] == -proposal:  # nothing better found in time
@@ -296,7 +298,7 @@ class SampledFuturesPolicy(CheckedRule):
 
 
 IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
-                              "margin": 0, "styles": False, "memory": 0, "unseen": 0.0,
+                              "rush": False, "margin": 0, "styles": False, "memory": 0, "unseen": 0.0,
                               "stratify": False, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
@@ -311,12 +313,13 @@ class ImaginedFuturesPolicy(CheckedRule):
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
                  stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
+                 rush: bool = bool(IMAGINED["rush"]),
                  margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
                  memory: float = IMAGINED["memory"], unseen: float = IMAGINED["unseen"],
                  stratify: bool = bool(IMAGINED["stratify"]), workers: int = IMAGINED["workers"],
                  scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
-                                    draw=draw, accept=accept, stall=stall, patience=patience, wait=wait,
+                                    draw=draw, accept=accept, stall=stall, patience=patience, wait=wait, rush=rush,
                                     margin=margin, styles=styles, memory=memory, unseen=unseen, stratify=stratify,
                                     workers=workers)
 
