@@ -11,6 +11,11 @@ leads to. The ego's lane comes from its task's route, which it knows.
 What the rebuilt scene lacks against the real one: the cars beyond the observation's
 ``vehicles_count - 1`` nearest, and the turn a car has already started to take in the
 last metres of its approach lane (the real env has made the junction lane its target).
+Two options model what it cannot see in other ways: ``unseen`` draws cars where a full
+observation cannot vouch for the road, ``stratum`` spreads each approaching car's turns evenly
+over a step's futures. Measured against the truth, neither brought the futures closer
+(docs/scenario.md).
+
 Everything here is a function of the observation, the static map and the seed, so a
 decision node can run it.
 """
@@ -18,7 +23,7 @@ decision node can run it.
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -45,9 +50,9 @@ STYLE_SLACK = 0.1
 
 UNSEEN_DENSITY = 0.013
 """[cars/m] how many cars the approach lanes of the other three arms hold, 5 to 80 m from their start, in the
-scenario's traffic (0.97 an arm on 12 left turns of the rule, seeds 900-911: docs/scenario.md, "Cars the
-observation cannot vouch for"); ``imagine(..., unseen=UNSEEN_DENSITY)``"""
-UNSEEN_SPEED = (8.4, 1.1)
+scenario's traffic (0.97 an arm on 12 left turns of the rule, seeds 900-911, ``docs/approach_density.py``:
+docs/scenario.md, "Cars where the observation cannot vouch for the road"); ``imagine(..., unseen=UNSEEN_DENSITY)``"""
+UNSEEN_SPEED = (8.45, 1.10)
 """[m/s] the mean and spread of those cars' speeds, measured with it"""
 SPAWN_GAP = 15.0
 """[m] highway-env spawns no car this close to another (``IntersectionEnv._spawn_vehicle``)"""
@@ -144,7 +149,7 @@ def reseed(env: Any, rng: np.random.Generator) -> None:
     env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
 
 
-def stratified_turns(index: int, shared: Any) -> Any:
+def stratified_turns(index: int, shared: Any) -> Iterator[dict[int, int]]:
     """Each approaching car's turn in future ``index`` of a step whose futures share the seed ``shared``: the
     ``n``-th car of every future gets an order of its three turns drawn from ``shared``, and future ``index`` takes
     the turn at ``index % 3`` of it (a map from the car's origin arm to a destination arm). Over 3 futures each
@@ -168,4 +173,5 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "stratified_turns", "empty_template", "imagine", "reseed"]
+__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "empty_template",
+           "imagine", "reseed", "stratified_turns"]
