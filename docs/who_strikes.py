@@ -6,7 +6,8 @@ one it does not observe, or one not yet spawned.
 ``imagined`` (``--drive``, as ``docs/imagined_fidelity.py`` drives) drives the episodes. At every step where its
 check runs, the rule's proposal is played once on a copy of the simulator as it is (the truth, as in
 ``imagined_fidelity.py``), the rule driving on for the check's horizon; where it crashes, the car nearest the
-ego at the crash is traced back to the decision's step. Seeds: tuning (500-999).
+ego at the crash is traced back to the decision's step. Each such crash is then played again on a copy without
+the cars the ego does not observe (everything else as it is): does it still crash? Seeds: tuning (500-999).
 """
 
 from __future__ import annotations
@@ -21,6 +22,16 @@ from mtd_ros.policies import make_policy
 from mtd_ros.simulation import Simulation
 
 
+def play(sim: Simulation, action: int, check) -> object:
+    """``action``, then the check's rule for its horizon, on ``sim``: the last observation."""
+    played = sim.step(action)
+    for _ in range(check.horizon):
+        if played.done:
+            break
+        played = sim.step(int(check.rule.act(played)))
+    return played
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="left")
@@ -29,7 +40,7 @@ def main() -> None:
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     args = parser.parse_args()
     kinds: Counter[str] = Counter()
-    states = 0
+    states = remains = 0
     for seed in range(args.seed, args.seed + args.episodes):
         sim = Simulation()
         policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
@@ -43,12 +54,12 @@ def main() -> None:
                 seen = observed(sim)
                 truth = sim.branch()
                 origin = {id(copy): id(v) for v, copy in zip(sim.env.road.vehicles, truth.env.road.vehicles)}
-                played = truth.step(proposal)
-                for _ in range(check.horizon):
-                    if played.done:
-                        break
-                    played = truth.step(int(check.rule.act(played)))
+                played = play(truth, proposal, check)
                 if played.outcome == "crashed":
+                    alone = sim.branch()
+                    alone.env.road.vehicles = [c for v, c in zip(sim.env.road.vehicles, alone.env.road.vehicles)
+                                               if v is sim.env.vehicle or id(v) in seen]
+                    remains += play(alone, proposal, check).outcome == "crashed"
                     ego = truth.env.vehicle
                     car = min((v for v in truth.env.road.vehicles if v is not ego),
                               key=lambda v: float(np.linalg.norm(v.position - ego.position)))
@@ -61,6 +72,7 @@ def main() -> None:
     crashes = sum(kinds.values())
     print(f"{states} checked states; the proposal really crashes at {crashes}: "
           + ", ".join(f"{n} by a car {kind}" for kind, n in kinds.most_common()))
+    print(f"without the cars the ego does not observe, it still crashes at {remains} of the {crashes}")
 
 
 if __name__ == "__main__":
