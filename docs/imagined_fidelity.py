@@ -42,25 +42,23 @@ import numpy as np
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
 from mtd_ros.memory import Memory
 from mtd_ros.policies import make_policy
-from mtd_ros.policies.sampled import redraw_hidden
+from mtd_ros.policies.sampled import observed_cars, redraw_hidden
 from mtd_ros.simulation import Simulation
 
 KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen", "stratified")
 IMAGINED = ("imagined", "remembered", "styled", "unseen", "stratified")
 
 
-def observed(sim: Simulation) -> set[int]:
-    env = sim.env
-    close = env.road.close_objects_to(env.vehicle, env.PERCEPTION_DISTANCE, count=sim.config.vehicles_count - 1,
-                                      see_behind=True, sort=True, vehicles_only=True)
-    return {id(v) for v in close}
+def observed(sim: Simulation, matrix: np.ndarray) -> set[int]:
+    """The ids of the cars the observation ``matrix`` holds (``observed_cars``: matched by position)."""
+    return {id(v) for v in observed_cars(sim.env.road.vehicles, matrix)}
 
 
-def future(sim: Simulation, seed: list[int], kind: str) -> Simulation:
+def future(sim: Simulation, seed: list[int], kind: str, matrix: np.ndarray) -> Simulation:
     branch = sim.branch()
     road = branch.env.road
     if kind in ("unseen_removed", "both"):
-        seen = observed(sim)
+        seen = observed(sim, matrix)
         road.vehicles = [c for v, c in zip(sim.env.road.vehicles, road.vehicles)
                          if v is sim.env.vehicle or id(v) in seen]
     branch = redraw_hidden(branch, seed)
@@ -112,7 +110,7 @@ def main() -> None:
                     futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config,
                                        fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0,
                                        stratum=(s[2], [s[0], s[1], s[3]]) if kind == "stratified" else None)
-                               if kind in IMAGINED else future(sim, s, kind)
+                               if kind in IMAGINED else future(sim, s, kind, obs.matrix)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:
                         f.env.config["simulation_frequency"] = check.frequency

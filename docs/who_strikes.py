@@ -51,7 +51,7 @@ def main() -> None:
             proposal = int(policy.rule.act(obs))
             if check._matters(obs, proposal):
                 states += 1
-                seen = observed(sim)
+                seen = observed(sim, obs.matrix)
                 truth = sim.branch()
                 origin = {id(copy): id(v) for v, copy in zip(sim.env.road.vehicles, truth.env.road.vehicles)}
                 played = play(truth, proposal, check)

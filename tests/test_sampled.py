@@ -49,6 +49,23 @@ def test_a_redrawn_future_keeps_what_the_ego_sees_and_draws_the_rest_again():
         [(v.style, v.target_speed, list(v.route or [])) for v in others(futures[0])]
 
 
+def test_sampled_observed_copies_hold_only_the_cars_the_ego_observes():
+    sim = Simulation()
+    policy = make_policy("sampled", simulator=sim, observed=True, frequency=5)
+    obs = sim.start(0, "left", 560)
+    policy.reset("left", 560)
+    removed = 0
+    while not obs.done:
+        future = policy.check.make_future(obs, [560, obs.step, 0])
+        removed += len(sim.env.road.vehicles) - len(future.env.road.vehicles)
+        # what the ego observes is all it keeps: the copy observes as the live env does
+        assert np.allclose(future.env.observation_type.observe(), obs.matrix, atol=1e-5)
+        obs = sim.step(int(policy.act(obs)))
+    assert removed > 0  # left 560 has cars the observation does not hold
+    plain = make_policy("sampled", simulator=sim)
+    assert not plain.observed
+
+
 def test_only_cars_that_have_not_chosen_their_turn_get_a_new_destination():
     sim = started("straight", 601, steps=6)
     future = redraw_hidden(sim.branch(), [601, 6, 0])

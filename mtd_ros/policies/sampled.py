@@ -90,6 +90,14 @@ def redraw_hidden(sim: Any, seed: Any) -> Any:
     return sim
 
 
+def observed_cars(vehicles: list[Any], matrix: np.ndarray, tolerance: float = 1e-3) -> list[Any]:
+    """The cars among ``vehicles`` that ``matrix`` (an observation: rows of presence, x, y, ...) holds, matched by
+    position. Not the road's nearest cars now: highway-env observes before it removes the cars leaving and spawns
+    new ones, and a car spawned far out on a crossing arm can be nearer along the ego's lane than one observed."""
+    rows = matrix[1:][matrix[1:, 0] > 0.5, 1:3]
+    return [v for v in vehicles if len(rows) and np.abs(rows - v.position).max(axis=1).min() < tolerance]
+
+
 class FuturesCheck:
     """A proposal checked on sampled futures (the module docstring): ``check(obs, proposal) -> action``.
 
@@ -287,11 +295,21 @@ class SampledFuturesPolicy(CheckedRule):
     name = "sampled"
 
     def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 accept: int = 0, scenario: Any = None) -> None:
-        self.simulator = simulator
-        self.check = FuturesCheck(lambda obs, seed: redraw_hidden(self.simulator.branch(), seed), self._on_exit,
-                                  futures=futures, horizon=horizon, frequency=frequency, draw=draw, accept=accept,
-                                  scenario=scenario, name=self.name)
+                 accept: int = 0, observed: bool = False, scenario: Any = None) -> None:
+        self.simulator, self.observed = simulator, bool(observed)
+        self.check = FuturesCheck(self._future, self._on_exit, futures=futures, horizon=horizon, frequency=frequency,
+                                  draw=draw, accept=accept, scenario=scenario, name=self.name)
+
+    def _future(self, obs: Observation, seed: list[int]) -> Any:
+        """A redrawn copy of the simulator; ``observed``: holding only the cars the ego observes (what a perfect
+        tracker would not add), to measure what the unseen cars are worth against the rest of the real state."""
+        branch = self.simulator.branch()
+        if self.observed:
+            env, copy = self.simulator.env.unwrapped, branch.env.unwrapped
+            seen = {id(v) for v in observed_cars(env.road.vehicles, obs.matrix)}
+            copy.road.vehicles = [c for v, c in zip(env.road.vehicles, copy.road.vehicles)
+                                  if v is env.vehicle or id(v) in seen]
+        return redraw_hidden(branch, seed)
 
     def _on_exit(self, obs: Observation) -> bool:
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
@@ -427,5 +445,5 @@ def _play(job: tuple[Observation, list[int], int, bool]) -> int:
     return check._crashes(check.build(scene, [seed]), action, hold=hold)
 
 
-__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks",
+__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks", "observed_cars",
            "SampledFuturesPolicy", "imagined_check", "redraw_hidden", "template"]
