@@ -285,8 +285,13 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
     report.missing_in_bag = sum((real - texts).values())
     if report.missing_in_bag:
         fail(f"{report.missing_in_bag} real messages missing in the bag")
-    if report.recorder_oversized != report.oversized_sent:
+    # DDS may lose a junk message over 1 MiB on the way under load (the real ones all arrive, checked above):
+    # the recorder must leave out every one it gets, log each, and write none
+    if report.recorder_oversized > report.oversized_sent or (report.oversized_sent and not report.recorder_oversized):
         fail(f"recorder left out {report.recorder_oversized} messages over 1 MiB, {report.oversized_sent} were sent")
+    written = sum(n for t, n in texts.items() if len(t.encode("utf-8", "surrogatepass")) + 9 > RECORDER_MAX)
+    if written:
+        fail(f"the bag holds {written} messages over 1 MiB")
 
 
 def main(argv: list[str] | None = None) -> int:
