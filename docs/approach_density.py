@@ -15,7 +15,7 @@ import argparse
 import numpy as np
 
 from mtd_ros.policies import make_policy
-from mtd_ros.policies.sampled import TEACHER
+from mtd_ros.policies.sampled import TEACHER, observed_cars
 from mtd_ros.simulation import Simulation
 
 FROM, TO = 5.0, 80.0
@@ -37,9 +37,7 @@ def main() -> None:
         rule.reset(args.task, seed)
         while not obs.done:
             env, ego = sim.env, sim.env.vehicle
-            seen = {id(v) for v in env.road.close_objects_to(ego, env.PERCEPTION_DISTANCE,
-                                                              count=sim.config.vehicles_count - 1, see_behind=True,
-                                                              sort=True, vehicles_only=True)}
+            seen = {id(v) for v in observed_cars(env.road.vehicles, obs.matrix)}
             for k in (1, 2, 3):
                 on = [v for v in env.road.vehicles if v is not ego and v.lane_index[:2] == (f"o{k}", f"ir{k}")]
                 on = [v for v in on if FROM <= v.lane.local_coordinates(v.position)[0] <= TO]

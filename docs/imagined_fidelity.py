@@ -41,30 +41,24 @@ import numpy as np
 
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
 from mtd_ros.memory import Memory
-from mtd_ros.policies import make_policy
-from mtd_ros.policies.sampled import observed_cars, redraw_hidden
+from mtd_ros.evaluation import PolicySpec
+from mtd_ros.policies.sampled import observed_branch, redraw_hidden
 from mtd_ros.simulation import Simulation
 
 KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen", "stratified")
 IMAGINED = ("imagined", "remembered", "styled", "unseen", "stratified")
 
 
-def observed(sim: Simulation, matrix: np.ndarray) -> set[int]:
-    """The ids of the cars the observation ``matrix`` holds (``observed_cars``: matched by position)."""
-    return {id(v) for v in observed_cars(sim.env.road.vehicles, matrix)}
+def drive_policy(drive: str, sim: Simulation):
+    """``imagined`` with the ``--drive`` parameters (``key=value,...``), the policy that drives the episodes."""
+    return PolicySpec.parse(f"imagined:{drive}").build(sim)
 
 
 def future(sim: Simulation, seed: list[int], kind: str, matrix: np.ndarray) -> Simulation:
-    branch = sim.branch()
-    road = branch.env.road
-    if kind in ("unseen_removed", "both"):
-        seen = observed(sim, matrix)
-        road.vehicles = [c for v, c in zip(sim.env.road.vehicles, road.vehicles)
-                         if v is sim.env.vehicle or id(v) in seen]
-    branch = redraw_hidden(branch, seed)
+    branch = redraw_hidden(observed_branch(sim, matrix) if kind in ("unseen_removed", "both") else sim.branch(), seed)
     if kind in ("turns_redrawn", "both"):
         rng = np.random.default_rng([*seed, 99])
-        for v in road.vehicles:
+        for v in branch.env.road.vehicles:
             if v is not branch.env.vehicle and v.lane_index[0].startswith("o"):
                 v.target_lane_index = v.lane_index
                 draw_turn(v, rng)
@@ -90,7 +84,7 @@ def main() -> None:
     farthest: list[float] = []
     for seed in range(args.seed, args.seed + args.episodes):
         sim = Simulation()
-        policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
+        policy = drive_policy(args.drive, sim)
         check = policy.check
         template = empty_template(args.task, sim.config)
         memory = Memory(lambda task: template.road.network, keep=args.memory)

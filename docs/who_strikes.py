@@ -17,8 +17,8 @@ from collections import Counter
 
 import numpy as np
 
-from imagined_fidelity import observed
-from mtd_ros.policies import make_policy
+from imagined_fidelity import drive_policy
+from mtd_ros.policies.sampled import observed_branch, observed_cars
 from mtd_ros.simulation import Simulation
 
 
@@ -43,7 +43,7 @@ def main() -> None:
     states = remains = 0
     for seed in range(args.seed, args.seed + args.episodes):
         sim = Simulation()
-        policy = make_policy("imagined", **{k: int(v) for k, v in (kv.split("=") for kv in args.drive.split(","))})
+        policy = drive_policy(args.drive, sim)
         check = policy.check
         obs = sim.start(0, args.task, seed)
         policy.reset(args.task, seed)
@@ -51,15 +51,12 @@ def main() -> None:
             proposal = int(policy.rule.act(obs))
             if check._matters(obs, proposal):
                 states += 1
-                seen = observed(sim, obs.matrix)
+                seen = {id(v) for v in observed_cars(sim.env.road.vehicles, obs.matrix)}
                 truth = sim.branch()
                 origin = {id(copy): id(v) for v, copy in zip(sim.env.road.vehicles, truth.env.road.vehicles)}
                 played = play(truth, proposal, check)
                 if played.outcome == "crashed":
-                    alone = sim.branch()
-                    alone.env.road.vehicles = [c for v, c in zip(sim.env.road.vehicles, alone.env.road.vehicles)
-                                               if v is sim.env.vehicle or id(v) in seen]
-                    remains += play(alone, proposal, check).outcome == "crashed"
+                    remains += play(observed_branch(sim, obs.matrix), proposal, check).outcome == "crashed"
                     ego = truth.env.vehicle
                     car = min((v for v in truth.env.road.vehicles if v is not ego),
                               key=lambda v: float(np.linalg.norm(v.position - ego.position)))

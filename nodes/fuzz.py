@@ -180,7 +180,7 @@ def run_fuzz(workdir: Path, messages: int = 1000, seed: int = 0, rate: float = 4
                 junk.add(hash(case.text))
                 report.sent[schema] += 1
                 report.kinds[case.kind] += 1
-                report.oversized_sent += len(case.text.encode("utf-8", "surrogatepass")) + 9 > RECORDER_MAX
+                report.oversized_sent += _oversized(case.text)
                 try:
                     pubs[schema].publish(String(data=case.text))
                 except UnicodeEncodeError:  # a lone surrogate cannot cross DDS (UTF-8): it stays here
@@ -289,9 +289,15 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
     # the recorder must leave out every one it gets, log each, and write none
     if report.recorder_oversized > report.oversized_sent or (report.oversized_sent and not report.recorder_oversized):
         fail(f"recorder left out {report.recorder_oversized} messages over 1 MiB, {report.oversized_sent} were sent")
-    written = sum(n for t, n in texts.items() if len(t.encode("utf-8", "surrogatepass")) + 9 > RECORDER_MAX)
+    written = sum(n for t, n in texts.items() if _oversized(t))
     if written:
         fail(f"the bag holds {written} messages over 1 MiB")
+
+
+def _oversized(text: str) -> bool:
+    """Whether the recorder's ``max_message_size`` leaves this message out (its text, with the CDR header, the
+    string's length and its NUL)."""
+    return len(text.encode("utf-8", "surrogatepass")) + 9 > RECORDER_MAX
 
 
 def main(argv: list[str] | None = None) -> int:

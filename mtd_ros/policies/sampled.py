@@ -95,7 +95,20 @@ def observed_cars(vehicles: list[Any], matrix: np.ndarray, tolerance: float = 1e
     position. Not the road's nearest cars now: highway-env observes before it removes the cars leaving and spawns
     new ones, and a car spawned far out on a crossing arm can be nearer along the ego's lane than one observed."""
     rows = matrix[1:][matrix[1:, 0] > 0.5, 1:3]
-    return [v for v in vehicles if len(rows) and np.abs(rows - v.position).max(axis=1).min() < tolerance]
+    if not len(rows):
+        return []
+    return [v for v in vehicles if np.abs(rows - v.position).max(axis=1).min() < tolerance]
+
+
+def observed_branch(sim: Any, matrix: np.ndarray) -> Any:
+    """A copy of ``sim`` (``Simulation.branch``) holding only the ego and the cars the observation ``matrix`` holds,
+    everything else as it is: the real scene without what a tracker would have to add."""
+    branch = sim.branch()
+    env = sim.env.unwrapped
+    seen = {id(v) for v in observed_cars(env.road.vehicles, matrix)}
+    branch.env.unwrapped.road.vehicles = [c for v, c in zip(env.road.vehicles, branch.env.unwrapped.road.vehicles)
+                                          if v is env.vehicle or id(v) in seen]
+    return branch
 
 
 class FuturesCheck:
@@ -303,12 +316,7 @@ class SampledFuturesPolicy(CheckedRule):
     def _future(self, obs: Observation, seed: list[int]) -> Any:
         """A redrawn copy of the simulator; ``observed``: holding only the cars the ego observes (what a perfect
         tracker would not add), to measure what the unseen cars are worth against the rest of the real state."""
-        branch = self.simulator.branch()
-        if self.observed:
-            env, copy = self.simulator.env.unwrapped, branch.env.unwrapped
-            seen = {id(v) for v in observed_cars(env.road.vehicles, obs.matrix)}
-            copy.road.vehicles = [c for v, c in zip(env.road.vehicles, copy.road.vehicles)
-                                  if v is env.vehicle or id(v) in seen]
+        branch = observed_branch(self.simulator, obs.matrix) if self.observed else self.simulator.branch()
         return redraw_hidden(branch, seed)
 
     def _on_exit(self, obs: Observation) -> bool:
@@ -445,5 +453,6 @@ def _play(job: tuple[Observation, list[int], int, bool]) -> int:
     return check._crashes(check.build(scene, [seed]), action, hold=hold)
 
 
-__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks", "observed_cars",
+__all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks", "observed_branch",
+           "observed_cars",
            "SampledFuturesPolicy", "imagined_check", "redraw_hidden", "template"]
