@@ -40,9 +40,9 @@ import argparse
 import numpy as np
 
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
-from mtd_ros.memory import Memory
+from mtd_ros.memory import MOTIONS
 from mtd_ros.evaluation import PolicySpec
-from mtd_ros.policies.sampled import observed_branch, redraw_hidden
+from mtd_ros.policies.sampled import observed_branch, redraw_hidden, tracker
 from mtd_ros.simulation import Simulation
 
 KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen", "stratified")
@@ -73,6 +73,8 @@ def main() -> None:
     parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
     parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     parser.add_argument("--memory", type=float, default=10.0, help="seconds the remembered kind keeps a car")
+    parser.add_argument("--motion", default="constant", choices=MOTIONS, help="how the remembered kind's memory "
+                        "moves a car it keeps")
     parser.add_argument("--unseen", type=float, default=UNSEEN_DENSITY,
                         help="cars per metre the unseen kind draws where the observation cannot vouch for the road")
     parser.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="the kinds of future to play")
@@ -87,7 +89,7 @@ def main() -> None:
         policy = drive_policy(args.drive, sim)
         check = policy.check
         template = empty_template(args.task, sim.config)
-        memory = Memory(lambda task: template.road.network, keep=args.memory)
+        memory = tracker(sim.config, args.memory, args.motion)
         obs = sim.start(0, args.task, seed)
         policy.reset(args.task, seed)
         while not obs.done:

@@ -37,6 +37,11 @@ from mtd_ros.scenario import APPROACH_LENGTH, FEATURES, VEHICLE_LENGTH
 
 _F = {name: FEATURES.index(name) for name in FEATURES}
 
+MOTIONS = ("constant", "simulated")
+"""how a kept car moves on: ``constant``, at its last seen speed along its lane; ``simulated``, as highway-env's
+drivers move, on the previous step's scene (the observed cars and the kept ones) rebuilt and played one decision on
+(``Memory.simulate``): it slows behind the cars ahead, yields and takes a turn at the junction"""
+
 
 @dataclass
 class Track:
@@ -52,35 +57,73 @@ class Memory:
     """``memory(obs) -> obs`` with the remembered cars appended to its matrix; ``reset()`` per episode.
     ``network_of(task)`` gives the road network of the task's map."""
 
-    def __init__(self, network_of: Callable[[str], Any], keep: float = 10.0, match: float = VEHICLE_LENGTH) -> None:
+    def __init__(self, network_of: Callable[[str], Any], keep: float = 10.0, match: float = VEHICLE_LENGTH,
+                 motion: str = "constant", simulate: Callable[[Observation], Any] | None = None) -> None:
         if keep < 0 or match <= 0:
             raise ValueError(f"memory: keep >= 0 and match > 0 [s, m], got {keep}, {match}")
-        self.network_of, self.keep, self.match = network_of, float(keep), float(match)
+        if motion not in MOTIONS:
+            raise ValueError(f"memory: motion is one of {', '.join(MOTIONS)}, got {motion!r}")
+        if motion == "simulated" and simulate is None:
+            raise ValueError("memory: motion=simulated needs simulate, which rebuilds a scene as a Simulation")
+        self.network_of, self.keep, self.match, self.motion = network_of, float(keep), float(match), motion
+        self.simulate = simulate
         self.network: Any = None
         self.tracks: list[Track] = []
+        self.rows: list[int] = []
+        """the row of the previous scene's matrix that each track is"""
+        self.scene: Observation | None = None
         self.stamp: float | None = None
 
     def reset(self) -> None:
-        self.tracks, self.stamp = [], None
+        self.tracks, self.rows, self.scene, self.stamp = [], [], None, None
 
     def __call__(self, obs: Observation) -> Observation:
+        scene = self._update(obs)
+        self.scene = scene
+        return scene
+
+    def _update(self, obs: Observation) -> Observation:
         self.network = self.network_of(obs.task)
         dt = 0.0 if self.stamp is None or obs.stamp < self.stamp else float(obs.stamp - self.stamp)
         self.stamp = float(obs.stamp)
-        predicted = [t for t in (self._moved(t, dt) for t in self.tracks) if t is not None]
+        if self.motion == "simulated" and dt > 0 and self.tracks:
+            predicted = [t for t in self._played(dt) if t is not None]
+        else:
+            predicted = [t for t in (self._moved(t, dt) for t in self.tracks) if t is not None]
         ego = obs.matrix[0, [_F["x"], _F["y"]]]
-        rows = [row for row in obs.matrix[1:] if row[_F["presence"]] > 0.5]
-        seen = [t for t in (self._track(row) for row in rows) if t is not None]
+        rows = [(i, row) for i, row in enumerate(obs.matrix) if i and row[_F["presence"]] > 0.5]
+        seen = [(i, t) for i, t in ((i, self._track(row)) for i, row in rows) if t is not None]
+        self.rows, self.tracks = [i for i, _ in seen], [t for _, t in seen]
         if len(rows) < len(obs.matrix) - 1:  # not full: every car in range is in it, no other is there
-            self.tracks = seen
             return obs
-        kept = self._unmatched(predicted, seen)
+        kept = self._unmatched(predicted, self.tracks)
         kept = [t for t in kept if t.unseen <= self.keep
                 and np.linalg.norm(self._position(t) - ego) > self.match]
-        self.tracks = seen + kept
+        self.tracks += kept
+        self.rows += list(range(len(obs.matrix), len(obs.matrix) + len(kept)))
         if not kept:
             return obs
         return replace(obs, matrix=np.vstack([obs.matrix, [self._row(t) for t in kept]]).astype(obs.matrix.dtype))
+
+    def _played(self, dt: float) -> list[Track | None]:
+        """Each track moved on by ``dt`` as the drivers of the previous scene, rebuilt (``simulate``), move in it
+        over that time (the ego cruising); None where the car left the road or reached its exit lane."""
+        sim = self.simulate(self.scene)
+        present = [i for i, row in enumerate(self.scene.matrix) if i and row[_F["presence"]] > 0.5]
+        cars = dict(zip(present, sim.env.unwrapped.road.vehicles[1:]))
+        for _ in range(max(1, round(dt * sim.config.policy_frequency))):
+            if sim.step(1).done:
+                break
+        road = sim.env.unwrapped.road.vehicles
+        moved: list[Track | None] = []
+        for track, row in zip(self.tracks, self.rows):
+            car = cars.get(row)
+            if car is None or car not in road or car.lane_index[0].startswith("il"):
+                moved.append(None)
+                continue
+            s, _ = car.lane.local_coordinates(car.position)
+            moved.append(Track(tuple(car.lane_index), float(s), float(car.speed), track.unseen + dt))
+        return moved
 
     def _unmatched(self, predicted: list[Track], seen: list[Track]) -> list[Track]:
         """The predicted tracks that no seen car is: not within ``match`` of one, nor explained by a new car on

@@ -132,3 +132,52 @@ def test_imagined_builds_its_futures_from_the_remembered_scene():
     while not obs.done:
         obs = sim.step(int(policy.act(obs)))
     assert rows and max(rows) > sim.config.vehicles_count  # some futures held a car the observation did not
+
+
+def simulated(keep: float = 10.0) -> Memory:
+    from mtd_ros.policies.sampled import tracker
+
+    return tracker(ScenarioConfig(), keep, "simulated")
+
+
+def lane_s(row: np.ndarray, lane: tuple[str, str, int]) -> float:
+    return float(NETWORK.get_lane(lane).local_coordinates(row[1:3])[0])
+
+
+def test_a_simulated_car_runs_free_as_a_constant_one_does_and_past_its_line_it_enters_the_junction():
+    m = simulated()
+    m(observed([car(("o1", "ir1", 0), 40.0, 8.0)], 0.0))
+    obs = observed([], 1.0)
+    (row,) = extra(obs, m(obs))
+    assert abs(lane_s(row, ("o1", "ir1", 0)) - 48.0) < 3.0  # free: about its speed on, whatever its style
+    length = NETWORK.get_lane(("o1", "ir1", 0)).length
+    m = simulated()
+    m(observed([car(("o1", "ir1", 0), length - 6, 8.0)], 0.0))
+    obs = observed([], 2.0)
+    (row,) = extra(obs, m(obs))
+    on = NETWORK.get_closest_lane_index(row[1:3].astype(float), float(row[5]))
+    assert on[0] == "ir1"  # in the junction on some turn, not waiting at the line at its speed
+    assert m.tracks[-1].lane[0] == "ir1"
+
+
+def test_a_simulated_car_slows_behind_the_car_ahead_where_a_constant_one_runs_through_it():
+    lane = ("o1", "ir1", 0)
+    ahead, behind = car(lane, 50.0, 0.0), car(lane, 38.0, 9.0)
+    rows = {}
+    for name, m in (("constant", memory()), ("simulated", simulated())):
+        m(observed([ahead, behind], 0.0))
+        obs = observed([ahead], 2.0)
+        (rows[name],) = extra(obs, m(obs))
+    assert lane_s(rows["constant"], lane) == pytest.approx(56.0, abs=1e-3)
+    assert lane_s(rows["simulated"], lane) < 50.0  # still behind the car ahead
+    assert np.hypot(*rows["simulated"][3:5]) < 9.0 - 1.0
+
+
+def test_the_motion_is_checked():
+    with pytest.raises(ValueError, match="motion is one of"):
+        memory(motion="teleport")
+    with pytest.raises(ValueError, match="needs simulate"):
+        memory(motion="simulated")
+    with pytest.raises(PolicyError, match="motion is how the memory moves"):
+        make_policy("imagined", memory=10, motion="teleport")
+    assert make_policy("imagined", memory=10, motion="simulated").check.memory.motion == "simulated"

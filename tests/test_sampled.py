@@ -7,7 +7,7 @@ import pytest
 
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.policies.rule import MapRulePolicy
-from mtd_ros.policies.sampled import TEACHER, redraw_hidden
+from mtd_ros.policies.sampled import TEACHER, observed_cars, redraw_hidden
 from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.simulation import Simulation
 
@@ -64,6 +64,28 @@ def test_sampled_observed_copies_hold_only_the_cars_the_ego_observes():
     assert removed > 0  # left 560 has cars the observation does not hold
     plain = make_policy("sampled", simulator=sim)
     assert not plain.observed
+
+
+def test_sampled_remembered_copies_also_hold_the_cars_observed_earlier_where_they_are_now():
+    sim = Simulation()
+    policy = make_policy("sampled", simulator=sim, observed=True, remembered=True, frequency=5)
+    obs = sim.start(0, "left", 560)
+    policy.reset("left", 560)
+    sighted: set[int] = set()
+    more = 0
+    while not obs.done:
+        seen = {id(v) for v in observed_cars(sim.env.road.vehicles, obs.matrix)}
+        sighted |= seen
+        future = policy.check.make_future(obs, [560, obs.step, 0])
+        kept = {(round(v.position[0], 6), round(v.position[1], 6)) for v in future.env.road.vehicles}
+        expected = {(round(v.position[0], 6), round(v.position[1], 6)) for v in sim.env.road.vehicles
+                    if v is sim.env.vehicle or id(v) in sighted}
+        assert kept == expected
+        more += len(expected) - len(seen) - 1
+        obs = sim.step(int(policy.act(obs)))
+    assert more > 0  # some cars left the observation and were kept
+    with pytest.raises(PolicyError, match="needs observed=true"):
+        make_policy("sampled", simulator=sim, remembered=True)
 
 
 def test_only_cars_that_have_not_chosen_their_turn_get_a_new_destination():

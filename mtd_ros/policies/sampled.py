@@ -35,7 +35,9 @@ It reads the simulator (``needs_simulator``), so it runs in-process only: a teac
 labels and a measure of what sampled futures buy, not a deployable policy. Seeded from the
 episode seed and step, so a run is reproducible; ``draw`` picks another set of futures for the
 same states (``mtd dataset relabel --teacher sampled:draw=1`` on its drives: how often a
-decision repeats).
+decision repeats). ``observed=true`` removes from its copies the cars the observation does not
+hold; ``remembered=true`` keeps, beside those, every car observed earlier in the episode, where it
+really is: what a perfect tracker would know (docs/scenario.md, "A perfect tracker").
 
     sampled:futures=3,horizon=6,frequency=15,draw=0,accept=0
 
@@ -44,7 +46,7 @@ decision repeats).
 hidden parts drawn as above; it lacks the cars outside the observation). It needs no
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
 GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
-full observation (``mtd_ros.memory``); ``unseen=D`` adds cars at D per metre where a full observation cannot
+full observation (``mtd_ros.memory``), moved on as ``motion`` says (``constant`` or ``simulated``); ``unseen=D`` adds cars at D per metre where a full observation cannot
 vouch for the road (``mtd_ros.imagine.add_unseen``); ``stratify=true`` stratifies the approaching cars' turns
 over the step's futures, so that each turn of each car is played equally often (``mtd_ros.imagine.stratified_turns``);
 ``styles=true`` draws each car's style among those its
@@ -64,7 +66,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine, reseed
-from mtd_ros.memory import Memory
+from mtd_ros.memory import MOTIONS, Memory
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.policies.rule import MapRulePolicy
@@ -100,12 +102,13 @@ def observed_cars(vehicles: list[Any], matrix: np.ndarray, tolerance: float = 1e
     return [v for v in vehicles if np.abs(rows - v.position).max(axis=1).min() < tolerance]
 
 
-def observed_branch(sim: Any, matrix: np.ndarray) -> Any:
+def observed_branch(sim: Any, matrix: np.ndarray, also: Any = ()) -> Any:
     """A copy of ``sim`` (``Simulation.branch``) holding only the ego and the cars the observation ``matrix`` holds,
-    everything else as it is: the real scene without what a tracker would have to add."""
+    everything else as it is: the real scene without what a tracker would have to add. ``also``: the ``id`` of
+    more cars to keep (those observed earlier: what a perfect tracker would add)."""
     branch = sim.branch()
     env = sim.env.unwrapped
-    seen = {id(v) for v in observed_cars(env.road.vehicles, matrix)}
+    seen = {id(v) for v in observed_cars(env.road.vehicles, matrix)} | set(also)
     branch.env.unwrapped.road.vehicles = [c for v, c in zip(env.road.vehicles, branch.env.unwrapped.road.vehicles)
                                           if v is env.vehicle or id(v) in seen]
     return branch
@@ -308,23 +311,40 @@ class SampledFuturesPolicy(CheckedRule):
     name = "sampled"
 
     def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 accept: int = 0, observed: bool = False, scenario: Any = None) -> None:
-        self.simulator, self.observed = simulator, bool(observed)
+                 accept: int = 0, observed: bool = False, remembered: bool = False, scenario: Any = None) -> None:
+        if remembered and not observed:
+            raise PolicyError("sampled: remembered=true keeps, beside the observed cars, those observed earlier in "
+                              "the episode; it needs observed=true (without it every car is kept)")
+        self.simulator, self.observed, self.remembered = simulator, bool(observed), bool(remembered)
+        self.sighted: dict[int, Any] = {}
+        """the cars observed so far this episode, by ``id`` (held, so that no new car takes an old one's id)"""
         self.check = FuturesCheck(self._future, self._on_exit, futures=futures, horizon=horizon, frequency=frequency,
                                   draw=draw, accept=accept, scenario=scenario, name=self.name)
 
+    def reset(self, task: str, seed: int) -> None:
+        super().reset(task, seed)
+        self.sighted = {}
+
+    def act(self, obs: Observation) -> int:
+        if self.remembered:
+            self.sighted.update((id(v), v) for v in observed_cars(self.simulator.env.unwrapped.road.vehicles,
+                                                                   obs.matrix))
+        return super().act(obs)
+
     def _future(self, obs: Observation, seed: list[int]) -> Any:
         """A redrawn copy of the simulator; ``observed``: holding only the cars the ego observes (what a perfect
-        tracker would not add), to measure what the unseen cars are worth against the rest of the real state."""
-        branch = observed_branch(self.simulator, obs.matrix) if self.observed else self.simulator.branch()
-        return redraw_hidden(branch, seed)
+        tracker would not add), to measure what the unseen cars are worth against the rest of the real state;
+        ``remembered``: and those it observed earlier in the episode, where they are now (a perfect tracker)."""
+        if not self.observed:
+            return redraw_hidden(self.simulator.branch(), seed)
+        return redraw_hidden(observed_branch(self.simulator, obs.matrix, also=self.sighted), seed)
 
     def _on_exit(self, obs: Observation) -> bool:
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
 
 
 IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
-                              "rush": False, "margin": 0, "styles": False, "memory": 0, "unseen": 0.0,
+                              "rush": False, "margin": 0, "styles": False, "memory": 0, "motion": "constant", "unseen": 0.0,
                               "stratify": False, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
@@ -341,12 +361,13 @@ class ImaginedFuturesPolicy(CheckedRule):
                  stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
                  rush: bool = bool(IMAGINED["rush"]),
                  margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
-                 memory: float = IMAGINED["memory"], unseen: float = IMAGINED["unseen"],
+                 memory: float = IMAGINED["memory"], motion: str = IMAGINED["motion"],
+                 unseen: float = IMAGINED["unseen"],
                  stratify: bool = bool(IMAGINED["stratify"]), workers: int = IMAGINED["workers"],
                  scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall, patience=patience, wait=wait, rush=rush,
-                                    margin=margin, styles=styles, memory=memory, unseen=unseen, stratify=stratify,
+                                    margin=margin, styles=styles, memory=memory, motion=motion, unseen=unseen, stratify=stratify,
                                     workers=workers)
 
 
@@ -362,6 +383,7 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     config = scenario or ScenarioConfig()
     settings = {**IMAGINED, **settings}
     keep, workers, styles = float(settings.pop("memory")), int(settings.pop("workers")), bool(settings.pop("styles"))
+    motion = str(settings.pop("motion"))
     unseen, stratify = float(settings.pop("unseen")), bool(settings.pop("stratify"))
     if keep < 0:
         raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
@@ -370,7 +392,10 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
                           f"(the scenario's traffic: {UNSEEN_DENSITY}), got {unseen:g}")
     if workers < 1:
         raise PolicyError(f"{name}: workers is how many processes play the futures, >= 1, got {workers}")
-    memory = Memory(lambda task: template(task, config).road.network, keep=keep) if keep else None
+    if motion not in MOTIONS:
+        raise PolicyError(f"{name}: motion is how the memory moves a car it keeps: one of {', '.join(MOTIONS)}, "
+                          f"got {motion!r}")
+    memory = tracker(config, keep, motion) if keep else None
     pool = FuturePool(workers, config, {**settings, "styles": styles, "unseen": unseen, "stratify": stratify}
                       ) if workers > 1 else None
 
@@ -382,6 +407,17 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
                          lambda obs: check.rule.on_exit(obs.matrix, obs.task),
                          **settings, scenario=config, name=name, memory=memory, pool=pool)
     return check
+
+
+def tracker(config: Any, keep: float, motion: str = "constant") -> Memory:
+    """A ``Memory`` on ``config``'s maps that keeps a car for ``keep`` seconds after it leaves the observation, moved
+    on by ``motion`` (``mtd_ros.memory.MOTIONS``; ``simulated`` plays the previous scene on, rebuilt by ``imagine``
+    from a seed of the episode and step)."""
+
+    def simulate(scene: Observation) -> Any:
+        return imagine(scene, [scene.seed, scene.step, 1 << 20], template(scene.task, config), config)
+
+    return Memory(lambda task: template(task, config).road.network, keep=keep, motion=motion, simulate=simulate)
 
 
 class FuturePool:
@@ -454,5 +490,5 @@ def _play(job: tuple[Observation, list[int], int, bool]) -> int:
 
 
 __all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks", "observed_branch",
-           "observed_cars",
+           "observed_cars", "tracker",
            "SampledFuturesPolicy", "imagined_check", "redraw_hidden", "template"]
