@@ -348,6 +348,23 @@ def test_wait_weighs_waiting_throughout_beside_each_action():
     assert make_policy("imagined", wait=True).check.wait and not make_policy("imagined").check.wait
 
 
+def test_wait_junction_weighs_waiting_only_once_the_ego_is_past_its_line():
+    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+
+    sim = Simulation()
+    obs = sim.start(0, "left", 604)
+    counts = {(SPEED_UP, False): 3, (SPEED_UP, True): 3, (1, False): 3, (SLOW_DOWN, False): 3,
+              (SLOW_DOWN, True): 0}
+    check = counted(counts, wait="junction")
+    assert check(obs, SPEED_UP) == SPEED_UP  # before its line waiting is not weighed
+    while not check.rule.stands_in_junction(obs.matrix, "left", speed=float("inf")):
+        obs = sim.step(SPEED_UP)
+        assert not obs.done
+    assert check(obs, SPEED_UP) == SLOW_DOWN
+    with pytest.raises(PolicyError, match="wait is true"):
+        make_policy("imagined", wait="sometimes")
+
+
 def test_rush_weighs_speeding_up_throughout_beside_each_action():
     from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 

@@ -21,7 +21,8 @@ that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall
 also counts as failed a future in which the ego stands inside the junction at the end;
 ``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
 tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
-each action, one plan: slowing down throughout the horizon; ``rush=true`` another: speeding up
+each action, one plan: slowing down throughout the horizon (``wait=junction``: only once the ego is past
+its line, where standing is a choice between being struck and letting the car by); ``rush=true`` another: speeding up
 throughout (through the junction without the rule's second thoughts); ``margin=N``: another action
 replaces a failed proposal only if it crashes in more than N fewer futures (0: in fewer). A realtime decision node sets
 ``deadline`` (when the answer is due): a failed proposal's alternatives are then played only
@@ -124,7 +125,7 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, patience: float = 0.0, wait: bool = False, rush: bool = False, margin: int = 0,
+                 stall: bool = False, patience: float = 0.0, wait: bool | str = False, rush: bool = False, margin: int = 0,
                  scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
@@ -145,7 +146,10 @@ class FuturesCheck:
         self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
-        self.wait, self.rush, self.margin = bool(wait), bool(rush), int(margin)
+        if wait not in (True, False, "junction"):
+            raise PolicyError(f"{name}: wait is true (waiting throughout weighed beside each action), junction (the "
+                              f"same, once the ego is past its line) or false, got {wait!r}")
+        self.wait, self.rush, self.margin = wait, bool(rush), int(margin)
         self.rule = MapRulePolicy(**TEACHER, scenario=scenario)
         self.seed = 0
         self.checked = self.overruled = 0
@@ -189,7 +193,9 @@ class FuturesCheck:
         spent = time.time() - started
         best = (crashes - self.margin, 0, -proposal)  # another action beats it by crashing in fewer than that
         plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
-        plans += [(SLOW_DOWN, True)] * self.wait + [(SPEED_UP, True)] * self.rush
+        waits = self.wait is True or (self.wait == "junction" and bool(self.rule.stands_in_junction(obs.matrix, obs.task,
+                                                                                                    speed=np.inf)))
+        plans += [(SLOW_DOWN, True)] * waits + [(SPEED_UP, True)] * self.rush
         for action, hold in plans:
             if self.deadline is not None and time.time() + spent > self.deadline:
                 self.cut += 1
@@ -358,7 +364,7 @@ class ImaginedFuturesPolicy(CheckedRule):
 
     def __init__(self, futures: int = IMAGINED["futures"], horizon: int = IMAGINED["horizon"],
                  frequency: int = IMAGINED["frequency"], draw: int = 0, accept: int = IMAGINED["accept"],
-                 stall: bool = False, patience: float = IMAGINED["patience"], wait: bool = bool(IMAGINED["wait"]),
+                 stall: bool = False, patience: float = IMAGINED["patience"], wait: bool | str = IMAGINED["wait"],
                  rush: bool = bool(IMAGINED["rush"]),
                  margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
                  memory: float = IMAGINED["memory"], motion: str = IMAGINED["motion"],
