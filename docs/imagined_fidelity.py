@@ -49,6 +49,17 @@ KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "reme
 IMAGINED = ("imagined", "remembered", "styled", "unseen", "stratified")
 
 
+def drive_parser(doc: str, seed: int = 700) -> argparse.ArgumentParser:
+    """The arguments of the tools that drive ``imagined`` and look at its checks: the task, episodes, first seed and
+    ``--drive``, imagined's parameters."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--task", default="left")
+    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--seed", type=int, default=seed)
+    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    return parser
+
+
 def drive_policy(drive: str, sim: Simulation):
     """``imagined`` with the ``--drive`` parameters (``key=value,...``), the policy that drives the episodes."""
     return PolicySpec.parse(f"imagined:{drive}").build(sim)
@@ -66,12 +77,8 @@ def future(sim: Simulation, seed: list[int], kind: str, matrix: np.ndarray) -> S
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="left")
-    parser.add_argument("--episodes", type=int, default=12)
-    parser.add_argument("--seed", type=int, default=700)
+    parser = drive_parser(__doc__)
     parser.add_argument("--futures", type=int, default=6, help="futures of each kind per state")
-    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
     parser.add_argument("--memory", type=float, default=10.0, help="seconds the remembered kind keeps a car")
     parser.add_argument("--motion", default="constant", choices=MOTIONS, help="how the remembered kind's memory "
                         "moves a car it keeps")

@@ -13,12 +13,12 @@ Seeds: tuning (500-999).
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 
 import numpy as np
 
-from imagined_fidelity import drive_policy
+from imagined_fidelity import drive_parser, drive_policy
+from mtd_ros.memory import MOTIONS
 from mtd_ros.policies.sampled import observed_cars, tracker
 from mtd_ros.scenario import FEATURES
 from mtd_ros.simulation import Simulation
@@ -27,13 +27,9 @@ X, Y, VX, VY = (FEATURES.index(name) for name in ("x", "y", "vx", "vy"))
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="left")
-    parser.add_argument("--episodes", type=int, default=12)
-    parser.add_argument("--seed", type=int, default=700)
-    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    parser = drive_parser(__doc__)
     parser.add_argument("--memory", type=float, default=10.0, help="seconds the tracker keeps a car")
-    parser.add_argument("--motion", default="constant", help="how the tracker moves its cars (Memory's motion)")
+    parser.add_argument("--motion", default="constant", choices=MOTIONS, help="how the tracker moves its cars")
     parser.add_argument("--within", type=float, default=5.0, help="[m] a kept car this near a real one is it")
     args = parser.parse_args()
     real = held = kept = 0

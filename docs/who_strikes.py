@@ -12,12 +12,11 @@ the cars the ego does not observe (everything else as it is): does it still cras
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 
 import numpy as np
 
-from imagined_fidelity import drive_policy
+from imagined_fidelity import drive_parser, drive_policy
 from mtd_ros.policies.sampled import observed_branch, observed_cars
 from mtd_ros.simulation import Simulation
 
@@ -33,11 +32,7 @@ def play(sim: Simulation, action: int, check) -> object:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="left")
-    parser.add_argument("--episodes", type=int, default=12)
-    parser.add_argument("--seed", type=int, default=700)
-    parser.add_argument("--drive", default="futures=3,accept=0", help="imagined's parameters for the drives")
+    parser = drive_parser(__doc__)
     args = parser.parse_args()
     kinds: Counter[str] = Counter()
     states = remains = 0

@@ -4,11 +4,9 @@ The observation holds the ego's ``vehicles_count - 1`` nearest cars, nearest by 
 *along the ego's lane*, so a car on a crossing arm can drop out of it while it is 20 m away
 and closing in (on the tuning seeds, one of the crashes of ``imagined`` came from a car
 unseen for the 10 decisions before the last). ``Memory`` keeps every car it has seen on an
-approach or junction lane after it drops out, for up to ``keep`` seconds, moved on along its
-lane at its last seen speed: on an approach lane it stops at the lane's end (where it would
-wait or turn: ``imagine`` then draws its turn), on a junction lane it is forgotten once past
-the lane's end (it is on its exit, leaving). Cars on exit lanes are not kept: the env removes
-them near the end, so their leaving cannot be told from their dropping out.
+approach or junction lane after it drops out, for up to ``keep`` seconds, moved on (below);
+once on its exit lane it is forgotten (it is leaving). Cars on exit lanes are not kept: the
+env removes them near the end, so their leaving cannot be told from their dropping out.
 
 Each step the cars it remembers are matched to the observed ones: one within ``match``
 metres of where it was predicted is the same car, seen again; a car seen for the first time
@@ -18,11 +16,18 @@ matrix, as rows the observation itself would have held. An observation that is n
 holds every car in range, so then nothing is remembered. It is a function of the episode's
 observations only, so a decision node runs it.
 
-Measured (docs/scenario.md, "Object permanence" and "The futures against the truth"): with it,
-``imagined``'s futures find half the danger where the real future crashes (without it a third;
-Brier score 0.123 against 0.146), at a few more false alarms. Yet ``imagined:memory=10`` drove
-worse on the tuning seeds, so it is off by default. Its kept cars keep their speed where the
-real ones slow down.
+Each kept car moves on as ``motion`` says: ``constant``, along its lane at its last seen speed
+(on an approach lane it waits at the lane's end, where ``imagine`` draws its turn; on a junction
+lane it is forgotten past the lane's end); ``simulated``, as highway-env's drivers move on
+the previous step's scene rebuilt (``simulate``), so that it slows behind the cars ahead, yields,
+and enters the junction on a drawn turn.
+
+Measured (docs/scenario.md, "Object permanence", "The futures against the truth" and "A tracker
+whose cars move as the drivers do"): with it, ``imagined``'s futures find half the danger where
+the real future crashes (without it a third; Brier score 0.123 against 0.146), at a few more false
+alarms. ``simulated`` holds more of the real cars and far fewer phantoms (on left 700-711, 86 % of
+its kept cars are real against 67 %), yet neither drove better on the tuning seeds, so the memory
+is off by default.
 """
 
 from __future__ import annotations
