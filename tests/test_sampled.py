@@ -88,6 +88,14 @@ def test_sampled_remembered_copies_also_hold_the_cars_observed_earlier_where_the
         make_policy("sampled", simulator=sim, remembered=True)
 
 
+def test_sampled_without_redraw_plays_the_real_future():
+    sim = started("left", 560, steps=4)
+    future = make_policy("sampled", simulator=sim, redraw=False).check.make_future(None, [560, 4, 0])
+    real = [(v.style, v.target_speed, list(v.route or []), tuple(v.position)) for v in others(sim)]
+    assert [(v.style, v.target_speed, list(v.route or []), tuple(v.position)) for v in others(future)] == real
+    assert future.env is not sim.env
+
+
 def test_only_cars_that_have_not_chosen_their_turn_get_a_new_destination():
     sim = started("straight", 601, steps=6)
     future = redraw_hidden(sim.branch(), [601, 6, 0])

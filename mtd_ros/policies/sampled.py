@@ -38,7 +38,9 @@ episode seed and step, so a run is reproducible; ``draw`` picks another set of f
 same states (``mtd dataset relabel --teacher sampled:draw=1`` on its drives: how often a
 decision repeats). ``observed=true`` removes from its copies the cars the observation does not
 hold; ``remembered=true`` keeps, beside those, every car observed earlier in the episode, where it
-really is: what a perfect tracker would know (docs/scenario.md, "A perfect tracker").
+really is: what a perfect tracker would know (docs/scenario.md, "A perfect tracker");
+``redraw=false`` draws nothing again, so that every future is the real one: the check against
+the truth, what its way of deciding is worth where nothing is hidden.
 
     sampled:futures=3,horizon=6,frequency=15,draw=0,accept=0
 
@@ -317,11 +319,13 @@ class SampledFuturesPolicy(CheckedRule):
     name = "sampled"
 
     def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 accept: int = 0, observed: bool = False, remembered: bool = False, scenario: Any = None) -> None:
+                 accept: int = 0, observed: bool = False, remembered: bool = False, redraw: bool = True,
+                 scenario: Any = None) -> None:
         if remembered and not observed:
             raise PolicyError("sampled: remembered=true keeps, beside the observed cars, those observed earlier in "
                               "the episode; it needs observed=true (without it every car is kept)")
         self.simulator, self.observed, self.remembered = simulator, bool(observed), bool(remembered)
+        self.redraw = bool(redraw)
         self.sighted: dict[int, Any] = {}
         """the cars observed so far this episode, by ``id`` (held, so that no new car takes an old one's id)"""
         self.check = FuturesCheck(self._future, self._on_exit, futures=futures, horizon=horizon, frequency=frequency,
@@ -340,10 +344,11 @@ class SampledFuturesPolicy(CheckedRule):
     def _future(self, obs: Observation, seed: list[int]) -> Any:
         """A redrawn copy of the simulator; ``observed``: holding only the cars the ego observes (what a perfect
         tracker would not add), to measure what the unseen cars are worth against the rest of the real state;
-        ``remembered``: and those it observed earlier in the episode, where they are now (a perfect tracker)."""
-        if not self.observed:
-            return redraw_hidden(self.simulator.branch(), seed)
-        return redraw_hidden(observed_branch(self.simulator, obs.matrix, also=self.sighted), seed)
+        ``remembered``: and those it observed earlier in the episode, where they are now (a perfect tracker);
+        ``redraw=false``: nothing drawn again, every future the real one (the check's rule against the truth)."""
+        branch = observed_branch(self.simulator, obs.matrix, also=self.sighted) if self.observed else \
+            self.simulator.branch()
+        return redraw_hidden(branch, seed) if self.redraw else branch
 
     def _on_exit(self, obs: Observation) -> bool:
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
