@@ -88,12 +88,25 @@ def test_sampled_remembered_copies_also_hold_the_cars_observed_earlier_where_the
         make_policy("sampled", simulator=sim, remembered=True)
 
 
-def test_sampled_without_redraw_plays_the_real_future():
+def test_sampled_without_redraw_plays_the_real_future_and_redraws_turns_or_styles_alone():
     sim = started("left", 560, steps=4)
-    future = make_policy("sampled", simulator=sim, redraw=False).check.make_future(None, [560, 4, 0])
-    real = [(v.style, v.target_speed, list(v.route or []), tuple(v.position)) for v in others(sim)]
-    assert [(v.style, v.target_speed, list(v.route or []), tuple(v.position)) for v in others(future)] == real
-    assert future.env is not sim.env
+
+    def future(redraw):
+        return others(make_policy("sampled", simulator=sim, redraw=redraw).check.make_future(None, [560, 4, 0]))
+
+    def styles(cars):
+        return [(v.style, v.target_speed) for v in cars]
+
+    def routes(cars):
+        return [list(v.route or []) for v in cars]
+
+    real = others(sim)
+    assert [tuple(v.position) for v in future(False)] == [tuple(v.position) for v in real]
+    assert styles(future(False)) == styles(real) and routes(future(False)) == routes(real)
+    assert styles(future("turns")) == styles(real) and routes(future("turns")) != routes(real)
+    assert routes(future("styles")) == routes(real) and styles(future("styles")) != styles(real)
+    with pytest.raises(PolicyError, match="redraw is what the futures draw again"):
+        make_policy("sampled", simulator=sim, redraw="intentions")
 
 
 def test_only_cars_that_have_not_chosen_their_turn_get_a_new_destination():

@@ -40,7 +40,8 @@ decision repeats). ``observed=true`` removes from its copies the cars the observ
 hold; ``remembered=true`` keeps, beside those, every car observed earlier in the episode, where it
 really is: what a perfect tracker would know (docs/scenario.md, "A perfect tracker");
 ``redraw=false`` draws nothing again, so that every future is the real one: the check against
-the truth, what its way of deciding is worth where nothing is hidden.
+the truth, what its way of deciding is worth where nothing is hidden; ``redraw=turns`` or
+``redraw=styles`` draws only the cars' turns or only their styles again.
 
     sampled:futures=3,horizon=6,frequency=15,draw=0,accept=0
 
@@ -79,9 +80,10 @@ TEACHER: dict[str, float] = {"merge_pet": 1.0, "lead_angle": 60.0, "waiting_gap"
 """the rule the planner checks: the shipped GPT's teacher"""
 
 
-def redraw_hidden(sim: Any, seed: Any) -> Any:
+def redraw_hidden(sim: Any, seed: Any, turns: bool = True, styles: bool = True) -> Any:
     """``sim`` (a branch: a copy) with what the ego cannot observe drawn again: the destinations of the cars that
-    have not yet entered the junction, every car's driving style and the stream that spawns new cars."""
+    have not yet entered the junction (``turns``), every car's driving style (``styles``) and the stream that
+    spawns new cars."""
     env = sim.env.unwrapped
     rng = np.random.default_rng(seed)
     reseed(env, rng)
@@ -89,9 +91,10 @@ def redraw_hidden(sim: Any, seed: Any) -> Any:
         if v is env.vehicle:
             continue
         # a car near the end of its approach lane already targets the junction lane of its turn: that is seen
-        if v.lane_index[0].startswith("o") and tuple(v.target_lane_index[:2]) == tuple(v.lane_index[:2]):
+        if turns and v.lane_index[0].startswith("o") and tuple(v.target_lane_index[:2]) == tuple(v.lane_index[:2]):
             draw_turn(v, rng)
-        v.randomize_behavior()
+        if styles:
+            v.randomize_behavior()
     return sim
 
 
@@ -312,6 +315,10 @@ class CheckedRule(RealtimeHooks):
         return self.check(obs, int(self.rule.act(obs)))
 
 
+REDRAWS: dict[Any, dict[str, bool]] = {True: {}, "turns": {"styles": False}, "styles": {"turns": False}, False: {}}
+"""``sampled``'s ``redraw``: what its futures draw again (``redraw_hidden``'s switches); False: nothing"""
+
+
 @register("sampled", needs_simulator=True, takes_scenario=True)
 class SampledFuturesPolicy(CheckedRule):
     """The rule, checked on redrawn copies of the simulator; see the module docstring."""
@@ -319,13 +326,16 @@ class SampledFuturesPolicy(CheckedRule):
     name = "sampled"
 
     def __init__(self, simulator: Any, futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0,
-                 accept: int = 0, observed: bool = False, remembered: bool = False, redraw: bool = True,
+                 accept: int = 0, observed: bool = False, remembered: bool = False, redraw: bool | str = True,
                  scenario: Any = None) -> None:
         if remembered and not observed:
             raise PolicyError("sampled: remembered=true keeps, beside the observed cars, those observed earlier in "
                               "the episode; it needs observed=true (without it every car is kept)")
         self.simulator, self.observed, self.remembered = simulator, bool(observed), bool(remembered)
-        self.redraw = bool(redraw)
+        if redraw not in REDRAWS:
+            raise PolicyError(f"sampled: redraw is what the futures draw again: true (the turns and styles), turns, "
+                              f"styles or false (nothing: the real future), got {redraw!r}")
+        self.redraw = redraw if isinstance(redraw, str) else bool(redraw)
         self.sighted: dict[int, Any] = {}
         """the cars observed so far this episode, by ``id`` (held, so that no new car takes an old one's id)"""
         self.check = FuturesCheck(self._future, self._on_exit, futures=futures, horizon=horizon, frequency=frequency,
@@ -348,7 +358,7 @@ class SampledFuturesPolicy(CheckedRule):
         ``redraw=false``: nothing drawn again, every future the real one (the check's rule against the truth)."""
         branch = observed_branch(self.simulator, obs.matrix, also=self.sighted) if self.observed else \
             self.simulator.branch()
-        return redraw_hidden(branch, seed) if self.redraw else branch
+        return redraw_hidden(branch, seed, **REDRAWS[self.redraw]) if self.redraw is not False else branch
 
     def _on_exit(self, obs: Observation) -> bool:
         return self.simulator.env.unwrapped.vehicle.lane_index[0].startswith("il")
