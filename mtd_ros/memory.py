@@ -39,6 +39,7 @@ import numpy as np
 
 from mtd_ros.messages import Observation
 from mtd_ros.scenario import APPROACH_LENGTH, FEATURES, VEHICLE_LENGTH
+from mtd_ros.tasks import CRUISE
 
 _F = {name: FEATURES.index(name) for name in FEATURES}
 
@@ -117,7 +118,7 @@ class Memory:
         present = [i for i, row in enumerate(self.scene.matrix) if i and row[_F["presence"]] > 0.5]
         cars = dict(zip(present, sim.env.unwrapped.road.vehicles[1:]))
         for _ in range(max(1, round(dt * sim.config.policy_frequency))):
-            if sim.step(1).done:
+            if sim.step(CRUISE).done:
                 break
         road = sim.env.unwrapped.road.vehicles
         moved: list[Track | None] = []
