@@ -1,4 +1,4 @@
-"""How well a tracker (``mtd_ros.memory``) holds the cars that left the observation: its kept cars against the real ones.
+"""How well a tracker (``mtd_ros.memory``) holds the cars that left the observation, against the real ones.
 
     .venv/bin/python docs/tracker_fidelity.py --task left --episodes 12 --seed 700
 

@@ -50,7 +50,8 @@ the truth, what its way of deciding is worth where nothing is hidden; ``redraw=t
 hidden parts drawn as above; it lacks the cars outside the observation). It needs no
 simulator, so a decision node runs it, and ``gpt:check=imagined`` runs its check on the
 GPT's actions. ``memory=T`` keeps in its scenes, for up to T seconds, the cars that left a
-full observation (``mtd_ros.memory``), moved on as ``motion`` says (``constant`` or ``simulated``); ``unseen=D`` adds cars at D per metre where a full observation cannot
+full observation (``mtd_ros.memory``), moved on as ``motion`` says (``constant`` or
+``simulated``); ``unseen=D`` adds cars at D per metre where a full observation cannot
 vouch for the road (``mtd_ros.imagine.add_unseen``); ``stratify=true`` stratifies the approaching cars' turns
 over the step's futures, so that each turn of each car is played equally often (``mtd_ros.imagine.stratified_turns``);
 ``styles=true`` draws each car's style among those its
@@ -130,7 +131,8 @@ class FuturesCheck:
 
     def __init__(self, make_future: Callable[[Observation, list[int]], Any], on_exit: Callable[[Observation], bool],
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
-                 stall: bool = False, patience: float = 0.0, wait: bool | str = False, rush: bool = False, margin: int = 0,
+                 stall: bool = False, patience: float = 0.0, wait: bool | str = False, rush: bool = False,
+                 margin: int = 0,
                  scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
@@ -198,8 +200,8 @@ class FuturesCheck:
         spent = time.time() - started
         best = (crashes - self.margin, 0, -proposal)  # another action beats it by crashing in fewer than that
         plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
-        waits = self.wait is True or (self.wait == "junction" and bool(self.rule.stands_in_junction(obs.matrix, obs.task,
-                                                                                                    speed=np.inf)))
+        past_line = self.wait == "junction" and bool(self.rule.stands_in_junction(obs.matrix, obs.task, speed=np.inf))
+        waits = self.wait is True or past_line
         plans += [(SLOW_DOWN, True)] * waits + [(SPEED_UP, True)] * self.rush
         for action, hold in plans:
             if self.deadline is not None and time.time() + spent > self.deadline:
@@ -365,8 +367,8 @@ class SampledFuturesPolicy(CheckedRule):
 
 
 IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
-                              "rush": False, "margin": 0, "styles": False, "memory": 0, "motion": "constant", "unseen": 0.0,
-                              "stratify": False, "workers": 1}
+                              "rush": False, "margin": 0, "styles": False, "memory": 0, "motion": "constant",
+                              "unseen": 0.0, "stratify": False, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -388,7 +390,8 @@ class ImaginedFuturesPolicy(CheckedRule):
                  scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall, patience=patience, wait=wait, rush=rush,
-                                    margin=margin, styles=styles, memory=memory, motion=motion, unseen=unseen, stratify=stratify,
+                                    margin=margin, styles=styles, memory=memory, motion=motion, unseen=unseen,
+                                    stratify=stratify,
                                     workers=workers)
 
 
