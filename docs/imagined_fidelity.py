@@ -40,8 +40,8 @@ import argparse
 import numpy as np
 
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
-from mtd_ros.memory import MOTIONS
 from mtd_ros.evaluation import PolicySpec
+from mtd_ros.memory import MOTIONS
 from mtd_ros.policies.sampled import observed_branch, redraw_hidden, tracker
 from mtd_ros.simulation import Simulation
 

@@ -92,16 +92,14 @@ class Memory:
         self.network = self.network_of(obs.task)
         dt = 0.0 if self.stamp is None or obs.stamp < self.stamp else float(obs.stamp - self.stamp)
         self.stamp = float(obs.stamp)
-        if self.motion == "simulated" and dt > 0 and self.tracks:
-            predicted = [t for t in self._played(dt) if t is not None]
-        else:
-            predicted = [t for t in (self._moved(t, dt) for t in self.tracks) if t is not None]
-        ego = obs.matrix[0, [_F["x"], _F["y"]]]
         rows = [(i, row) for i, row in enumerate(obs.matrix) if i and row[_F["presence"]] > 0.5]
         seen = [(i, t) for i, t in ((i, self._track(row)) for i, row in rows) if t is not None]
+        full = len(rows) == len(obs.matrix) - 1  # not full: every car in range is in it, no other is there
+        predicted = self._predicted(dt) if full else []
         self.rows, self.tracks = [i for i, _ in seen], [t for _, t in seen]
-        if len(rows) < len(obs.matrix) - 1:  # not full: every car in range is in it, no other is there
+        if not full:
             return obs
+        ego = obs.matrix[0, [_F["x"], _F["y"]]]
         kept = self._unmatched(predicted, self.tracks)
         kept = [t for t in kept if t.unseen <= self.keep
                 and np.linalg.norm(self._position(t) - ego) > self.match]
@@ -110,6 +108,14 @@ class Memory:
         if not kept:
             return obs
         return replace(obs, matrix=np.vstack([obs.matrix, [self._row(t) for t in kept]]).astype(obs.matrix.dtype))
+
+    def _predicted(self, dt: float) -> list[Track]:
+        """The previous step's tracks moved on by ``dt``, as ``motion`` says; those that left dropped."""
+        if self.motion == "simulated" and dt > 0 and self.tracks:
+            moved = self._played(dt)
+        else:
+            moved = [self._moved(t, dt) for t in self.tracks]
+        return [t for t in moved if t is not None]
 
     def _played(self, dt: float) -> list[Track | None]:
         """Each track moved on by ``dt`` as the drivers of the previous scene, rebuilt (``simulate``), move in it

@@ -35,8 +35,8 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:check=imagined,check_futures=12,check_accept=2
                                           ... any of ``imagined``'s settings as ``check_<name>`` (``IMAGINED`` in
                                           mtd_ros.policies.sampled: futures, horizon, frequency, accept,
-                                          patience, wait, rush, margin, styles, memory, unseen, stratify,
-                                          workers); unset, ``imagined``'s default
+                                          patience, wait, rush, margin, styles, memory, motion, unseen,
+                                          stratify, workers); unset, ``imagined``'s default
 """
 
 from __future__ import annotations
