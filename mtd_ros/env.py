@@ -79,8 +79,12 @@ class HumanVehicle(DeferredLaneUpdate, IDMVehicle):
             if (weights * fits).sum() > 0:
                 weights = weights * fits
         p = weights / np.sum(weights)
-        self.style = list(STYLES)[int(self.road.np_random.choice(len(STYLES), p=p))]
-        params = STYLES[self.style]
+        self.set_style(list(STYLES)[int(self.road.np_random.choice(len(STYLES), p=p))])
+
+    def set_style(self, style: str) -> None:
+        """Drive as ``style`` (a key of ``STYLES``) from now on: its IDM parameters and target speed."""
+        params = STYLES[style]
+        self.style = style
         for key in ("TIME_WANTED", "DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN"):
             setattr(self, key, params[key])
         self.target_speed = self.lane.speed_limit * params["speed_gain"]

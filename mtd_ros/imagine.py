@@ -59,14 +59,17 @@ SPAWN_GAP = 15.0
 
 
 def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, fit_styles: bool = False,
-            unseen: float = 0.0, stratum: tuple[int, Any] | None = None) -> Simulation:
+            unseen: float = 0.0, stratum: tuple[int, Any] | None = None,
+            beliefs: np.ndarray | None = None) -> Simulation:
     """The scene of ``obs`` on a copy of ``template`` (``empty_template(obs.task, config)``), its hidden parts drawn
     from ``seed`` (anything ``numpy.random.default_rng`` takes). ``fit_styles``: each car's style is drawn among
     those whose target speed its seen speed does not exceed (``HumanVehicle.randomize_behavior``). ``unseen``
     [cars/m]: where the observation is full, cars drawn at that density where it cannot vouch for the road
     (``add_unseen``); 0: none. ``stratum``, ``(index, shared)``: the turns are stratified over the step's futures
     instead of drawn independently (``stratified_turns``): ``index`` is this future's among them, ``shared`` a seed
-    they all share."""
+    they all share. ``beliefs`` (rows, styles, turns): each row's car takes its style, and on its approach lane its
+    turn, drawn from its row (``draw_believed``; ``mtd_ros.intentions``) instead of the prior; rows past its end
+    (a memory's cars) draw as without it."""
     from mtd_ros.env import EgoVehicle, HumanVehicle, ego_route
     from mtd_ros.tasks import DESTINATIONS
 
@@ -89,12 +92,18 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
     road.vehicles.append(ego)
     env.controlled_vehicles = [ego]
     turns = None if stratum is None else stratified_turns(*stratum)
-    for row in obs.matrix[1:]:
+    for i, row in enumerate(obs.matrix[1:], 1):
         if row[_F["presence"]] < 0.5:
             continue
         position, heading, speed = _state(row)
         car = HumanVehicle(road, position, heading=heading, speed=speed)
         start, end = car.lane_index[:2]
+        if beliefs is not None and i < len(beliefs):
+            if not start.startswith("o"):
+                car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
+            draw_believed(car, beliefs[i], rng, approaching=start.startswith("o"))
+            road.vehicles.append(car)
+            continue
         if start.startswith("o"):  # on its approach lane: its turn is not seen
             if turns is None:
                 draw_turn(car, rng)
@@ -162,6 +171,22 @@ def stratified_turns(index: int, shared: Any) -> Iterator[dict[int, int]]:
         yield {origin: [d for d in range(4) if d != origin][order[index % 3]] for origin in range(4)}
 
 
+def draw_believed(car: Any, belief: np.ndarray, rng: np.random.Generator, approaching: bool) -> None:
+    """``car``'s style, and where it is ``approaching`` (on its approach lane ``o{k} -> ir{k}``) its turn, drawn from
+    ``belief`` (styles x turns, the turn ``t`` leading to arm ``k + 1 + t``): else its style from the styles'
+    marginal."""
+    from mtd_ros.scenario import STYLES
+
+    p = np.asarray(belief, dtype=float)
+    if approaching:
+        style, turn = divmod(int(rng.choice(p.size, p=p.ravel() / p.sum())), p.shape[1])
+        car.plan_route_to("o" + str((int(car.lane_index[0][1:]) + 1 + turn) % 4))
+    else:
+        marginal = p.sum(axis=1)
+        style = int(rng.choice(len(marginal), p=marginal / marginal.sum()))
+    car.set_style(list(STYLES)[style])
+
+
 def draw_turn(car: Any, rng: np.random.Generator) -> None:
     """A new destination for a car on its approach lane ``o{k} -> ir{k}``: any of the other three arms."""
     origin = int(car.lane_index[0][1:])
@@ -173,5 +198,5 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_turn", "empty_template",
-           "imagine", "reseed", "stratified_turns"]
+__all__ = ["SPAWN_GAP", "STYLE_SLACK", "UNSEEN_DENSITY", "UNSEEN_SPEED", "add_unseen", "draw_believed", "draw_turn",
+           "empty_template", "imagine", "reseed", "stratified_turns"]

@@ -55,7 +55,9 @@ full observation (``mtd_ros.memory``), moved on as ``motion`` says (``constant``
 vouch for the road (``mtd_ros.imagine.add_unseen``); ``stratify=true`` stratifies the approaching cars' turns
 over the step's futures, so that each turn of each car is played equally often (``mtd_ros.imagine.stratified_turns``);
 ``styles=true`` draws each car's style among those its
-seen speed fits; ``workers=N`` plays its futures in N processes
+seen speed fits; ``intentions=true`` draws each car's style and turn from a belief inferred
+from how it has moved so far (``mtd_ros.intentions``: its style shows within a few steps, its
+turn hardly before it takes it); ``workers=N`` plays its futures in N processes
 (``FuturePool``), to the same decisions. Its defaults (``IMAGINED``) were chosen on the
 tuning seeds:
 
@@ -71,6 +73,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mtd_ros.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine, reseed
+from mtd_ros.intentions import Intentions
 from mtd_ros.memory import MOTIONS, Memory
 from mtd_ros.messages import Observation
 from mtd_ros.policies.base import PolicyError, register
@@ -133,7 +136,8 @@ class FuturesCheck:
                  futures: int = 3, horizon: int = 6, frequency: int = 15, draw: int = 0, accept: int = 0,
                  stall: bool = False, patience: float = 0.0, wait: bool | str = False, rush: bool = False,
                  margin: int = 0,
-                 scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None) -> None:
+                 scenario: Any = None, name: str = "sampled", memory: Any = None, pool: Any = None,
+                 intentions: Any = None) -> None:
         if int(futures) < 1 or int(horizon) < 0 or int(frequency) < 1:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
@@ -151,6 +155,10 @@ class FuturesCheck:
             raise PolicyError(f"{name}: frequency must be a multiple of the scenario's policy_frequency "
                               f"({per_decision}), got {frequency}")
         self.make_future, self.on_exit, self.memory, self.pool = make_future, on_exit, memory, pool
+        self.intentions = intentions
+        self.beliefs: np.ndarray | None = None
+        """the latest step's beliefs over the observed cars' styles and turns (``mtd_ros.intentions``), where the
+        check has ``intentions``"""
         self.futures, self.horizon, self.frequency = int(futures), int(horizon), int(frequency)
         self.draw, self.accept, self.stall, self.patience = int(draw), int(accept), bool(stall), float(patience)
         if wait not in (True, False, "junction"):
@@ -175,6 +183,8 @@ class FuturesCheck:
         self.rule.reset(task, seed)
         if self.memory is not None:
             self.memory.reset()
+        if self.intentions is not None:
+            self.intentions.reset()
         if self.pool is not None and self.pool.pool is None:
             self.pool.start(task)
         self.seed = int(seed)
@@ -182,6 +192,8 @@ class FuturesCheck:
 
     def __call__(self, obs: Observation, proposal: int) -> int:
         scene = self.scene = obs if self.memory is None else self.memory(obs)  # every step: it tracks the cars
+        if self.intentions is not None:
+            self.beliefs = self.intentions(obs)
         if self.late or not self._matters(obs, proposal):
             return proposal
         self.checked += 1
@@ -190,7 +202,7 @@ class FuturesCheck:
 
         def count(action: int, stop_at: int | None = None, hold: bool = False) -> int:
             if self.pool is not None:
-                return self.pool.crashes(scene, seeds, action, stop_at, hold)
+                return self.pool.crashes(scene, seeds, action, stop_at, hold, self.beliefs)
             return self._crashes(futures, action, stop_at, hold)
 
         started = time.time()
@@ -368,7 +380,7 @@ class SampledFuturesPolicy(CheckedRule):
 
 IMAGINED: dict[str, Any] = {"futures": 6, "horizon": 6, "frequency": 5, "accept": 1, "patience": 0, "wait": False,
                               "rush": False, "margin": 0, "styles": False, "memory": 0, "motion": "constant",
-                              "unseen": 0.0, "stratify": False, "workers": 1}
+                              "unseen": 0.0, "stratify": False, "intentions": False, "workers": 1}
 """``imagined``'s defaults, chosen on the tuning seeds 500-549 (docs/scenario.md)"""
 
 
@@ -386,13 +398,12 @@ class ImaginedFuturesPolicy(CheckedRule):
                  margin: int = IMAGINED["margin"], styles: bool = bool(IMAGINED["styles"]),
                  memory: float = IMAGINED["memory"], motion: str = IMAGINED["motion"],
                  unseen: float = IMAGINED["unseen"],
-                 stratify: bool = bool(IMAGINED["stratify"]), workers: int = IMAGINED["workers"],
-                 scenario: Any = None) -> None:
+                 stratify: bool = bool(IMAGINED["stratify"]), intentions: bool = bool(IMAGINED["intentions"]),
+                 workers: int = IMAGINED["workers"], scenario: Any = None) -> None:
         self.check = imagined_check(scenario, self.name, futures=futures, horizon=horizon, frequency=frequency,
                                     draw=draw, accept=accept, stall=stall, patience=patience, wait=wait, rush=rush,
                                     margin=margin, styles=styles, memory=memory, motion=motion, unseen=unseen,
-                                    stratify=stratify,
-                                    workers=workers)
+                                    stratify=stratify, intentions=intentions, workers=workers)
 
 
 def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any) -> FuturesCheck:
@@ -401,7 +412,9 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     patience), ``memory``: for how many seconds a car that left the observation is kept in the scenes (0: none;
     ``mtd_ros.memory``), ``unseen``: the density [cars/m] of the cars drawn where a full observation cannot vouch
     for the road (0: none; ``mtd_ros.imagine.add_unseen``), ``stratify``: the approaching cars' turns stratified
-    over the step's futures (``mtd_ros.imagine.stratified_turns``), and ``workers``: how many processes play the futures (1: this one)."""
+    over the step's futures (``mtd_ros.imagine.stratified_turns``), ``intentions``: each car's style and turn drawn
+    from a belief inferred from how it moved (``mtd_ros.intentions``; instead of ``styles`` and ``stratify``), and
+    ``workers``: how many processes play the futures (1: this one)."""
     from mtd_ros.scenario import ScenarioConfig
 
     config = scenario or ScenarioConfig()
@@ -409,6 +422,7 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
     keep, workers, styles = float(settings.pop("memory")), int(settings.pop("workers")), bool(settings.pop("styles"))
     motion = str(settings.pop("motion"))
     unseen, stratify = float(settings.pop("unseen")), bool(settings.pop("stratify"))
+    intentions = bool(settings.pop("intentions"))
     if keep < 0:
         raise PolicyError(f"{name}: memory is how many seconds an unseen car is kept, >= 0, got {keep:g}")
     if not 0 <= unseen <= 0.1:
@@ -420,16 +434,20 @@ def imagined_check(scenario: Any = None, name: str = "imagined", **settings: Any
         raise PolicyError(f"{name}: motion is how the memory moves a car it keeps: one of {', '.join(MOTIONS)}, "
                           f"got {motion!r}")
     memory = tracker(config, keep, motion) if keep else None
+    if intentions and (styles or stratify):
+        raise PolicyError(f"{name}: intentions draws each car's style and turn from its belief; it replaces styles "
+                          f"and stratify, so give one of them")
     pool = FuturePool(workers, config, {**settings, "styles": styles, "unseen": unseen, "stratify": stratify}
                       ) if workers > 1 else None
 
     def make_future(obs: Observation, seed: list[int]) -> Any:
         stratum = (seed[2], [*seed[:2], *seed[3:]]) if stratify else None  # seed: [episode seed, step, future, ...]
-        return imagine(obs, seed, template(obs.task, config), config, styles, unseen, stratum)
+        return imagine(obs, seed, template(obs.task, config), config, styles, unseen, stratum, check.beliefs)
 
     check = FuturesCheck(make_future,
                          lambda obs: check.rule.on_exit(obs.matrix, obs.task),
-                         **settings, scenario=config, name=name, memory=memory, pool=pool)
+                         **settings, scenario=config, name=name, memory=memory, pool=pool,
+                         intentions=believer(config) if intentions else None)
     return check
 
 
@@ -442,6 +460,18 @@ def tracker(config: Any, keep: float, motion: str = "constant") -> Memory:
         return imagine(scene, [scene.seed, scene.step, 1 << 20], template(scene.task, config), config)
 
     return Memory(lambda task: template(task, config).road.network, keep=keep, motion=motion, simulate=simulate)
+
+
+def believer(config: Any, **settings: Any) -> Intentions:
+    """An ``Intentions`` on ``config``'s maps: each hypothesis is the previous scene rebuilt by ``imagine`` with
+    every car's style and turn set, played on at the scenario's own frequency; ``settings`` as ``Intentions`` takes
+    them (``speed_noise``, ``position_noise``, ...)."""
+
+    def simulate(scene: Observation, beliefs: np.ndarray) -> Any:
+        return imagine(scene, [scene.seed, scene.step, 1 << 21], template(scene.task, config), config,
+                       beliefs=beliefs)
+
+    return Intentions(simulate, style_weights=config.style_weights, **settings)
 
 
 class FuturePool:
@@ -473,7 +503,7 @@ class FuturePool:
             job.result()
 
     def crashes(self, scene: Observation, seeds: list[list[int]], action: int, stop_at: int | None = None,
-                hold: bool = False) -> int:
+                hold: bool = False, beliefs: np.ndarray | None = None) -> int:
         """In how many futures of ``scene`` (one per seed) the ego crashes after ``action``; counted a batch of
         ``workers`` futures at a time up to ``stop_at``, so a count at or past it may be larger than
         ``_crashes`` gives (it still loses)."""
@@ -483,7 +513,7 @@ class FuturePool:
         for first in range(0, len(seeds), self.workers):
             if stop_at is not None and crashes >= stop_at:
                 break
-            jobs = [(scene, seed, action, hold) for seed in seeds[first:first + self.workers]]
+            jobs = [(scene, seed, action, hold, beliefs) for seed in seeds[first:first + self.workers]]
             crashes += sum(self.pool.map(_play, jobs))
         return crashes
 
@@ -506,13 +536,14 @@ def _warm(task: str) -> None:
     template(task, _WORKER["config"])
 
 
-def _play(job: tuple[Observation, list[int], int, bool]) -> int:
-    scene, seed, action, hold = job
+def _play(job: tuple[Observation, list[int], int, bool, np.ndarray | None]) -> int:
+    scene, seed, action, hold, beliefs = job
     check: FuturesCheck = _WORKER["check"]
+    check.beliefs = beliefs
     check.rule.reset(scene.task, scene.seed)
     return check._crashes(check.build(scene, [seed]), action, hold=hold)
 
 
 __all__ = ["CheckedRule", "FuturePool", "FuturesCheck", "ImaginedFuturesPolicy", "RealtimeHooks", "observed_branch",
            "observed_cars", "tracker",
-           "SampledFuturesPolicy", "imagined_check", "redraw_hidden", "template"]
+           "SampledFuturesPolicy", "believer", "imagined_check", "redraw_hidden", "template"]
