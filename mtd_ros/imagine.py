@@ -28,7 +28,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from mtd_ros.messages import Observation
-from mtd_ros.scenario import FEATURES, ScenarioConfig
+from mtd_ros.scenario import FEATURES, STYLES, ScenarioConfig
 from mtd_ros.simulation import EpisodeSpec, Simulation
 
 _F = {name: FEATURES.index(name) for name in FEATURES}
@@ -98,20 +98,17 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
         position, heading, speed = _state(row)
         car = HumanVehicle(road, position, heading=heading, speed=speed)
         start, end = car.lane_index[:2]
-        if beliefs is not None and i < len(beliefs):
-            if not start.startswith("o"):
-                car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
-            draw_believed(car, beliefs[i], rng, approaching=start.startswith("o"))
-            road.vehicles.append(car)
-            continue
-        if start.startswith("o"):  # on its approach lane: its turn is not seen
-            if turns is None:
-                draw_turn(car, rng)
-            else:
-                car.plan_route_to("o" + str(next(turns)[int(start[1:])]))
-        else:
+        approaching = start.startswith("o")  # on its approach lane: its turn is not seen
+        if not approaching:
             car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
-        car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
+        if beliefs is not None and i < len(beliefs):
+            draw_believed(car, beliefs[i], rng, approaching)
+        else:
+            if approaching and turns is None:
+                draw_turn(car, rng)
+            elif approaching:
+                car.plan_route_to("o" + str(next(turns)[int(start[1:])]))
+            car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
         road.vehicles.append(car)
     if unseen > 0 and obs.matrix[:config.vehicles_count, _F["presence"]].min() > 0.5:
         add_unseen(road, ego, road.vehicles[1:config.vehicles_count], unseen, rng)
@@ -175,8 +172,6 @@ def draw_believed(car: Any, belief: np.ndarray, rng: np.random.Generator, approa
     """``car``'s style, and where it is ``approaching`` (on its approach lane ``o{k} -> ir{k}``) its turn, drawn from
     ``belief`` (styles x turns, the turn ``t`` leading to arm ``k + 1 + t``): else its style from the styles'
     marginal."""
-    from mtd_ros.scenario import STYLES
-
     p = np.asarray(belief, dtype=float)
     if approaching:
         style, turn = divmod(int(rng.choice(p.size, p=p.ravel() / p.sum())), p.shape[1])
