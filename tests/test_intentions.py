@@ -95,7 +95,7 @@ def test_on_a_real_episode_the_beliefs_find_the_real_cars_styles():
     rule = MapRulePolicy(**TEACHER, scenario=CONFIG)
     rule.reset("left", 701)
     intentions = believer(CONFIG)
-    given, seen, last = [], {}, {}
+    given, seen = [], {}
     while not obs.done and obs.step < 15:
         beliefs = intentions(obs)
         now = {}
@@ -137,6 +137,9 @@ def test_futures_drawn_from_the_beliefs_count_the_same_in_processes():
     check(obs, CRUISE)
     seeds = check.seeds(obs)
     alone = [check._crashes(check.build(obs, seeds), action) for action in (0, 1, 2)]
+    beliefs, check.beliefs = check.beliefs, None
+    assert [check._crashes(check.build(obs, seeds), action) for action in (0, 1, 2)] != alone  # they matter here
+    check.beliefs = beliefs
     settings = {k: v for k, v in IMAGINED.items() if k not in ("memory", "workers", "intentions")}
     pool = FuturePool(2, CONFIG, settings)
     try:
