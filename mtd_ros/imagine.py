@@ -104,10 +104,11 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
         if beliefs is not None and i < len(beliefs):
             draw_believed(car, beliefs[i], rng, approaching)
         else:
-            if approaching and turns is None:
-                draw_turn(car, rng)
-            elif approaching:
-                car.plan_route_to("o" + str(next(turns)[int(start[1:])]))
+            if approaching:
+                if turns is None:
+                    draw_turn(car, rng)
+                else:
+                    car.plan_route_to("o" + str(next(turns)[int(start[1:])]))
             car.randomize_behavior(speed - STYLE_SLACK if fit_styles else None)
         road.vehicles.append(car)
     if unseen > 0 and obs.matrix[:config.vehicles_count, _F["presence"]].min() > 0.5:
