@@ -38,10 +38,42 @@ def _write(command: str, draw: Callable[[], Path], errors: tuple[type[Exception]
     return 0
 
 
+def pick_summaries(summaries: dict[str, dict], policies: list[str] | None,
+                   labels: list[str] | None) -> dict[str, dict]:
+    """``summaries`` with only ``policies``, in their order (default: all, as read), shown as ``labels`` (one per
+    policy kept; default: the policies' own labels)."""
+    policies = policies or list(summaries)
+    missing = [p for p in policies if p not in summaries]
+    if missing:
+        raise ValueError(f"--policies: no {', '.join(map(repr, missing))} in the files; they hold "
+                         f"{', '.join(map(repr, summaries))}")
+    if labels and len(labels) != len(policies):
+        raise ValueError(f"--labels gives {len(labels)} labels for {len(policies)} policies: give one per policy")
+    return {label: summaries[p] for p, label in zip(policies, labels or policies)}
+
+
+def parse_reference(text: str | None) -> tuple[str, dict[str, float]] | None:
+    """``LABEL=LEFT,STRAIGHT,RIGHT`` (success %, e.g. the paper's table) -> (label, success per task)."""
+    if text is None:
+        return None
+    label, sep, values = text.rpartition("=")
+    try:
+        rates = [float(v) for v in values.split(",")]
+    except ValueError:
+        rates = []
+    if not sep or not label or len(rates) != 3:
+        raise ValueError(f"--reference {text!r}: give LABEL=LEFT,STRAIGHT,RIGHT, success % per task, "
+                         f"e.g. \"paper's MTD-GPT=70,83,95\"")
+    return label, dict(zip(("left", "straight", "right"), rates))
+
+
 def cmd_outcomes(args: argparse.Namespace) -> int:
     from mtd_ros.plots import outcome_bars
 
-    return _write("outcomes", lambda: outcome_bars(read_summaries(args.results), args.output, title=args.title),
+    return _write("outcomes", lambda: outcome_bars(pick_summaries(read_summaries(args.results), args.policies,
+                                                                  args.labels),
+                                                   args.output, title=args.title,
+                                                   reference=parse_reference(args.reference)),
                   (ValueError, KeyError))
 
 
@@ -110,6 +142,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     outcomes.add_argument("results", nargs="+", help="JSON files written by `mtd evaluate --json`")
     outcomes.add_argument("-o", "--output", required=True, help="PNG to write")
     outcomes.add_argument("--title", default="")
+    outcomes.add_argument("--policies", nargs="+", help="the policies to draw, in this order (default: all)")
+    outcomes.add_argument("--labels", nargs="+", help="their names on the figure, one per policy drawn")
+    outcomes.add_argument("--reference", help="a published success rate per task, drawn as a dashed line: "
+                          "LABEL=LEFT,STRAIGHT,RIGHT")
     outcomes.set_defaults(func=cmd_outcomes)
 
     sweep = plots.add_parser("sweep", help="success per task as a condition varies (traffic density, driver "

@@ -42,8 +42,10 @@ def legend_outside(fig: plt.Figure, axes: list, ncol: int | None = None) -> None
                    ncol=ncol or min(len(handles), 4))
 
 
-def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Path, title: str = "") -> Path:
-    """Stacked success / crash / timeout bars: one panel per task, one bar per policy, 95 % CI on success."""
+def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Path, title: str = "",
+                 reference: tuple[str, dict[str, float]] | None = None) -> Path:
+    """Stacked success / crash / timeout bars: one panel per task, one bar per policy, 95 % CI on success;
+    ``reference``: (label, success % per task), a published figure drawn across each panel as a dashed line."""
     tasks = [t for t in ("left", "straight", "right") if any(t in s for s in summaries.values())]
     labels = list(summaries)
     fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.0, 1.5 + 0.75 * len(labels) * len(tasks)), 4.8), sharey=True,
@@ -59,19 +61,21 @@ def outcome_bars(summaries: dict[str, dict[str, dict[str, Any]]], path: str | Pa
             ])
             bars = ax.bar(x, rates, bottom=bottom, color=colour, label=outcome)
             if outcome == "arrived":  # the success rate, written on its bar
-                ax.bar_label(bars, labels=[f"{r:.0f}" if r >= 8 else "" for r in rates], label_type="center",
-                             fontsize=8, color="white")
+                ax.bar_label(bars, labels=[f"{r:.1f}".removesuffix(".0") if r >= 8 else "" for r in rates],
+                             label_type="center", fontsize=8, color="white")
             bottom += rates
         lo = np.array([100 * s[task]["arrived"]["ci95"][0] if task in s else 0 for s in summaries.values()])
         hi = np.array([100 * s[task]["arrived"]["ci95"][1] if task in s else 0 for s in summaries.values()])
         mid = np.array([100 * s[task]["arrived"]["rate"] if task in s else 0 for s in summaries.values()])
         ax.errorbar(x, mid, yerr=np.clip([mid - lo, hi - mid], 0, None), fmt="none", ecolor="black", capsize=3)
+        if reference is not None and task in reference[1]:
+            ax.axhline(reference[1][task], color="black", linestyle="--", linewidth=1, label=reference[0])
         ax.set_xticks(x, labels, rotation=35, ha="right", fontsize=8)
         ax.grid(axis="x", visible=False)
         ax.set_title(task)
         ax.set_ylim(0, 100)
     axes[0][0].set_ylabel("% of episodes")
-    legend_outside(fig, axes[0][-1:], ncol=3)
+    legend_outside(fig, axes[0][-1:], ncol=4)
     return save_figure(fig, path, title)
 
 

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from mtd_ros.cli import main
-from mtd_ros.plot_cli import read_conditions, read_summaries
+from mtd_ros.plot_cli import parse_reference, pick_summaries, read_conditions, read_summaries
 from mtd_ros.scenario import ScenarioConfig
 from mtd_ros.training_curves import read_log
 
@@ -26,6 +26,9 @@ def assert_png(path: Path) -> None:
 
 @pytest.mark.parametrize("argv", [
     ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")],
+    ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"), "--policies",
+     "oracle", "rule", "--labels", "ceiling",
+     "the rule", "--reference", "paper=70,83,95"],
     ["sweep", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"), "--labels", "a", "b"],
     ["curves", str(DATA / "experts"), "--window", "10"],
     ["training", str(DATA / "gpt")],
@@ -43,6 +46,28 @@ def test_outcomes_merge_files_and_keep_repeated_labels_apart():
     assert list(read_summaries([rule, str(DATA / "outcomes" / "baselines.json")])) == [
         "rule", "constant:action=2", "oracle"]
     assert list(read_summaries([rule, rule])) == ["rule", "rule (rule)"]
+
+
+def test_outcomes_pick_order_and_rename_policies():
+    summaries = read_summaries([str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")])
+    picked = pick_summaries(summaries, ["oracle", "rule"], ["ceiling", "the rule"])
+    assert list(picked) == ["ceiling", "the rule"] and picked["ceiling"] is summaries["oracle"]
+    assert list(pick_summaries(summaries, None, None)) == list(summaries)
+    with pytest.raises(ValueError, match="no 'expert' in the files; they hold 'rule', 'constant:action=2', 'oracle'"):
+        pick_summaries(summaries, ["expert"], None)
+    with pytest.raises(ValueError, match="one per policy"):
+        pick_summaries(summaries, ["oracle", "rule"], ["ceiling"])
+
+
+def test_a_reference_is_a_label_and_three_rates_or_a_clear_error(capsys, tmp_path):
+    assert parse_reference("paper's MTD-GPT=70,83,95") == ("paper's MTD-GPT", {"left": 70, "straight": 83, "right": 95})
+    assert parse_reference(None) is None
+    for bad in ("70,83,95", "paper=70,83", "paper=a,b,c"):
+        with pytest.raises(ValueError, match="LABEL=LEFT,STRAIGHT,RIGHT"):
+            parse_reference(bad)
+    out = tmp_path / "figure.png"
+    assert main(["plot", "outcomes", str(DATA / "outcomes" / "rule.json"), "--reference", "x=1", "-o", str(out)]) == 2
+    assert "LABEL=LEFT,STRAIGHT,RIGHT" in capsys.readouterr().err and not out.exists()
 
 
 def test_sweep_conditions_group_files_and_are_labelled_by_their_scenario(tmp_path):
