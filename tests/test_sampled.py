@@ -369,6 +369,21 @@ def test_wait_weighs_waiting_throughout_beside_each_action():
     assert make_policy("imagined", wait=True).check.wait and not make_policy("imagined").check.wait
 
 
+def test_patience_weighs_waiting_only_until_its_second():
+    from dataclasses import replace
+
+    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+
+    obs = Simulation().start(0, "left", 604)
+    counts = {(SPEED_UP, False): 1, (1, False): 1, (SLOW_DOWN, False): 1, (SLOW_DOWN, True): 0}
+    check = counted(counts, wait=True, accept=1, patience=10)
+    assert check(replace(obs, stamp=9.0), SPEED_UP) == SLOW_DOWN  # holding out: the go must crash in none
+    assert check(replace(obs, stamp=10.0), SPEED_UP) == SPEED_UP  # from then on accept applies
+    check = counted(counts, wait=True, accept=0, patience=10)
+    assert check(replace(obs, stamp=10.0), SPEED_UP) == SPEED_UP  # the go fails, but waiting is no longer weighed
+    assert counted(counts, wait=True, accept=0)(replace(obs, stamp=30.0), SPEED_UP) == SLOW_DOWN  # 0: throughout
+
+
 def test_wait_junction_weighs_waiting_only_once_the_ego_is_past_its_line():
     from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
 

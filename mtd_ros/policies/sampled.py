@@ -19,8 +19,9 @@ the rule driving on for ``horizon`` decisions; if it crashes in at most ``accept
 (0: none) it is taken. Otherwise every action is played on the same futures and the one
 that crashes in the fewest is taken (ties: the rule's, then the faster). ``stall=true``
 also counts as failed a future in which the ego stands inside the junction at the end;
-``patience=T`` applies ``accept`` only from the episode's second T on (before it: 0), a
-tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
+``patience=T`` holds out for a safe go until the episode's second T: before it a proposal must crash in no
+future, and the waiting plan (``wait``) is weighed; from T on ``accept`` applies and waiting is no longer
+weighed, a tolerance of risk that grows as the episode's time runs out; ``wait=true`` weighs, beside
 each action, one plan: slowing down throughout the horizon (``wait=junction``: only once the ego is past
 its line, where standing is a choice between being struck and letting the car by); ``rush=true`` another: speeding up
 throughout (through the junction without the rule's second thoughts); ``margin=N``: another action
@@ -142,7 +143,8 @@ class FuturesCheck:
             raise PolicyError(f"{name}: futures >= 1, horizon >= 0 and frequency >= 1, got {futures}, {horizon}, "
                               f"{frequency}")
         if float(patience) < 0:
-            raise PolicyError(f"{name}: patience is the episode time [s] from which accept applies, >= 0, "
+            raise PolicyError(f"{name}: patience is the episode time [s] from which accept applies and waiting is "
+                              f"no longer weighed, >= 0, "
                               f"got {patience}")
         if not 0 <= int(margin) < int(futures):
             raise PolicyError(f"{name}: margin: another action replaces a failed proposal if it crashes in more "
@@ -207,13 +209,14 @@ class FuturesCheck:
 
         started = time.time()
         crashes = count(proposal)
-        if crashes <= (self.accept if obs.stamp >= self.patience else 0):
+        holding_out = obs.stamp < self.patience
+        if crashes <= (0 if holding_out else self.accept):
             return proposal
         spent = time.time() - started
         best = (crashes - self.margin, 0, -proposal)  # another action beats it by crashing in fewer than that
         plans = [(action, False) for action in sorted({0, 1, 2} - {proposal}, reverse=True)]
         past_line = self.wait == "junction" and bool(self.rule.stands_in_junction(obs.matrix, obs.task, speed=np.inf))
-        waits = self.wait is True or past_line
+        waits = (self.wait is True or past_line) and (holding_out or not self.patience)
         plans += [(SLOW_DOWN, True)] * waits + [(SPEED_UP, True)] * self.rush
         for action, hold in plans:
             if self.deadline is not None and time.time() + spent > self.deadline:
