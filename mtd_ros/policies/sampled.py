@@ -144,8 +144,7 @@ class FuturesCheck:
                               f"{frequency}")
         if float(patience) < 0:
             raise PolicyError(f"{name}: patience is the episode time [s] from which accept applies and waiting is "
-                              f"no longer weighed, >= 0, "
-                              f"got {patience}")
+                              f"no longer weighed, >= 0, got {patience}")
         if not 0 <= int(margin) < int(futures):
             raise PolicyError(f"{name}: margin: another action replaces a failed proposal if it crashes in more "
                               f"than margin fewer of the {futures} futures: 0..{int(futures) - 1}, got {margin}")
