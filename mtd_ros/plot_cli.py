@@ -54,6 +54,8 @@ def pick_summaries(summaries: dict[str, dict], policies: list[str] | None,
 
 def parse_reference(text: str | None) -> tuple[str, dict[str, float]] | None:
     """``LABEL=LEFT,STRAIGHT,RIGHT`` (success %, e.g. the paper's table) -> (label, success per task)."""
+    from mtd_ros.tasks import TASKS
+
     if text is None:
         return None
     label, sep, values = text.rpartition("=")
@@ -61,10 +63,10 @@ def parse_reference(text: str | None) -> tuple[str, dict[str, float]] | None:
         rates = [float(v) for v in values.split(",")]
     except ValueError:
         rates = []
-    if not sep or not label or len(rates) != 3:
+    if not sep or not label or len(rates) != len(TASKS):
         raise ValueError(f"--reference {text!r}: give LABEL=LEFT,STRAIGHT,RIGHT, success % per task, "
                          f"e.g. \"paper's MTD-GPT=70,83,95\"")
-    return label, dict(zip(("left", "straight", "right"), rates))
+    return label, dict(zip(TASKS, rates))
 
 
 def cmd_outcomes(args: argparse.Namespace) -> int:

@@ -26,9 +26,8 @@ def assert_png(path: Path) -> None:
 
 @pytest.mark.parametrize("argv", [
     ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json")],
-    ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"), "--policies",
-     "oracle", "rule", "--labels", "ceiling",
-     "the rule", "--reference", "paper=70,83,95"],
+    ["outcomes", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"),
+     "--policies", "oracle", "rule", "--labels", "ceiling", "the rule", "--reference", "paper=70,83,95"],
     ["sweep", str(DATA / "outcomes" / "rule.json"), str(DATA / "outcomes" / "baselines.json"), "--labels", "a", "b"],
     ["curves", str(DATA / "experts"), "--window", "10"],
     ["training", str(DATA / "gpt")],
