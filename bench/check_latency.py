@@ -24,9 +24,9 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import Row, median, percentile, write_rows  # noqa: E402
+from mtd_ros.core.tasks import TASKS  # noqa: E402
 from mtd_ros.policies import make_policy  # noqa: E402
-from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
-from mtd_ros.tasks import TASKS  # noqa: E402
+from mtd_ros.sim.simulation import Simulation, episode_plan  # noqa: E402
 
 
 def main() -> None:

@@ -25,13 +25,13 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import Row, median, write_rows  # noqa: E402
-from mtd_ros import messages  # noqa: E402
+from mtd_ros.wire import messages  # noqa: E402
 
 GOAL = 3.0
 
 
 def observation_text() -> str:
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     sim = Simulation()
     sim.start(0, "left", 0)

@@ -27,7 +27,7 @@ if __package__ in (None, ""):
 
 from bench.common import Row, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros.bag import episode_events  # noqa: E402
-from mtd_ros.tasks import TASKS  # noqa: E402
+from mtd_ros.core.tasks import TASKS  # noqa: E402
 
 GOAL = 1.8
 SIM_LINE = re.compile(r"^\[simulator\d*\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (peers connected|done:)")

@@ -1,4 +1,4 @@
-"""Is the fast road exact, and how much faster is it? Stock highway-env road classes against ``mtd_ros.fast_road``.
+"""Is the fast road exact, and how much faster is it? Stock highway-env road classes against ``mtd_ros.sim.fast_road``.
 
     .venv/bin/python bench/fast_road.py --episodes 20
 
@@ -18,9 +18,9 @@ import time
 
 from tqdm import tqdm
 
-from mtd_ros.env import ScenarioConfig, make_env
-from mtd_ros.fast_road import trace_episode
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.tasks import TASKS
+from mtd_ros.sim.env import ScenarioConfig, make_env
+from mtd_ros.sim.fast_road import trace_episode
 
 
 def main() -> int:

@@ -43,10 +43,11 @@ import numpy as np  # noqa: E402
 
 from bench.common import Row, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros import bag  # noqa: E402
-from mtd_ros.scenario import ScenarioConfig  # noqa: E402
-from mtd_ros.evaluation import PolicySpec, run_episode  # noqa: E402
-from mtd_ros.simulation import Simulation, episode_plan  # noqa: E402
-from mtd_ros.tasks import TASKS  # noqa: E402
+from mtd_ros.core.scenario import ScenarioConfig  # noqa: E402
+from mtd_ros.core.tasks import TASKS  # noqa: E402
+from mtd_ros.eval.evaluation import run_episode  # noqa: E402
+from mtd_ros.policies.base import PolicySpec
+from mtd_ros.sim.simulation import Simulation, episode_plan  # noqa: E402
 
 GOAL = 0.90
 SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")

@@ -59,14 +59,25 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.evaluation import PolicySpec, parse_assignments
-from mtd_ros.messages import POLICY_INFO, MessageError, action_doc, decode_observation, encode
-from mtd_ros.params import UsageError
-from mtd_ros.policies import PolicyError, check_params, known_policies, make_policy, needs_simulator
-from mtd_ros.provenance import checkpoint_hashes, code_identity
-from mtd_ros.scenario import FEATURES, ScenarioConfig
-from mtd_ros.tasks import check_action
-
+from mtd_ros.core.params import UsageError, parse_assignments
+from mtd_ros.core.provenance import checkpoint_hashes, code_identity
+from mtd_ros.core.scenario import FEATURES, ScenarioConfig
+from mtd_ros.core.tasks import check_action
+from mtd_ros.policies import (
+    PolicyError,
+    check_params,
+    known_policies,
+    make_policy,
+    needs_simulator,
+)
+from mtd_ros.policies.base import PolicySpec
+from mtd_ros.wire.messages import (
+    POLICY_INFO,
+    MessageError,
+    action_doc,
+    decode_observation,
+    encode,
+)
 
 ANSWERED_EPISODES = 16
 MAX_STEPS = 10_000

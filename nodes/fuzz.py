@@ -4,7 +4,7 @@
 
 Starts mtd-record, mtd-decide (``--policy``, the rule by default) and mtd-sim
 (lockstep) as processes and, once the first observation is out, publishes
-``--messages`` cases of ``mtd_ros.fuzz.Fuzzer`` at ``--rate`` msg/s, interleaved
+``--messages`` cases of ``mtd_ros.wire.fuzz.Fuzzer`` at ``--rate`` msg/s, interleaved
 with the stack's own traffic: observations (to the decision node and the
 recorder), actions (to the simulator and the recorder) and episode events (to the
 recorder; malformed ones only, as a well-formed fake would be a real event to
@@ -39,17 +39,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
+from mtd_ros_nodes.launcher import node_command
+from mtd_ros_nodes.ros_common import (
+    ACTION_TOPIC,
+    EPISODE_TOPIC,
+    OBSERVATION_TOPIC,
+    reliable_qos,
+)
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
 from mtd_ros import bag
-from mtd_ros.env import ScenarioConfig
-from mtd_ros.evaluation import evaluate
-from mtd_ros.fuzz import SEMANTIC, Fuzzer
-from mtd_ros.messages import ACTION, EPISODE_EVENT, OBSERVATION, decode
-from mtd_ros.tasks import TASKS
-from mtd_ros_nodes.launcher import node_command
-from mtd_ros_nodes.ros_common import ACTION_TOPIC, EPISODE_TOPIC, OBSERVATION_TOPIC, reliable_qos
+from mtd_ros.core.tasks import TASKS
+from mtd_ros.eval.evaluation import evaluate
+from mtd_ros.sim.env import ScenarioConfig
+from mtd_ros.wire.fuzz import SEMANTIC, Fuzzer
+from mtd_ros.wire.messages import ACTION, EPISODE_EVENT, OBSERVATION, decode
 
 TOPICS = {OBSERVATION: "/" + OBSERVATION_TOPIC, ACTION: "/" + ACTION_TOPIC, EPISODE_EVENT: "/" + EPISODE_TOPIC}
 SHARES = {OBSERVATION: 0.45, ACTION: 0.45, EPISODE_EVENT: 0.10}
@@ -107,7 +112,7 @@ class FuzzReport:
 
 
 def _rss_mib(pid: int) -> float:
-    from mtd_ros.procstat import rss_bytes
+    from mtd_ros.core.procstat import rss_bytes
 
     try:
         return rss_bytes(pid) / 2**20

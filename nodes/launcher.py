@@ -53,8 +53,8 @@ from typing import Any, Callable
 from tqdm import tqdm
 
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
-from mtd_ros.params import UsageError
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.params import UsageError
+from mtd_ros.core.tasks import TASKS
 
 ROLES = ("simulator", "decision", "recorder")
 
@@ -216,7 +216,7 @@ class NodeProcess:
 def policy_label(bag: Path) -> str:
     """The policy the decision node ran, as its first recorded action names it."""
     from mtd_ros.bag import read_messages, topic_names
-    from mtd_ros.messages import ACTION, MessageError, decode
+    from mtd_ros.wire.messages import ACTION, MessageError, decode
 
     topics = [t for t in topic_names(bag) if t.rsplit("/", 1)[-1] == "action" and "/shadow/" not in t]
     for msg in read_messages(bag, topics) if topics else ():
@@ -230,7 +230,7 @@ def policy_label(bag: Path) -> str:
 def outcome_table(bags: Path | list[Path], label: str | None = None) -> str:
     """Per-task outcomes of the episodes that ended in the bag(s); ``label`` defaults to the recorded policy."""
     from mtd_ros.bag import RUN_METADATA, episode_events, metadata
-    from mtd_ros.evaluation import EpisodeResult, format_table, summarise
+    from mtd_ros.eval.evaluation import EpisodeResult, format_table, summarise
 
     bags = [bags] if isinstance(bags, Path) else bags
     label = label or policy_label(bags[0])
@@ -298,7 +298,7 @@ def effective(table: list, *layers: dict[str, Any], role: str) -> dict[str, Any]
 
 def shadow_names(driver: str, shadows: list[str]) -> dict[str, str]:
     """Name -> spec of each shadow: its policy's name, ``_2``, ``_3`` ... where it repeats (the driver's too)."""
-    from mtd_ros.evaluation import PolicySpec
+    from mtd_ros.policies.base import PolicySpec
 
     taken, out = [driver], {}
     for spec in shadows:
@@ -319,8 +319,9 @@ def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params:
     Returns the simulator's effective parameters (what it will run) and the shadows by name;
     ``sim_params`` gets their names and the primary's.
     """
-    from mtd_ros.evaluation import PolicySpec
     from mtd_ros_nodes import decision, simulator
+
+    from mtd_ros.policies.base import PolicySpec
 
     profile = PROFILES[args.profile]
     dec = effective(decision.parameters(), {"policy": profile.policy}, file_values["decision"], decision_params,

@@ -4,7 +4,7 @@
     mtd-play runs/bag_x --topics /mtd/observation --wait-subscribers 1 --loops 3
 
 Messages are published as recorded (serialised, no re-encoding) on the schedule of
-``mtd_ros.replay.schedule``: spaced by their log times divided by ``--rate``, each
+``mtd_ros.bag.replay.schedule``: spaced by their log times divided by ``--rate``, each
 loop starting where the last one ended. ``--wait-subscribers N`` holds the start until
 every played topic has N subscribers. ROS arguments (``--ros-args ...``) go to
 the node as usual.
@@ -25,8 +25,8 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names
+from mtd_ros.bag.replay import parse_remaps, schedule
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
-from mtd_ros.replay import parse_remaps, schedule
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -10,7 +10,7 @@ SIGINT/SIGTERM drain the queues and finish every file with its summary and index
 All topics are recorded as ``std_msgs/msg/String``, the type of every stack topic.
 With ``scene:=true`` the bag also gets a Foxglove 3D scene topic (``scene_topic``,
 default ``mtd/scene``): one ``foxglove.SceneUpdate`` per observation, made by
-``mtd_ros.foxglove.SceneRecorder``.
+``mtd_ros.views.foxglove.SceneRecorder``.
 
 Messages over ``max_message_size`` bytes are not recorded (logged and counted): a
 peer cannot fill the disk with a few huge documents. A failed write (a full disk)
@@ -47,9 +47,16 @@ from mtd_ros_nodes.ros_common import (
 )
 from std_msgs.msg import String
 
-from mtd_ros.bag import RUN_METADATA, BagError, BagWriteError, BagWriter, WriterOptions, string_from_cdr
-from mtd_ros.foxglove import SceneRecorder
-from mtd_ros.messages import run_id_of
+from mtd_ros.bag import (
+    RUN_METADATA,
+    BagError,
+    BagWriteError,
+    BagWriter,
+    WriterOptions,
+    string_from_cdr,
+)
+from mtd_ros.views.foxglove import SceneRecorder
+from mtd_ros.wire.messages import run_id_of
 
 BURST = 200
 """queued messages a callback takes at most before the executor runs again (timers, other topics)"""

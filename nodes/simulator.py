@@ -34,9 +34,9 @@ from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
     OBSERVATION_TOPIC,
+    RUN_ID_HELP,
     SWAP_TOPIC,
     TEACHER_TOPIC,
-    RUN_ID_HELP,
     Param,
     StackNode,
     StartupError,
@@ -50,7 +50,14 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
-from mtd_ros.messages import (
+from mtd_ros.core.params import UsageError, parse_assignments
+from mtd_ros.core.provenance import code_identity
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.core.tasks import SLOW_DOWN, TASKS
+from mtd_ros.policies import PolicyError
+from mtd_ros.policies.teacher import Teacher
+from mtd_ros.sim.simulation import EpisodeSpec, Simulation, episode_plan, start_event
+from mtd_ros.wire.messages import (
     ACTION,
     MessageError,
     Observation,
@@ -60,13 +67,6 @@ from mtd_ros.messages import (
     swap_doc,
     teacher_doc,
 )
-from mtd_ros.params import UsageError, parse_assignments
-from mtd_ros.policies import PolicyError
-from mtd_ros.provenance import code_identity
-from mtd_ros.scenario import ScenarioConfig
-from mtd_ros.simulation import EpisodeSpec, Simulation, episode_plan, start_event
-from mtd_ros.tasks import SLOW_DOWN, TASKS
-from mtd_ros.teacher import Teacher
 
 MODES = ("lockstep", "realtime")
 NODE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")

@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 
 from mtd_ros import bag
-from mtd_ros.messages import action_doc, encode, episode_event_doc, swap_doc
-from mtd_ros.simulation import Simulation, episode_plan
+from mtd_ros.sim.simulation import Simulation, episode_plan
+from mtd_ros.wire.messages import action_doc, encode, episode_event_doc, swap_doc
 
 T0 = 1_700_000_000 * 10**9
 
@@ -23,9 +23,8 @@ def record(folder: Path, tasks=("left",), episodes: int = 1, seed: int = 0, poli
            teacher: bool = False, shadow: str | None = None, scene: bool = False,
            swap_at: tuple[int, int] | None = None) -> Path:
     """Drive the plan with ``policy`` and write what the recorder would; returns the bag folder."""
-    from mtd_ros.foxglove import SceneRecorder
-
-    from mtd_ros.evaluation import PolicySpec
+    from mtd_ros.policies.base import PolicySpec
+    from mtd_ros.views.foxglove import SceneRecorder
 
     sim = Simulation()
     driver = PolicySpec.parse(policy).build(sim)

@@ -13,3 +13,12 @@ def _domain() -> str:
 # DDS must never leave loopback.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = _domain()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test in ``tests/test_stack_*.py`` starts real node processes: it is a ``stack`` test."""
+    import pytest
+
+    for item in items:
+        if item.path.name.startswith("test_stack_"):
+            item.add_marker(pytest.mark.stack)

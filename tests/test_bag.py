@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from mtd_ros import bag
-from mtd_ros.messages import encode, episode_event_doc
+from mtd_ros.wire.messages import encode, episode_event_doc
 
 
 class FakeClock:
@@ -193,7 +193,9 @@ def test_a_full_disk_leaves_a_valid_file_of_the_complete_chunks(tmp_path):
         writer.write("/mtd/observation", payloads[0], 0)
 
 
-def test_a_bag_folder_on_a_full_disk_is_finished_with_its_metadata(tmp_path):
+def test_a_bag_folder_on_a_full_disk_is_finished_with_its_metadata(tmp_path, monkeypatch):
+    from mtd_ros.bag import writer as bag_writer
+
     folder = tmp_path / "bagdir"
     writer = bag.BagWriter(folder, bag.WriterOptions(chunk_size=4096, compression="none"))
     real = bag.McapFileWriter
@@ -201,13 +203,11 @@ def test_a_bag_folder_on_a_full_disk_is_finished_with_its_metadata(tmp_path):
     def failing(path, options, clock):
         return real(path, options, clock, opener=lambda p: FullDisk(p, 60_000))
 
-    bag.McapFileWriter = failing
-    try:
-        with pytest.raises(bag.BagWriteError):
-            for i in range(5000):
-                writer.write("/mtd/observation", bag.cdr_string(obs_text(i)), i)
-    finally:
-        bag.McapFileWriter = real
+    monkeypatch.setattr(bag_writer, "McapFileWriter", failing)
+    with pytest.raises(bag.BagWriteError):
+        for i in range(5000):
+            writer.write("/mtd/observation", bag.cdr_string(obs_text(i)), i)
+    monkeypatch.undo()
     writer.close()
     assert (folder / "metadata.yaml").exists()
     texts = [m.text() for m in bag.read_messages(folder)]

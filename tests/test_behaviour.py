@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mtd_ros.evaluation import evaluate
+from mtd_ros.eval.evaluation import evaluate
 
 GOLDEN = Path(__file__).parent / "golden" / "behaviour.json"
 # Tuning seeds where the shipped GPT crashes (and its check changes the drive), and plain ones.

@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 
 import pytest
-
-from mtd_ros.case import CaseError, drive_case, failed_seeds, write_case
-from mtd_ros.cli import main
-from mtd_ros.evaluation import evaluate
-from mtd_ros.scenario import ScenarioConfig
 from test_plot_cli import assert_png
+
+from mtd_ros.cli import main
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.eval.evaluation import evaluate
+from mtd_ros.views.case import CaseError, drive_case, failed_seeds, write_case
 
 SEED = 21
 """left, seed 21: the rule waits and arrives in 14 steps, always speeding up crashes in 6 (docs/results)"""

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from mtd_ros.env import ScenarioConfig
-from mtd_ros.params import UsageError
+from mtd_ros.core.params import UsageError
 from mtd_ros.policies import known_policies, needs_simulator
+from mtd_ros.sim.env import ScenarioConfig
 
 BIN = Path(sys.executable).parent
 

@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
-
 from bag_samples import record
+
 from mtd_ros import bag
-from mtd_ros.compare import compare, format_comparison, plot_agreement
+from mtd_ros.views.compare import compare, format_comparison, plot_agreement
 
 SWAP = (1, 12)
 """episode 1 (right), step 12: the car follows the shadow from there on"""

@@ -5,14 +5,14 @@ import os
 
 import numpy as np
 import pytest
-
 from data_helpers import EPI, OBS, run_documents, write_bag
+
+from mtd_ros.cli.data import add_parser  # noqa: F401 - the CLI module imports cleanly
 from mtd_ros.data.build import BuildOptions, build
-from mtd_ros.data.cli import add_parser  # noqa: F401 - the CLI module imports cleanly
 from mtd_ros.data.dataset import Dataset, DatasetError, returns_to_go
 from mtd_ros.data.episodes import read_bag
-from mtd_ros.env import ScenarioConfig
-from mtd_ros.evaluation import evaluate
+from mtd_ros.eval.evaluation import evaluate
+from mtd_ros.sim.env import ScenarioConfig
 
 TASKS = ["left", "straight", "right"]
 
@@ -149,6 +149,7 @@ def test_cli_build_and_info(tmp_path, documents, capsys):
 
 def test_demonstrations_are_a_view_of_the_dataset(tmp_path):
     from data_helpers import run_documents as docs_of
+
     from mtd_ros.experts.imitation import Demonstrations
 
     bag = write_bag(tmp_path / "bag", docs_of("constant:action=2", ["right"], 2, 0, teacher="constant:action=0"))

@@ -57,7 +57,7 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
 
     from mtd_ros.data.inprocess import record_episodes
     from mtd_ros.data.record import record
-    from mtd_ros.env import ScenarioConfig
+    from mtd_ros.sim.env import ScenarioConfig
 
     run = {"policy": "random:seed=3", "teacher": "rule", "beta": 0.5, "tasks": ["left", "right"], "episodes": 3,
            "seed": 40, "chunk": 2, "scenario": ScenarioConfig().to_dict(), "command": "test"}
@@ -89,7 +89,7 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
 
 def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate():
     from mtd_ros.data.deviations import arrival_base_rate, deviation_outcomes
-    from mtd_ros.env import FEATURES
+    from mtd_ros.sim.env import FEATURES
 
     def ep(i: int, executed: list[int], teacher: list[int], outcome: str) -> Episode:
         n = len(executed)
@@ -109,7 +109,7 @@ def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate()
 
 def test_deviating_steps_count_which_action_became_which_and_the_speed_there():
     from mtd_ros.data.deviations import deviating_steps, format_deviating
-    from mtd_ros.env import FEATURES
+    from mtd_ros.sim.env import FEATURES
 
     e = _episode("straight", 4, teacher=True)
     e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 3.0, 4.0, 8.0], [0.0, 4.0, 0.0, 0.0]
@@ -141,8 +141,8 @@ def test_deviations_of_several_folders_end_with_their_steps_together(tmp_path, c
 def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp_path):
     """The driver is also the continuation, so the executed action's counterfactual outcome is the episode's own;
     branching never touches the live episode; the array round-trips and mixes with data that lacks it."""
-    from mtd_ros.data.inprocess import record_episodes
     from mtd_ros.data.dataset import NO_OUTCOME
+    from mtd_ros.data.inprocess import record_episodes
 
     plain = record_episodes("rule", ["right"], 1, 7)[0]
     got = record_episodes("rule", ["right"], 1, 7, counterfactual="rule")[0]
@@ -163,7 +163,10 @@ def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp
 
 
 def test_counterfactual_summary_counts_where_the_action_matters_and_who_chose_a_losing_one():
-    from mtd_ros.data.counterfactual import counterfactual_summary, format_counterfactual
+    from mtd_ros.data.counterfactual import (
+        counterfactual_summary,
+        format_counterfactual,
+    )
 
     e = _episode("left", 4)
     e.actions = np.array([0, 0, 0, 2], np.int8)
@@ -249,7 +252,7 @@ def test_teacher_confidence_counts_the_unsure_steps_per_task():
 
 def test_standstill_labels_share_the_stopped_steps_and_their_labels():
     from mtd_ros.data.deviations import standstill_labels
-    from mtd_ros.env import FEATURES
+    from mtd_ros.sim.env import FEATURES
 
     e = _episode("straight", 4, teacher=True)
     e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 0.5, 3.0, 0.2], 0.0
@@ -263,10 +266,10 @@ def test_standstill_labels_share_the_stopped_steps_and_their_labels():
 def test_shield_labels_are_what_the_live_episode_would_do_and_leave_it_untouched(tmp_path):
     """The go outcome of speed up is the outcome of speeding up throughout from there, on the live episode
     itself; every branch leaves the live episode as it was; the arrays round-trip and are checked."""
+    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
     from mtd_ros.data.inprocess import record_episodes
     from mtd_ros.data.shield import shield_outcomes
-    from mtd_ros.simulation import Simulation
-    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+    from mtd_ros.sim.simulation import Simulation
 
     sim = Simulation()
     obs = sim.start(0, "left", 11)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from mtd_ros.env import FEATURES, ScenarioConfig, make_env
-from mtd_ros.tasks import DESTINATIONS, TASKS
+from mtd_ros.core.tasks import DESTINATIONS, TASKS
+from mtd_ros.sim.env import FEATURES, ScenarioConfig, make_env
 
 TURN = {"left": -90.0, "straight": 0.0, "right": 90.0}
 
@@ -123,7 +123,7 @@ def test_bad_scenario_parameters_fail_fast():
 
 
 def test_a_style_can_be_drawn_among_those_that_reach_a_seen_speed():
-    from mtd_ros.env import HumanVehicle
+    from mtd_ros.sim.env import HumanVehicle
 
     env = make_env("left", ScenarioConfig())
     env.reset(seed=3)

@@ -3,8 +3,9 @@ import json
 import pytest
 
 from mtd_ros.cli import main
-from mtd_ros.evaluation import PolicySpec, evaluate, wilson_interval
-from mtd_ros.simulation import episode_plan
+from mtd_ros.eval.evaluation import evaluate, wilson_interval
+from mtd_ros.policies.base import PolicySpec
+from mtd_ros.sim.simulation import episode_plan
 
 
 def test_two_evaluations_with_one_seed_are_identical():

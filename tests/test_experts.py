@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from mtd_ros.env import FEATURES, ScenarioConfig
+from mtd_ros.core.features import NORM_FEATURES, normalise, normalised_space
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.experts.attention import EgoAttentionExtractor
-from mtd_ros.features import NORM_FEATURES, normalise, normalised_space
 from mtd_ros.experts.model import ALGOS, ExpertLoadError, build_network, export, load
-from mtd_ros.messages import Observation
 from mtd_ros.policies import PolicyError, make_policy
-from mtd_ros.tasks import TASKS
+from mtd_ros.sim.env import FEATURES, ScenarioConfig
+from mtd_ros.wire.messages import Observation
 
 N = ScenarioConfig().vehicles_count
 
@@ -173,7 +173,7 @@ def test_train_writes_a_loadable_expert_and_a_curve(tmp_path):
     assert rows and set(rows[0]) == {"env_step", "episode", "return", "length", "outcome", "success", "wall_s"}
     assert json.loads((out / "expert.json").read_text())["training"]["steps"] == 32
     policy = make_policy("expert", right=str(out), tasks="right")
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     obs = Simulation().start(0, "right", 7)
     assert policy.act(obs) in (0, 1, 2)
@@ -209,7 +209,7 @@ def test_train_expert_cli_parses():
 def test_shipped_experts_load_route_and_carry_provenance():
     """``make_policy("expert")`` works on a fresh checkout: three PPO-Attention experts ship in the package."""
     from mtd_ros.experts.policy import SHIPPED
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     policy = make_policy("expert")
     assert policy.name == "expert" and set(policy.experts) == set(TASKS)
@@ -230,7 +230,7 @@ def test_shipped_experts_yield_where_speeding_up_crashes():
     Outcomes of ``docs/results/experts/shipped.json`` (seeds 1000-1002); constant
     experts, such as the ones PPO finds from scratch, would fail this.
     """
-    from mtd_ros.evaluation import evaluate
+    from mtd_ros.eval.evaluation import evaluate
     from mtd_ros.experts.policy import SHIPPED
 
     experts = evaluate("expert", tasks=["left", "straight"], episodes=3, seed=1000, progress=False)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from highway_env.road.road import RoadNetwork
 
-from mtd_ros.env import ScenarioConfig, make_env
-from mtd_ros.fast_road import FastRegulatedRoad, FastRoadNetwork, trace_episode
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.tasks import TASKS
+from mtd_ros.sim.env import ScenarioConfig, make_env
+from mtd_ros.sim.fast_road import FastRegulatedRoad, FastRoadNetwork, trace_episode
 
 
 @pytest.fixture(scope="module")

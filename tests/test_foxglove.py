@@ -7,15 +7,15 @@ import math
 
 import jsonschema
 import pytest
+from bag_samples import record
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from bag_samples import record
 from mtd_ros import bag
 from mtd_ros.cli import main
-from mtd_ros.foxglove import SCENE_TOPIC, add_scene, scene_update
-from mtd_ros.foxglove_schema import SCHEMA_NAME, scene_update_schema
-from mtd_ros.scene import vehicles
+from mtd_ros.views.foxglove import SCENE_TOPIC, add_scene, scene_update
+from mtd_ros.views.foxglove_schema import SCHEMA_NAME, scene_update_schema
+from mtd_ros.views.scene import vehicles
 
 
 @pytest.fixture(scope="module")
@@ -87,4 +87,4 @@ def test_mtd_bag_scene_adds_the_topic_to_an_existing_bag(sample, tmp_path, valid
     for _, _, doc in mcap_channels(out):
         validator.validate(doc)
     assert add_scene(out, tmp_path / "again") == copied[SCENE_TOPIC]  # a scene in the source is not copied twice
-    assert main(["bag", "scene", str(tmp_path / "nothing"), "-o", str(tmp_path / "x")]) == 1
+    assert main(["bag", "scene", str(tmp_path / "nothing"), "-o", str(tmp_path / "x")]) == 2

@@ -7,8 +7,14 @@ from collections import Counter
 
 import pytest
 
-from mtd_ros.fuzz import Fuzzer, template
-from mtd_ros.messages import ACTION, EPISODE_EVENT, OBSERVATION, MessageError, decode
+from mtd_ros.wire.fuzz import Fuzzer, template
+from mtd_ros.wire.messages import (
+    ACTION,
+    EPISODE_EVENT,
+    OBSERVATION,
+    MessageError,
+    decode,
+)
 
 
 @pytest.mark.parametrize("schema", [OBSERVATION, ACTION, EPISODE_EVENT])

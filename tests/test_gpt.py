@@ -12,18 +12,18 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset
 from mtd_ros.data.inprocess import record_episodes
-from mtd_ros.env import FEATURES
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.inputs import StateEncoder, state_dim
 from mtd_ros.gpt.model import GPT, LAYOUTS, PAPER_PARAMS, PRESETS, START, preset
 from mtd_ros.gpt.policy import GPTPolicy
 from mtd_ros.gpt.train import TrainConfig, train
-from mtd_ros.messages import Observation
 from mtd_ros.policies import PolicyError, known_policies, make_policy
-from mtd_ros.simulation import Simulation
-from mtd_ros.tasks import TASKS
+from mtd_ros.sim.env import FEATURES
+from mtd_ros.sim.simulation import Simulation
+from mtd_ros.wire.messages import Observation
 
 TINY = dict(n_layer=2, n_embd=32, n_head=2, context=5, dropout=0.0)
 V = 10
@@ -379,7 +379,7 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     """Labels that depend on the state: in the first half of each episode going arrives and stopping is hit, in
     the second half the reverse. The head must learn it from the labels alone (every episode executes cruise),
     and decode=shield must act on it."""
-    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
     episodes = record_episodes("constant:action=1", tasks=["right"], episodes=4, seed=2)
     for e in episodes:
@@ -413,7 +413,11 @@ def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path
     half = e.length // 2
     assert probs[:half - 1, 0].mean() > probs[half + 1:, 0].mean() + 0.3
     assert probs[half + 1:, 1:].mean() > probs[:half - 1, 1:].mean() + 0.3
-    from mtd_ros.gpt.calibration import format_reliability, reliability, shield_predictions
+    from mtd_ros.gpt.calibration import (
+        format_reliability,
+        reliability,
+        shield_predictions,
+    )
 
     half = e.length // 2
 
@@ -574,7 +578,7 @@ def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
 
 
 def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and_the_context_holds_it():
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     policy = make_policy("gpt", check="imagined")
     sim = Simulation()

@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mtd_ros.imagine import empty_template, imagine
-from mtd_ros.intentions import TURNS, Intentions, prior
-from mtd_ros.messages import Observation
+from mtd_ros.core.scenario import FEATURES, STYLES, ScenarioConfig
+from mtd_ros.core.tasks import CRUISE
+from mtd_ros.planning.imagine import empty_template, imagine
+from mtd_ros.planning.intentions import TURNS, Intentions, prior
+from mtd_ros.planning.sampled import TEACHER, believer
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.policies.rule import MapRulePolicy
-from mtd_ros.policies.sampled import TEACHER, believer
-from mtd_ros.scenario import FEATURES, STYLES, ScenarioConfig
-from mtd_ros.simulation import Simulation
-from mtd_ros.tasks import CRUISE
+from mtd_ros.sim.simulation import Simulation
+from mtd_ros.wire.messages import Observation
 
 CONFIG = ScenarioConfig()
 TEMPLATE = empty_template("left", CONFIG)
@@ -124,7 +124,7 @@ def test_intentions_and_imagined_check_their_settings():
 
 
 def test_futures_drawn_from_the_beliefs_count_the_same_in_processes():
-    from mtd_ros.policies.sampled import IMAGINED, FuturePool, imagined_check
+    from mtd_ros.planning.sampled import IMAGINED, FuturePool, imagined_check
 
     sim, rule = Simulation(CONFIG), MapRulePolicy(**TEACHER, scenario=CONFIG)
     obs = sim.start(0, "left", 604)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mtd_ros.imagine import empty_template
-from mtd_ros.memory import Memory
-from mtd_ros.messages import Observation
+from mtd_ros.core.scenario import FEATURES, ScenarioConfig
+from mtd_ros.planning.imagine import empty_template
+from mtd_ros.planning.memory import Memory
 from mtd_ros.policies import PolicyError, make_policy
-from mtd_ros.scenario import FEATURES, ScenarioConfig
+from mtd_ros.wire.messages import Observation
 
 NETWORK = empty_template("left", ScenarioConfig()).road.network
 EGO = ("o0", "ir0", 0)
@@ -116,7 +116,7 @@ def test_imagined_checks_its_memory_setting():
 
 
 def test_imagined_builds_its_futures_from_the_remembered_scene():
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     policy = make_policy("imagined", futures=1, accept=0, memory=10)
     make_future, rows = policy.check.make_future, []
@@ -135,7 +135,7 @@ def test_imagined_builds_its_futures_from_the_remembered_scene():
 
 
 def simulated(keep: float = 10.0) -> Memory:
-    from mtd_ros.policies.sampled import tracker
+    from mtd_ros.planning.sampled import tracker
 
     return tracker(ScenarioConfig(), keep, "simulated")
 

@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from mtd_ros import messages as m
-from mtd_ros.simulation import Simulation
+from mtd_ros.sim.simulation import Simulation
+from mtd_ros.wire import messages as m
 
 
 @pytest.fixture(scope="module")

@@ -2,9 +2,9 @@
 
 import pytest
 
-from mtd_ros.env import make_env
 from mtd_ros.policies import PolicyError, make_policy, needs_simulator
 from mtd_ros.policies.oracle import GhostPlanner
+from mtd_ros.sim.env import make_env
 
 # left-turn seeds where always-speed-up crashes, so the oracle has to search
 SEARCH_SEEDS = (2, 11)

@@ -4,7 +4,7 @@ import subprocess
 import sys
 from importlib.metadata import distribution
 
-from mtd_ros import messages
+from mtd_ros.wire import messages
 
 
 def test_every_entry_point_resolves():
@@ -22,7 +22,7 @@ def test_schemas_are_package_data():
 
 
 def test_library_never_imports_rclpy():
-    modules = ["mtd_ros.env", "mtd_ros.simulation", "mtd_ros.evaluation", "mtd_ros.messages", "mtd_ros.bag",
+    modules = ["mtd_ros.sim.env", "mtd_ros.sim.simulation", "mtd_ros.eval.evaluation", "mtd_ros.wire.messages", "mtd_ros.bag",
                "mtd_ros.policies", "mtd_ros.cli", "mtd_ros.experts"]
     code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

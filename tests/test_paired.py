@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from mtd_ros.cli import main
-from mtd_ros.evaluation import EpisodeResult, results_to_json
-from mtd_ros.paired import PairedTask, compare
-from mtd_ros.scenario import ScenarioConfig
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.eval.evaluation import EpisodeResult, results_to_json
+from mtd_ros.eval.paired import PairedTask, compare
 
 
 def episodes(task: str, outcomes: str, first_seed: int = 100) -> list[dict]:

@@ -11,9 +11,14 @@ import pytest
 from PIL import Image
 
 from mtd_ros.cli import main
-from mtd_ros.plot_cli import parse_reference, pick_summaries, read_conditions, read_summaries
-from mtd_ros.scenario import ScenarioConfig
-from mtd_ros.training_curves import read_log
+from mtd_ros.cli.plot import (
+    parse_reference,
+    pick_summaries,
+    read_conditions,
+    read_summaries,
+)
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.views.training_curves import read_log
 
 DATA = Path(__file__).parent / "data" / "plots"
 

@@ -1,7 +1,7 @@
 import pytest
 
 from mtd_ros.policies import PolicyError, known_policies, make_policy
-from mtd_ros.simulation import Simulation
+from mtd_ros.sim.simulation import Simulation
 
 
 def test_unknown_policy_lists_the_known_ones():

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from bag_samples import record
 from PIL import Image, ImageSequence
 
-from bag_samples import record
+from mtd_ros.bag.recorded import EpisodeNotFound, id_ranges, load_episode
 from mtd_ros.cli import main
-from mtd_ros.recorded import EpisodeNotFound, id_ranges, load_episode
-from mtd_ros.render import (
+from mtd_ros.views.render import (
     EGO_COLOUR,
     STRIP_GAP,
     EpisodeRenderer,
@@ -18,7 +18,7 @@ from mtd_ros.render import (
     key_frames,
     render,
 )
-from mtd_ros.scene import vehicles
+from mtd_ros.views.scene import vehicles
 
 EGO_RGB = np.array([int(EGO_COLOUR[i : i + 2], 16) for i in (1, 3, 5)])
 
@@ -107,7 +107,7 @@ def test_captions_carry_action_speed_teacher_shadow_and_outcome(sample):
 def test_bad_outputs_say_what_to_do(sample, tmp_path, capsys):
     assert main(["render", str(sample), "--episode", "0", "-o", str(tmp_path / "x.jpg")]) == 2
     assert ".gif, .mp4, .png" in capsys.readouterr().err
-    assert main(["render", str(tmp_path / "nothing"), "--episode", "0", "-o", str(tmp_path / "x.gif")]) == 1
+    assert main(["render", str(tmp_path / "nothing"), "--episode", "0", "-o", str(tmp_path / "x.gif")]) == 2
     assert "give a bag folder" in capsys.readouterr().err
     with pytest.raises(RenderError):
         render(load_episode(sample, 0), tmp_path / "x.gif", fps=0)

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from mtd_ros.evaluation import evaluate
-from mtd_ros.messages import Observation
+from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.policies import make_policy
-from mtd_ros.simulation import Simulation
+from mtd_ros.sim.simulation import Simulation
+from mtd_ros.wire.messages import Observation
 
 SEEDS = 8
 
@@ -32,9 +32,9 @@ def test_rule_sees_only_the_observation():
 
 
 def test_the_rule_takes_speed_limit_frame_time_and_period_from_the_scenario():
-    from mtd_ros.env import ScenarioConfig
-    from mtd_ros.evaluation import PolicySpec
+    from mtd_ros.policies.base import PolicySpec
     from mtd_ros.policies.rule import ego_profile
+    from mtd_ros.sim.env import ScenarioConfig
 
     config = ScenarioConfig(max_speed=15.0, policy_frequency=3, initial_speed=8.0)
     rule = PolicySpec.parse("rule").build(Simulation(config))
@@ -58,7 +58,7 @@ def test_one_definition_of_the_actions():
     import re
     from pathlib import Path
 
-    from mtd_ros.tasks import ACTIONS, CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import ACTIONS, CRUISE, SLOW_DOWN, SPEED_UP
 
     assert [ACTIONS[i] for i in (SLOW_DOWN, CRUISE, SPEED_UP)] == ["slow_down", "cruise", "speed_up"]
     root = Path(__file__).resolve().parents[1]
@@ -141,9 +141,9 @@ def test_the_rule_refuses_an_unknown_prediction():
 
 
 def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable():
-    from mtd_ros.env import ScenarioConfig
-    from mtd_ros.evaluation import PolicySpec
     from mtd_ros.policies import PolicyError, check_params
+    from mtd_ros.policies.base import PolicySpec
+    from mtd_ros.sim.env import ScenarioConfig
 
     policy = PolicySpec.parse("rule_map:pet=0.5").build(Simulation(ScenarioConfig(max_speed=14.0)))
     assert (policy.predict, policy.pet, policy.horizon, policy.accel_below, policy.vmax) == ("map", 0.5, 4.0, 2.0, 14.0)
@@ -156,8 +156,8 @@ def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable
 def test_the_assessment_is_what_the_rule_decides_from():
     import numpy as np
 
+    from mtd_ros.core.tasks import SPEED_UP
     from mtd_ros.policies.rule import ASSESSMENT, MapRulePolicy
-    from mtd_ros.tasks import SPEED_UP
 
     rule = MapRulePolicy()
     sim = Simulation()
@@ -186,7 +186,7 @@ def test_the_assessment_is_what_the_rule_decides_from():
 def test_a_commit_check_refuses_the_commitment_that_a_longer_look_shows_unsafe():
     """Straight, tuning seed 551: at step 5 rule_map commits (it could not stop after speeding up) on a gap its 4 s
     horizon shows free, and is hit three steps later; looking 7 s ahead with a 1 s gap it slows down instead."""
-    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "straight", 551)
@@ -206,7 +206,7 @@ def test_a_merge_gap_refuses_the_right_turn_into_a_car_merging_onto_the_same_exi
     """Right, tuning seed 636: at step 5 rule_map speeds up on a 0.5 s gap to a car from the west that goes straight
     on into the lane the ego turns into, and is hit three steps later; asking a merge 1 s, it slows down there and
     arrives."""
-    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
 
     outcomes, drives = {}, {}
     for name, params in (("base", {}), ("merge", {"merge_pet": 1.0, "lead_angle": 60.0})):
@@ -228,7 +228,7 @@ def test_a_car_standing_near_the_standing_ego_is_not_predicted_moving_off():
     prediction; a farther one, or any one while the ego rolls, is still predicted speeding up too."""
     import numpy as np
 
-    from mtd_ros.env import ego_route
+    from mtd_ros.sim.env import ego_route
 
     route = ego_route("left")
     ego_xy = route.xy[np.searchsorted(route.s, route.stop_line)]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.planning.sampled import TEACHER, observed_cars, redraw_hidden
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.policies.rule import MapRulePolicy
-from mtd_ros.policies.sampled import TEACHER, observed_cars, redraw_hidden
-from mtd_ros.scenario import ScenarioConfig
-from mtd_ros.simulation import Simulation
+from mtd_ros.sim.simulation import Simulation
 
 
 def started(task: str, seed: int, steps: int = 3) -> Simulation:
@@ -146,8 +146,8 @@ def test_it_drives_the_rule_except_where_a_sampled_future_overrules_it():
 
 
 def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed():
-    from mtd_ros.imagine import empty_template, imagine
-    from mtd_ros.env import ego_route
+    from mtd_ros.planning.imagine import empty_template, imagine
+    from mtd_ros.sim.env import ego_route
 
     sim = started("left", 600, steps=4)
     obs = sim._observation(sim.env.observation_type.observe(), 0.0)
@@ -181,7 +181,7 @@ def test_an_imagined_scene_is_what_the_ego_sees_and_draws_the_rest_from_its_seed
 def test_stratified_turns_play_each_turn_of_each_approaching_car_equally_often():
     from collections import Counter
 
-    from mtd_ros.imagine import empty_template, imagine
+    from mtd_ros.planning.imagine import empty_template, imagine
 
     sim = started("left", 600, steps=4)
     obs = sim._observation(sim.env.observation_type.observe(), 0.0)
@@ -199,7 +199,7 @@ def test_stratified_turns_play_each_turn_of_each_approaching_car_equally_often()
 
 
 def test_unseen_cars_are_drawn_only_where_a_full_observation_cannot_vouch_for_the_road():
-    from mtd_ros.imagine import SPAWN_GAP, empty_template, imagine
+    from mtd_ros.planning.imagine import SPAWN_GAP, empty_template, imagine
 
     sim = Simulation()
     obs = sim.start(0, "left", 700)
@@ -230,7 +230,7 @@ def test_unseen_cars_are_drawn_only_where_a_full_observation_cannot_vouch_for_th
 
 
 def test_imagined_is_deployable_checks_its_parameters_and_refuses_a_matrix_without_an_ego():
-    from mtd_ros.imagine import empty_template, imagine
+    from mtd_ros.planning.imagine import empty_template, imagine
     from mtd_ros.policies import needs_simulator
 
     assert not needs_simulator("imagined")
@@ -276,8 +276,8 @@ def _replay(sim: Simulation, obs, actions: list[int]):
 
 
 def test_the_ego_stands_in_the_junction_only_past_its_line_before_its_exit_and_slow():
-    from mtd_ros.env import ego_route
-    from mtd_ros.scenario import FEATURES
+    from mtd_ros.core.scenario import FEATURES
+    from mtd_ros.sim.env import ego_route
 
     route = ego_route("left")
     rule = MapRulePolicy(**TEACHER)
@@ -339,7 +339,7 @@ def test_a_late_answer_goes_unchecked():
 
 def counted(counts: dict[tuple[int, bool], int], **settings):
     """A check at every step whose 6 futures crash as ``counts`` says, per (first action, held throughout)."""
-    from mtd_ros.policies.sampled import FuturesCheck
+    from mtd_ros.planning.sampled import FuturesCheck
 
     class Check(FuturesCheck):
         def _matters(self, obs, proposal):
@@ -355,7 +355,7 @@ def counted(counts: dict[tuple[int, bool], int], **settings):
 
 
 def test_wait_weighs_waiting_throughout_beside_each_action():
-    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "left", 604)
@@ -372,7 +372,7 @@ def test_wait_weighs_waiting_throughout_beside_each_action():
 def test_patience_weighs_waiting_only_until_its_second():
     from dataclasses import replace
 
-    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
 
     obs = Simulation().start(0, "left", 604)
     counts = {(SPEED_UP, False): 1, (1, False): 1, (SLOW_DOWN, False): 1, (SLOW_DOWN, True): 0}
@@ -385,7 +385,7 @@ def test_patience_weighs_waiting_only_until_its_second():
 
 
 def test_wait_junction_weighs_waiting_only_once_the_ego_is_past_its_line():
-    from mtd_ros.tasks import SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "left", 604)
@@ -402,7 +402,7 @@ def test_wait_junction_weighs_waiting_only_once_the_ego_is_past_its_line():
 
 
 def test_rush_weighs_speeding_up_throughout_beside_each_action():
-    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "left", 604)
@@ -418,7 +418,7 @@ def test_rush_weighs_speeding_up_throughout_beside_each_action():
 
 
 def test_waiting_throughout_counts_the_same_in_processes():
-    from mtd_ros.policies.sampled import FuturePool, IMAGINED, imagined_check
+    from mtd_ros.planning.sampled import IMAGINED, FuturePool, imagined_check
 
     sim, rule = Simulation(), MapRulePolicy(**TEACHER)
     obs = sim.start(0, "left", 604)
@@ -446,7 +446,7 @@ def test_waiting_throughout_counts_the_same_in_processes():
 def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
     import time
 
-    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "left", 604)
@@ -463,7 +463,7 @@ def test_a_deadline_plays_only_the_alternatives_that_fit_before_it():
 
 
 def test_margin_keeps_a_failed_proposal_unless_another_action_is_clearly_safer():
-    from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 
     sim = Simulation()
     obs = sim.start(0, "left", 604)

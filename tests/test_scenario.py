@@ -8,8 +8,8 @@ human-driven car never runs into it while it waits there for the whole episode.
 import numpy as np
 import pytest
 
-from mtd_ros.env import Vehicle, ScenarioConfig, ego_route, make_env
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.tasks import TASKS
+from mtd_ros.sim.env import ScenarioConfig, Vehicle, ego_route, make_env
 
 WAIT_SEEDS = range(5)
 
@@ -51,13 +51,13 @@ def test_route_geometry_matches_the_road(task):
 
 
 def test_human_jam_gap_is_bumper_to_bumper_positive():
-    from mtd_ros.env import STYLES
+    from mtd_ros.sim.env import STYLES
 
     assert all(style["DISTANCE_WANTED"] > Vehicle.LENGTH for style in STYLES.values())
 
 
 def test_the_light_scenario_module_agrees_with_highway_env():
-    from mtd_ros.scenario import VEHICLE_LENGTH
+    from mtd_ros.core.scenario import VEHICLE_LENGTH
 
     assert VEHICLE_LENGTH == Vehicle.LENGTH
 
@@ -69,7 +69,7 @@ def test_defaults_are_the_documented_ones():
 
 
 def test_a_car_standing_in_the_junction_is_towed_away():
-    from mtd_ros.env import HumanVehicle
+    from mtd_ros.sim.env import HumanVehicle
 
     env = make_env("right", ScenarioConfig(spawn_probability=0.0, initial_vehicles=0))
     env.reset(seed=0)

@@ -9,9 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from mtd_ros import messages as m
-from mtd_ros.fuzz import Fuzzer, template
-from mtd_ros.schema_check import compile_schema, finite, finite_matrix, finite_numbers
+from mtd_ros.wire import messages as m
+from mtd_ros.wire.fuzz import Fuzzer, template
+from mtd_ros.wire.schema_check import (
+    compile_schema,
+    finite,
+    finite_matrix,
+    finite_numbers,
+)
 
 
 def reference_valid(doc, schema_id: str) -> bool:

@@ -8,10 +8,10 @@ import sys
 
 import numpy as np
 import pytest
+from stack_helpers import TIMEOUT
 
 from mtd_ros.data.build import BuildOptions, build
 from mtd_ros.data.inprocess import record_episodes
-from stack_helpers import TIMEOUT
 
 DRIVER, TEACHER = "constant:action=2", "oracle"
 TASKS = ["left", "straight", "right"]

@@ -7,10 +7,10 @@ import subprocess
 import sys
 
 import pytest
+from stack_helpers import TIMEOUT, NodeRun, Probe
 
 from mtd_ros import bag
-from mtd_ros.evaluation import evaluate
-from stack_helpers import TIMEOUT, NodeRun, Probe
+from mtd_ros.eval.evaluation import evaluate
 
 POLICY = "random:seed=1"
 TASKS = ["left", "straight", "right"]

@@ -8,11 +8,11 @@ import sys
 
 import numpy as np
 import pytest
+from stack_helpers import NodeRun, Probe
 
 from mtd_ros import bag
-from mtd_ros.env import FEATURES
-from mtd_ros.messages import Observation, action_doc, encode
-from stack_helpers import NodeRun, Probe
+from mtd_ros.sim.env import FEATURES
+from mtd_ros.wire.messages import Observation, action_doc, encode
 
 
 def observation(step: int, task: str = "left", done: bool = False) -> dict:

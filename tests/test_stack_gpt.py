@@ -8,10 +8,10 @@ import subprocess
 import sys
 
 import pytest
+from stack_helpers import TIMEOUT
 
 from mtd_ros import bag
-from mtd_ros.evaluation import evaluate
-from stack_helpers import TIMEOUT
+from mtd_ros.eval.evaluation import evaluate
 
 TASKS = ["left", "straight", "right"]
 EPISODES, SEED = 1, 7

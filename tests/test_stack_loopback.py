@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 
-from mtd_ros.procstat import inet_sockets
 from stack_helpers import NodeRun, Probe
+
+from mtd_ros.core.procstat import inet_sockets
 
 
 def test_every_socket_of_a_running_stack_is_bound_to_loopback(tmp_path):

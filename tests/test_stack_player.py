@@ -5,11 +5,11 @@ from __future__ import annotations
 import itertools
 
 import pytest
+from stack_helpers import NodeRun, Probe
 
 from mtd_ros import bag
 from mtd_ros.bag import BagMessage
-from mtd_ros.replay import parse_remaps, schedule
-from stack_helpers import NodeRun, Probe
+from mtd_ros.bag.replay import parse_remaps, schedule
 
 T0 = 1_700_000_000 * 10**9
 SECOND = 10**9

@@ -9,9 +9,9 @@ import sys
 
 import pytest
 from mcap.reader import make_reader
+from stack_helpers import TIMEOUT, NodeRun, Probe
 
 from mtd_ros import bag
-from stack_helpers import TIMEOUT, NodeRun, Probe
 
 
 def payload(i: int) -> str:

@@ -11,16 +11,16 @@ import time
 from pathlib import Path
 
 import pytest
+from mtd_ros_nodes.ros_common import reliable_qos
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from stack_helpers import TIMEOUT, NodeRun, Probe
 from std_msgs.msg import String
 
 from mtd_ros import bag
-from mtd_ros.evaluation import evaluate
-from mtd_ros.messages import Observation
+from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.policies import make_policy
-from mtd_ros_nodes.ros_common import reliable_qos
-from stack_helpers import TIMEOUT, NodeRun, Probe
+from mtd_ros.wire.messages import Observation
 
 MTD = str(Path(sys.executable).parent / "mtd")
 DRIVER = "constant:action=1"

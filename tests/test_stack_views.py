@@ -10,13 +10,13 @@ import sys
 
 import jsonschema
 from PIL import Image
+from stack_helpers import TIMEOUT
 
 from mtd_ros import bag
-from mtd_ros.foxglove import SCENE_TOPIC
-from mtd_ros.foxglove_schema import scene_update_schema
-from mtd_ros.recorded import load_episode
-from mtd_ros.render import EpisodeRenderer
-from stack_helpers import TIMEOUT
+from mtd_ros.bag.recorded import load_episode
+from mtd_ros.views.foxglove import SCENE_TOPIC
+from mtd_ros.views.foxglove_schema import scene_update_schema
+from mtd_ros.views.render import EpisodeRenderer
 
 
 def test_drive_records_a_scene_and_prints_a_render_command_that_works(tmp_path):

@@ -15,13 +15,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zstandard
-from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message, Schema, Statistics
 from mcap.data_stream import RecordBuilder
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Schema,
+    Statistics,
+)
 
 from mtd_ros import bag
 from mtd_ros.experts.imitation import Demonstrations
 from mtd_ros.experts.model import ExpertLoadError, load
-from mtd_ros.untrusted import UntrustedFileError, check_safetensors, read_json
+from mtd_ros.wire.untrusted import UntrustedFileError, check_safetensors, read_json
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "mtd_ros" / "experts" / "shipped"

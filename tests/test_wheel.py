@@ -19,7 +19,6 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from stack_helpers import TIMEOUT
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,10 +19,10 @@ from typing import Any, Iterable
 from tqdm import tqdm
 
 from mtd_ros.bag import bag_files
+from mtd_ros.core.provenance import file_sha256
+from mtd_ros.core.tasks import OUTCOMES, TASKS
 from mtd_ros.data.dataset import Dataset, DatasetError, Episode
 from mtd_ros.data.episodes import REASONS, read_bag
-from mtd_ros.provenance import file_sha256
-from mtd_ros.tasks import OUTCOMES, TASKS
 
 MIXES = ("equal", "all")
 

@@ -18,8 +18,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from mtd_ros.simulation import Simulation
-from mtd_ros.tasks import ACTIONS
+from mtd_ros.core.tasks import ACTIONS
+from mtd_ros.sim.simulation import Simulation
 
 
 def action_outcomes(sim: Simulation, continuation) -> np.ndarray:
@@ -41,7 +41,7 @@ def action_outcomes(sim: Simulation, continuation) -> np.ndarray:
 
 def rows_per_task(data, known: np.ndarray) -> Iterator[tuple[str, np.ndarray]]:
     """Each task with its ``known`` steps (indices), skipping tasks that have none."""
-    from mtd_ros.tasks import TASKS
+    from mtd_ros.core.tasks import TASKS
 
     step_task = np.repeat(data.arrays["episode_task"], data.arrays["episode_length"])
     for k, task in enumerate(TASKS):

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from mtd_ros.core.tasks import ACTIONS, OUTCOMES, SLOW_DOWN, SPEED_UP, TASKS
 from mtd_ros.data.dataset import NO_LABEL, Dataset
-from mtd_ros.tasks import ACTIONS, OUTCOMES, SLOW_DOWN, SPEED_UP, TASKS
 
 
 def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
@@ -44,7 +44,7 @@ def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
 
 
 def _ego_speed(a: dict[str, np.ndarray]) -> np.ndarray:
-    from mtd_ros.env import FEATURES
+    from mtd_ros.sim.env import FEATURES
 
     ego = a["obs"][:, 0]
     return np.hypot(ego[:, FEATURES.index("vx")], ego[:, FEATURES.index("vy")])

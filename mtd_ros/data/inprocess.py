@@ -14,14 +14,14 @@ from typing import Iterable
 import numpy as np
 from tqdm import tqdm
 
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.counterfactual import action_outcomes
 from mtd_ros.data.dataset import Episode
 from mtd_ros.data.shield import safe_action, shield_outcomes
-from mtd_ros.env import ScenarioConfig
-from mtd_ros.evaluation import PolicySpec
-from mtd_ros.simulation import Simulation, episode_plan
-from mtd_ros.tasks import TASKS
-from mtd_ros.teacher import Teacher
+from mtd_ros.policies.base import PolicySpec
+from mtd_ros.policies.teacher import Teacher
+from mtd_ros.sim.env import ScenarioConfig
+from mtd_ros.sim.simulation import Simulation, episode_plan
 
 
 def record_episodes(policy: PolicySpec | str, tasks: Iterable[str] = TASKS, episodes: int = 10, seed: int = 0,

@@ -14,31 +14,26 @@ into ``DIR`` at the end.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from mtd_ros.data.dataset import Dataset, DatasetError, read_manifest
-from mtd_ros.data.shield import STOP_HORIZON
-from mtd_ros.provenance import provenance
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.provenance import provenance
+from mtd_ros.data.dataset import Dataset, read_manifest
 
 RUN_FILE = "record.json"
 
 
 def _record_chunk(job: dict[str, Any]) -> str:
     from mtd_ros.data.inprocess import record_episodes
-    from mtd_ros.env import ScenarioConfig
-    from mtd_ros.evaluation import _set_torch_threads
+    from mtd_ros.policies.base import set_torch_threads
+    from mtd_ros.sim.env import ScenarioConfig
 
-    _set_torch_threads(1)
+    set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
                                ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"],
                                counterfactual=job.get("counterfactual"), shield=job.get("shield"),
@@ -95,65 +90,3 @@ def record(run: dict[str, Any], output: Path, workers: int, progress: bool = Tru
     data = Dataset.from_episodes([e for d in parts for e in d.iter_episodes()], manifest)
     data.save(output)
     return data
-
-
-def cmd_record(args: argparse.Namespace) -> int:
-    from mtd_ros.cli import scenario_from_args
-    from mtd_ros.data.cli import print_written
-    from mtd_ros.evaluation import PolicySpec
-    from mtd_ros.policies.base import PolicyError
-    from mtd_ros.simulation import Simulation
-
-    try:
-        config = scenario_from_args(args.scenario)
-        sim = Simulation(config)
-        for spec in (args.policy, args.teacher, args.counterfactual):
-            if spec:
-                PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails before any worker starts
-        if args.episodes < 1 or args.chunk < 1:
-            raise ValueError("--episodes and --chunk must be at least 1")
-        if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
-            raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
-        if args.shield is not None and args.shield < 1:
-            raise ValueError(f"--shield is the stop horizon in decision steps, at least 1, got {args.shield}")
-        if args.shielded and args.shield is None:
-            raise ValueError("--shielded gates the driver by the shield labels: give --shield too")
-        run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
-               "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed,
-               **({"shield": args.shield, "shielded": args.shielded} if args.shield is not None else {}),
-               "chunk": args.chunk, "scenario": config.to_dict(),
-               "command": " ".join(["mtd", *sys.argv[1:]])}
-        start = time.perf_counter()
-        data = record(run, Path(args.output), args.workers, progress=not args.quiet)
-    except (PolicyError, DatasetError, ValueError, OSError) as exc:
-        print(f"mtd dataset record: {exc}", file=sys.stderr)
-        return 2
-    return print_written(data.manifest, args.output, time.perf_counter() - start)
-
-
-def add_arguments(r: argparse.ArgumentParser) -> None:
-    r.add_argument("--policy", required=True, help="the driving policy spec, name[:key=value,...]")
-    r.add_argument("--teacher", help="a policy spec that labels every visited state (e.g. expert, oracle)")
-    r.add_argument("--beta", type=float, default=0.0,
-                   help="chance the teacher's action is executed instead of the driver's, per step (exploration "
-                        "around the teacher: --policy random --teacher expert --beta 0.85)")
-    r.add_argument("--counterfactual", metavar="POLICY",
-                   help="also take each action at every state on a copy of the env, this policy driving on from "
-                        "there, and record whether it arrives (action_outcomes: targets for --value-head; "
-                        "~3 rollouts per step, so ~30x slower)")
-    r.add_argument("--shield", type=int, nargs="?", const=STOP_HORIZON, metavar="HORIZON",
-                   help="also label every state, on copies of the env, with whether speeding up to the end "
-                        f"arrives and whether each action, then slowing down for HORIZON steps (default "
-                        f"{STOP_HORIZON}), is not hit: targets for --shield-head, two to four short rollouts per step")
-    r.add_argument("--shielded", action="store_true",
-                   help="with --shield: execute the driver's action only where those outcomes keep a way out, "
-                        "else the safe one (the clairvoyant shield as a veto: the driver still decides when to "
-                        "go; data on the states a shielded driver visits)")
-    r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
-    r.add_argument("--episodes", type=int, required=True, help="episodes per task")
-    r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
-    r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
-    r.add_argument("--workers", type=int, default=2, help="processes")
-    r.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
-    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -15,20 +15,17 @@ labels each state as it stands. That costs what the teacher costs live (``sample
 
 from __future__ import annotations
 
-import argparse
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mtd_ros.core.provenance import file_sha256
+from mtd_ros.core.scenario import ScenarioConfig
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset, DatasetError
-from mtd_ros.evaluation import PolicySpec
 from mtd_ros.policies import PolicyError, make_policy, needs_simulator
-from mtd_ros.provenance import file_sha256
-from mtd_ros.scenario import ScenarioConfig
-from mtd_ros.tasks import TASKS
+from mtd_ros.policies.base import PolicySpec
 
 
 def relabel(data: Dataset, teacher: str, source: str = "", command: str | None = None) -> Dataset:
@@ -68,7 +65,7 @@ def replayed_labels(data: Dataset, spec: PolicySpec, scenario: ScenarioConfig) -
     executed actions; raises DatasetError where a replayed observation is not the recorded one."""
     from tqdm import tqdm
 
-    from mtd_ros.simulation import Simulation
+    from mtd_ros.sim.simulation import Simulation
 
     sim = Simulation(scenario)
     policy = spec.build(sim)
@@ -87,30 +84,3 @@ def replayed_labels(data: Dataset, spec: PolicySpec, scenario: ScenarioConfig) -
             probs[row, int(policy.act(obs))] = 1.0
             obs = sim.step(int(a["actions"][row]))
     return policy, probs
-
-
-def cmd_relabel(args: argparse.Namespace) -> int:
-    from mtd_ros.data.cli import print_written
-
-    start = time.perf_counter()
-    try:
-        data = Dataset.load(args.dataset)
-        out = relabel(data, args.teacher, str(Path(args.dataset).resolve()), " ".join(["mtd", *sys.argv[1:]]))
-        out.save(args.output)
-    except (DatasetError, PolicyError, ValueError, OSError) as exc:
-        print(f"mtd dataset relabel: {exc}", file=sys.stderr)
-        return 2
-    return print_written(out.manifest, args.output, time.perf_counter() - start)
-
-
-def add_parser(ds_sub: argparse._SubParsersAction) -> None:
-    r = ds_sub.add_parser("relabel", help="label every step of a dataset again with a teacher's action and action "
-                          "probabilities (for train-gpt --soft-labels): a memoryless teacher needs no simulator, one "
-                          "that reads it (sampled, oracle) labels each episode replayed from its seed",
-                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("dataset", help="dataset folder")
-    r.add_argument("--teacher", default="expert", help="a memoryless policy spec with action probabilities "
-                   "(expert; rule and rule_map give one-hot ones), or one that reads the simulator (sampled, oracle: "
-                   "one-hot labels on the replayed episodes)")
-    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
-    r.set_defaults(func=cmd_relabel)

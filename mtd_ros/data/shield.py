@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mtd_ros.core.tasks import ACTIONS, SLOW_DOWN, SPEED_UP
 from mtd_ros.data.dataset import NO_OUTCOME
-from mtd_ros.simulation import Simulation
-from mtd_ros.tasks import ACTIONS, SLOW_DOWN, SPEED_UP
+from mtd_ros.sim.simulation import Simulation
 
 STOP_HORIZON = 8
 """decision steps of slowing down a stop outcome checks: from the scenario's 8 m/s spawn speed, braking at

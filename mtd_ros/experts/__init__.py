@@ -6,5 +6,5 @@ PPO-MLP / DQN baselines, trained with Stable-Baselines3 on one intersection task
 - ``train``: the training script behind ``mtd train-expert``;
 - ``policy``: the registered ``expert`` policy, one model per task, routed by task.
 
-The observation normalisation they share with the GPT is ``mtd_ros.features``.
+The observation normalisation they share with the GPT is ``mtd_ros.core.features``.
 """

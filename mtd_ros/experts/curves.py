@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.tasks import TASKS
 
 ALGO_ORDER = ("ppo-attention", "ppo", "dqn")
 ALGO_LABELS = {"ppo-attention": "PPO-Attention", "ppo": "PPO (MLP)", "dqn": "DQN"}
@@ -63,7 +63,7 @@ def find_runs(paths: list[str | Path]) -> list[Path]:
 def plot_curves(paths: list[str | Path], out: str | Path, window: int = 50, points: int = 100,
                 key: str = "return", max_steps: int | None = None, title: str = "") -> Path:
     """Draw every run found under ``paths`` into ``out`` (PNG); ``max_steps`` cuts the x axis (a common budget)."""
-    from mtd_ros.plots import legend_outside, plt, save_figure
+    from mtd_ros.views.plots import legend_outside, plt, save_figure
 
     runs = [read_run(d) for d in find_runs(paths)]
     if not runs:

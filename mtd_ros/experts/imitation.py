@@ -26,11 +26,11 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from tqdm import tqdm
 
-from mtd_ros.env import FEATURES, ScenarioConfig
-from mtd_ros.evaluation import PolicySpec
-from mtd_ros.features import normalise
-from mtd_ros.tasks import ACTIONS, check_task
-from mtd_ros.untrusted import UntrustedFileError, check_npz
+from mtd_ros.core.features import normalise
+from mtd_ros.core.tasks import ACTIONS, check_task
+from mtd_ros.policies.base import PolicySpec
+from mtd_ros.sim.env import FEATURES, ScenarioConfig
+from mtd_ros.wire.untrusted import UntrustedFileError, check_npz
 
 if TYPE_CHECKING:
     from mtd_ros.data.dataset import Dataset
@@ -96,7 +96,7 @@ class Demonstrations:
         """Read a file written by ``save``; a file from elsewhere is checked before it is read.
 
         The arrays' declared dtypes and shapes must be a demonstrations file's, and
-        their sizes fit ``max_bytes`` (``mtd_ros.untrusted.check_npz``), so a crafted
+        their sizes fit ``max_bytes`` (``mtd_ros.wire.untrusted.check_npz``), so a crafted
         or truncated file fails with a ``ValueError`` in bounded memory; nothing is unpickled.
         """
         path = Path(path)

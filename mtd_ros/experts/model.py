@@ -25,11 +25,16 @@ from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.dqn.policies import DQNPolicy
 
-from mtd_ros.env import FEATURES
+from mtd_ros.core.features import (
+    NORM_FEATURES,
+    NORMALISATION,
+    normalise,
+    normalised_space,
+)
+from mtd_ros.core.tasks import ACTIONS
 from mtd_ros.experts.attention import EgoAttentionExtractor
-from mtd_ros.features import NORM_FEATURES, NORMALISATION, normalise, normalised_space
-from mtd_ros.tasks import ACTIONS
-from mtd_ros.untrusted import UntrustedFileError, check_safetensors, read_json
+from mtd_ros.sim.env import FEATURES
+from mtd_ros.wire.untrusted import UntrustedFileError, check_safetensors, read_json
 
 FORMAT = "mtd_ros/Expert/1"
 ALGOS: tuple[str, ...] = ("ppo-attention", "ppo", "dqn")

@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mtd_ros.messages import Observation
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.policies.base import PolicyError, register
-from mtd_ros.tasks import TASKS
+from mtd_ros.wire.messages import Observation
 
 if TYPE_CHECKING:
     from mtd_ros.experts.model import Expert
@@ -45,8 +45,8 @@ class ExpertPolicy:
 
     def __init__(self, left: str | None = None, straight: str | None = None, right: str | None = None,
                  directory: str | None = None, tasks: str | None = None, vehicles_count: int | None = None) -> None:
-        from mtd_ros.env import ScenarioConfig
         from mtd_ros.experts.model import ExpertLoadError, load
+        from mtd_ros.sim.env import ScenarioConfig
 
         given = {"left": left, "straight": straight, "right": right}
         wanted = [t for t in (tasks.replace("+", ",").split(",") if tasks else TASKS) if t]

@@ -16,9 +16,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.experts.model import copy_expert, resolve
 from mtd_ros.experts.policy import SHIPPED
-from mtd_ros.tasks import TASKS
 
 
 def evaluation_row(path: str | Path, task: str) -> dict[str, Any]:

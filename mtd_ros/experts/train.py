@@ -36,13 +36,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from tqdm import tqdm
 
-from mtd_ros.env import ScenarioConfig, make_env
-from mtd_ros.features import NormalisedObservation
-from mtd_ros.provenance import env_hash, git_commit, versions
+from mtd_ros.core.features import NormalisedObservation
+from mtd_ros.core.provenance import env_hash, git_commit, versions
+from mtd_ros.core.tasks import check_task
 from mtd_ros.experts.imitation import Demonstrations, clone, concatenate
 from mtd_ros.experts.model import ARCHITECTURES, check_algo, export, sb3_policy_kwargs
 from mtd_ros.experts.model import load as load_expert
-from mtd_ros.tasks import check_task
+from mtd_ros.sim.env import ScenarioConfig, make_env
 
 # Defaults for ~10-40 step episodes with terminal +-10: gamma 0.95 still sees the
 # arrival 20 steps ahead (0.95^20 = 0.36) yet prefers getting there sooner.

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.data.dataset import Dataset
-from mtd_ros.messages import Observation
-from mtd_ros.scenario import FEATURES
+from mtd_ros.wire.messages import Observation
 
 BINS = (0.0, 0.5, 0.8, 0.9, 0.95, 1.0)
 
@@ -26,7 +26,7 @@ BINS = (0.0, 0.5, 0.8, 0.9, 0.95, 1.0)
 def shield_predictions(policy, data: Dataset) -> tuple[np.ndarray, np.ndarray]:
     """``(predicted, labels)``, each (steps with shield labels, 4): the go chance and the three stop chances the
     policy's shield head gives at each such step, and the recorded go and stop outcomes."""
-    from mtd_ros.tasks import SPEED_UP
+    from mtd_ros.core.tasks import SPEED_UP
 
     if not policy.config.shield_head:
         raise ValueError(f"{policy.checkpoint.path} has no shield head (mtd train-gpt --shield-head)")

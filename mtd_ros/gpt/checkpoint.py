@@ -14,12 +14,11 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-
-from mtd_ros.env import FEATURES
-from mtd_ros.features import NORM_FEATURES, NORMALISATION
+from mtd_ros.core.features import NORM_FEATURES, NORMALISATION
+from mtd_ros.core.tasks import ACTIONS, TASKS
 from mtd_ros.gpt.inputs import state_dim
 from mtd_ros.gpt.model import GPT, PRESETS, GPTConfig
-from mtd_ros.tasks import ACTIONS, TASKS
+from mtd_ros.sim.env import FEATURES
 
 FORMAT = "mtd_ros/GPT/1"
 RETRAIN = "train a new one with `mtd train-gpt --data DIR -o OUT`"
@@ -111,7 +110,7 @@ def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "
     obs = meta["observation"]
     if obs.get("normalisation") != NORMALISATION or tuple(obs.get("features", ())) != NORM_FEATURES:
         raise CheckpointError(f"{p}: trained with normalisation {obs.get('normalisation')!r}, this code implements "
-                              f"{NORMALISATION!r} (mtd_ros.features): retrain on this code's features")
+                              f"{NORMALISATION!r} (mtd_ros.core.features): retrain on this code's features")
     if tuple(obs.get("env_features", ())) != FEATURES:
         raise CheckpointError(f"{p}: trained on observation features {obs.get('env_features')}, the env gives "
                               f"{list(FEATURES)}")

@@ -27,7 +27,6 @@ import torch
 
 from mtd_ros.gpt.model import GPT
 
-
 # erf by Abramowitz & Stegun 7.1.26 (absolute error <= 1.5e-7, float32's own rounding): GELU within 5e-7 of torch's
 _ERF = tuple(np.float32(a) for a in (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429))
 _ERF_P, _SQRT_HALF = np.float32(0.3275911), np.float32(np.sqrt(0.5))

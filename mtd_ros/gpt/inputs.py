@@ -1,6 +1,6 @@
 """What the GPT sees of a step: the normalised observation, and, with ``observation+rule_map``, the map rule's view.
 
-    observation            the observation matrix normalised by ``mtd_ros.features`` (the paper's state)
+    observation            the observation matrix normalised by ``mtd_ros.core.features`` (the paper's state)
     observation+rule_map   ... followed by ``rule_map``'s assessment of it (``mtd_ros.policies.rule.ASSESSMENT``):
                            where the ego stands against its stop line, and how close each of its speed profiles
                            comes to the cars predicted along their lanes
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mtd_ros.features import NORM_FEATURES, normalise
-from mtd_ros.tasks import TASKS
+from mtd_ros.core.features import NORM_FEATURES, normalise
+from mtd_ros.core.tasks import TASKS
 
 INPUTS: tuple[str, ...] = ("observation", "observation+rule_map")
 
@@ -36,7 +36,7 @@ def rule_params(inputs: str) -> dict[str, Any] | None:
                          "for a rule_map with parameters")
     if base == "observation":
         return None
-    from mtd_ros.params import UsageError, parse_assignments
+    from mtd_ros.core.params import UsageError, parse_assignments
     from mtd_ros.policies import PolicyError
     from mtd_ros.policies.base import check_params
 

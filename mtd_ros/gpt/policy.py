@@ -27,14 +27,14 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:take_gaps=false                   ... the shield only vetoes: it never speeds up where the head would not
     gpt:check=imagined                    the model's action, checked where it commits the ego on futures rebuilt
                                           from the observation (``imagined``'s check with its defaults,
-                                          mtd_ros.policies.sampled): where the action crashes in more than one of
+                                          mtd_ros.planning.sampled): where the action crashes in more than one of
                                           the 6, the action that crashes in the fewest; ~0.5 s per checked step
     gpt:check=imagined,check_workers=2    ... its futures played in 2 processes (for realtime: about half the
                                           latency on an idle 2-core machine; in lockstep runs of several
                                           episodes at once, 1)
     gpt:check=imagined,check_futures=12,check_accept=2
                                           ... any of ``imagined``'s settings as ``check_<name>`` (``IMAGINED`` in
-                                          mtd_ros.policies.sampled: futures, horizon, frequency, accept,
+                                          mtd_ros.planning.sampled: futures, horizon, frequency, accept,
                                           patience, wait, rush, margin, styles, memory, motion, unseen,
                                           stratify, workers); unset, ``imagined``'s default
 """
@@ -47,11 +47,11 @@ from typing import Any
 
 import numpy as np
 
+from mtd_ros.core.tasks import ACTIONS, TASKS
 from mtd_ros.data.shield import safe_action
-from mtd_ros.messages import Observation
+from mtd_ros.planning.sampled import RealtimeHooks
 from mtd_ros.policies.base import PolicyError, register
-from mtd_ros.policies.sampled import RealtimeHooks
-from mtd_ros.tasks import ACTIONS, TASKS
+from mtd_ros.wire.messages import Observation
 
 DECODES = ("policy", "value", "product", "shield")
 SHIPPED = Path(__file__).resolve().parent / "shipped"
@@ -118,7 +118,7 @@ class GPTPolicy(RealtimeHooks):
             raise PolicyError(f"gpt: {', '.join(sorted(check_settings))}: settings of a check; give them with "
                               "check=imagined")
         if check == "imagined":
-            from mtd_ros.policies.sampled import IMAGINED, imagined_check
+            from mtd_ros.planning.sampled import IMAGINED, imagined_check
 
             wrong = sorted(k for k in check_settings if not k.startswith("check_") or k[6:] not in IMAGINED)
             if wrong:

@@ -15,9 +15,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.gpt.checkpoint import load, resolve
 from mtd_ros.gpt.policy import SHIPPED
-from mtd_ros.tasks import TASKS
 
 
 def evaluation_rows(path: str | Path) -> dict[str, Any]:

@@ -36,12 +36,20 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from mtd_ros.core.provenance import file_sha256, provenance
+from mtd_ros.core.tasks import OUTCOMES, TASKS
 from mtd_ros.data.dataset import NO_LABEL, Dataset
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.inputs import INPUTS, StateEncoder, check_inputs, state_dim
-from mtd_ros.gpt.model import GPT, IGNORE, N_ACTIONS, PRESETS, SHIELD_OUTPUTS, START, preset
-from mtd_ros.provenance import file_sha256, provenance
-from mtd_ros.tasks import OUTCOMES, TASKS
+from mtd_ros.gpt.model import (
+    GPT,
+    IGNORE,
+    N_ACTIONS,
+    PRESETS,
+    SHIELD_OUTPUTS,
+    START,
+    preset,
+)
 
 LABELS = ("executed", "teacher", "teacher-else-executed")
 VALUE_TARGETS = ("outcome", "counterfactual", "both")
@@ -409,7 +417,8 @@ def holdout_errors(model: GPT, batch: dict[str, np.ndarray] | None, device: str,
 
 def closed_loop_success(path: Path, config: TrainConfig, scenario: Any) -> dict[str, float]:
     """Success per task of the checkpoint at ``path`` driving ``eval_episodes`` tuning episodes in-process."""
-    from mtd_ros.evaluation import PolicySpec, evaluate
+    from mtd_ros.eval.evaluation import evaluate
+    from mtd_ros.policies.base import PolicySpec
 
     threads, rng = torch.get_num_threads(), torch.get_rng_state()
     try:
@@ -465,7 +474,7 @@ def _load_last(folder: Path, model: GPT, opt: torch.optim.Optimizer, device: str
 
 
 def _scenario(data: Dataset, vehicles: int) -> Any:
-    from mtd_ros.env import ScenarioConfig
+    from mtd_ros.sim.env import ScenarioConfig
 
     try:
         scenario = ScenarioConfig().replace(**data.manifest["scenario"])

@@ -1,11 +1,14 @@
 from mtd_ros.policies.base import (
     Policy,
     PolicyError,
+    PolicySpec,
     check_params,
     known_policies,
     make_policy,
     needs_simulator,
     register,
+    set_torch_threads,
 )
 
-__all__ = ["Policy", "PolicyError", "check_params", "known_policies", "make_policy", "needs_simulator", "register"]
+__all__ = ["Policy", "PolicyError", "PolicySpec", "check_params", "known_policies", "make_policy", "needs_simulator", "register",
+           "set_torch_threads"]

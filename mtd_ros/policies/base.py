@@ -26,10 +26,15 @@ registered is registered under the entry point's name).
 from __future__ import annotations
 
 import inspect
+from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Callable, Protocol, runtime_checkable
 
-from mtd_ros.messages import Observation
+from mtd_ros.core.params import parse_assignments
+from mtd_ros.wire.messages import Observation
+
+if TYPE_CHECKING:
+    from mtd_ros.sim.simulation import Simulation
 
 
 @runtime_checkable
@@ -156,3 +161,36 @@ def _takes(name: str) -> str:
 def _factory(name: str) -> Callable[..., Policy]:
     _ensure_loaded(name)
     return _REGISTRY[name]
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy name with its parameters, as written on the command line: ``name:key=value,...``."""
+
+    name: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def parse(cls, text: str) -> "PolicySpec":
+        name, _, rest = text.partition(":")
+        return cls(name, parse_assignments(filter(None, rest.split(",")), f"policy parameter in {text!r}"))
+
+    @property
+    def label(self) -> str:
+        return self.name + "".join(f":{k}={v}" for k, v in sorted(self.params.items()))
+
+    def build(self, sim: "Simulation") -> Policy:
+        """The policy for episodes of ``sim``: it gets the scenario they run under (and the env, if it needs it)."""
+        if needs_simulator(self.name):
+            return make_policy(self.name, simulator=sim, scenario=sim.config, **self.params)
+        return make_policy(self.name, scenario=sim.config, **self.params)
+
+
+def set_torch_threads(threads: int) -> None:
+    """Small networks run fastest on one thread, and workers must not oversubscribe the cores."""
+    try:
+        import torch
+
+        torch.set_num_threads(max(1, int(threads)))
+    except ImportError:
+        pass

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from mtd_ros.messages import Observation
+from mtd_ros.core.tasks import ACTIONS
 from mtd_ros.policies.base import PolicyError, make_policy, needs_simulator, register
-from mtd_ros.tasks import ACTIONS
+from mtd_ros.wire.messages import Observation
 
 
 @register("explore", takes_scenario=True)

@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from mtd_ros.env import ego_route
-from mtd_ros.messages import Observation
+from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 from mtd_ros.policies.base import register
-from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+from mtd_ros.sim.env import ego_route
+from mtd_ros.wire.messages import Observation
 
 
 @dataclass

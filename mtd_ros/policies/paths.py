@@ -1,6 +1,6 @@
 """Where another car can go: its lane from the map and the paths that continue it.
 
-Static map knowledge, like the ego's route (``mtd_ros.env.ego_route``): the lanes of
+Static map knowledge, like the ego's route (``mtd_ros.sim.env.ego_route``): the lanes of
 highway-env's intersection, built once. A car is placed on the lane that best fits its
 observed position and heading; a car on an approach lane may still take any of the
 junction's three turns, a car inside the junction follows its lane, a car on an exit
@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 
 SPACING = 0.5
 """distance between a path's samples [m]"""
@@ -39,7 +38,7 @@ class LaneMap:
     """The intersection's lanes and, for each, the paths a car on it can still take."""
 
     def __init__(self) -> None:
-        from mtd_ros.env import empty_road_network
+        from mtd_ros.sim.env import empty_road_network
 
         self.network = empty_road_network()
         self.lanes = [((a, b, i), lane) for a, to in self.network.graph.items()
@@ -65,7 +64,7 @@ class LaneMap:
         return [longer for nxt in self.network.graph[last[1]] for longer in self._chains(chain + ((last[1], nxt, 0),))]
 
     def _sample(self, chain: tuple[tuple[str, str, int], ...]) -> Path:
-        from mtd_ros.env import sample_lanes
+        from mtd_ros.sim.env import sample_lanes
 
         _, s, xy, heading = sample_lanes(self.network, chain, SPACING)
         return Path(chain, s, xy, np.unwrap(heading))

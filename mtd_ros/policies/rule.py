@@ -1,7 +1,7 @@
 """The rule baseline: gap acceptance on predicted conflicts, from the observation alone.
 
 It sees what a decision node sees (the observation matrix and the task) plus static
-map knowledge: the ego's route for the task (``mtd_ros.env.ego_route``). Each step:
+map knowledge: the ego's route for the task (``mtd_ros.sim.env.ego_route``). Each step:
 
 1. locate the ego on its route and predict every other vehicle at constant velocity
    over a short horizon (centre and both ends of the car, so that a car standing
@@ -58,11 +58,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mtd_ros.env import ACCELERATIONS, FEATURES, ScenarioConfig, ego_route
-from mtd_ros.messages import Observation
+from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 from mtd_ros.policies.base import register
 from mtd_ros.policies.paths import lane_map
-from mtd_ros.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+from mtd_ros.sim.env import ACCELERATIONS, FEATURES, ScenarioConfig, ego_route
+from mtd_ros.wire.messages import Observation
 
 ASSESSMENT: tuple[str, ...] = (
     "room", "speed", "can_stop", "stops_after_speed_up", "stops_after_cruise", "reaches_line_soon",

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mtd_ros.messages import Observation
+from mtd_ros.core.tasks import ACTIONS
 from mtd_ros.policies.base import PolicyError, register
-from mtd_ros.tasks import ACTIONS
+from mtd_ros.wire.messages import Observation
 
 
 @register("constant")

@@ -1,0 +1,18 @@
+"""The ``mtd`` command line: one entry (``main``), one module per subcommand group, one error handler.
+
+The top layer: it may import every layer of the library; nothing in the library imports it.
+"""
+
+from mtd_ros.cli.common import (
+                                HelpFormatter,
+                                OneLineParser,
+                                plain,
+                                policy_names,
+                                run_command,
+                                scenario_from_args,
+                                write_json,
+)
+from mtd_ros.cli.main import build_parser, main
+
+__all__ = ["HelpFormatter", "OneLineParser", "build_parser", "main", "plain", "policy_names", "run_command",
+           "scenario_from_args", "write_json"]

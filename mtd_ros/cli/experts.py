@@ -1,0 +1,88 @@
+"""``mtd train-expert`` and ``mtd collect-demos`` (hooked into ``mtd`` by ``mtd_ros.cli``; the curves plot is ``mtd plot curves``, ``mtd_ros.cli.plot``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from mtd_ros.cli.common import HelpFormatter
+from mtd_ros.core.tasks import TASKS
+
+ALGOS = ("ppo-attention", "ppo", "dqn")  # mirrors mtd_ros.experts.model.ALGOS without importing torch
+
+
+def _parse_overrides(items: list[str] | None) -> dict:
+    from mtd_ros.core.params import parse_assignments
+
+    return parse_assignments(items, "--hp")
+
+
+def cmd_train_expert(args: argparse.Namespace) -> int:
+    from mtd_ros.cli.common import scenario_from_args
+    from mtd_ros.experts.train import train
+
+    config = scenario_from_args(args.scenario)
+    run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
+                overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
+                progress=not args.quiet, checkpoint_every=args.checkpoint_every, warm_start=args.warm_start,
+                clone_epochs=args.clone_epochs)
+    print(json.dumps({k: run[k] for k in ("task", "algo", "seed", "steps", "episodes", "train_success_last100",
+                                          "wall_s", "steps_per_s")}))
+    print(f"wrote {args.output}/expert.json (+ .safetensors), model.zip, curve.csv, run.json")
+    return 0
+
+
+def cmd_collect_demos(args: argparse.Namespace) -> int:
+    from mtd_ros.cli.common import scenario_from_args
+    from mtd_ros.experts.imitation import collect
+
+    config = scenario_from_args(args.scenario)
+    demos = collect(args.teacher, args.task, args.episodes, args.seed, config, progress=not args.quiet,
+                    student=args.student, beta=args.beta)
+    demos.meta["command"] = "mtd " + " ".join(sys.argv[1:])
+    path = demos.save(args.output)
+    print(json.dumps({k: demos.meta[k] for k in ("teacher", "task", "episodes", "steps", "success", "outcomes")}))
+    print(f"wrote {path}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    tr = sub.add_parser("train-expert", help="train one single-task RL expert (Stable-Baselines3)",
+                        formatter_class=HelpFormatter,
+                        description="Train PPO-Attention (the paper's expert), PPO-MLP or DQN on one task; "
+                                    "writes model.zip, expert.json/.safetensors, curve.csv and run.json to -o.")
+    tr.add_argument("--task", required=True, choices=TASKS, help="the task to learn")
+    tr.add_argument("--algo", default="ppo-attention", choices=ALGOS, help="learning algorithm")
+    tr.add_argument("--steps", type=int, default=20000, help="env steps (the paper: 20K)")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the learner and of the training episodes")
+    tr.add_argument("-o", "--output", required=True, help="run directory to write")
+    tr.add_argument("--envs", type=int, default=2, help="parallel env processes")
+    tr.add_argument("--init", help="fine-tune from a run directory or an exported expert .json (its safetensors "
+                    "weights; never model.zip, which SB3 unpickles; the optimiser starts afresh)")
+    tr.add_argument("--hp", nargs="*", metavar="KEY=VALUE", help="SB3 hyperparameter overrides, e.g. gamma=0.99")
+    tr.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    tr.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
+                    help="also save model + export every STEPS env steps under -o/checkpoints/")
+    tr.add_argument("--warm-start", nargs="+", metavar="DEMOS.npz",
+                    help="behaviour-clone these demonstrations (mtd collect-demos) before PPO (not dqn)")
+    tr.add_argument("--clone-epochs", type=int, default=30, help="behaviour-cloning epochs with --warm-start")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train_expert)
+
+    demos = sub.add_parser("collect-demos", help="play a teacher policy and keep its steps (for --warm-start)",
+                           formatter_class=HelpFormatter,
+                           description="Play a teacher (any policy spec: rule, oracle, expert, ...) on one task "
+                                       "and write every step (observation, action, reward) to an .npz file.")
+    demos.add_argument("--task", required=True, choices=TASKS, help="the task to play")
+    demos.add_argument("--teacher", default="rule", help="policy spec name[:key=value,...]; policies: %(policies)s")
+    demos.add_argument("--episodes", type=int, default=200, help="episodes to play")
+    demos.add_argument("--seed", type=int, default=2000, help="first episode seed (keep clear of evaluation seeds)")
+    demos.add_argument("--student", metavar="SPEC",
+                       help="DAgger: this policy drives, the teacher labels every step (e.g. expert:left=RUN,tasks=left)")
+    demos.add_argument("--beta", type=float, default=0.0, help="with --student: chance the teacher drives a step")
+    demos.add_argument("-o", "--output", required=True, help=".npz file to write")
+    demos.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    demos.add_argument("--quiet", action="store_true", help="no progress bar")
+    demos.set_defaults(func=cmd_collect_demos)
+

@@ -1,0 +1,63 @@
+"""``mtd train-gpt``, ``mtd gpt params`` and ``mtd gpt shield-check`` (hooked into ``mtd`` by ``mtd_ros.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def cmd_train_gpt(args: argparse.Namespace) -> int:
+    from mtd_ros.gpt.train import from_arguments, train
+
+    config = from_arguments(args)
+    run = train(config, command="mtd " + " ".join(sys.argv[1:]), progress=not args.quiet)
+    print(json.dumps({k: run[k] for k in ("steps", "wall_s", "steps_per_s", "parameters", "target_returns", "best")}))
+    print(f"wrote {run['checkpoint']} (+ .safetensors), log.csv, run.json in {config.output}")
+    return 0
+
+
+def cmd_gpt_params(args: argparse.Namespace) -> int:
+    from mtd_ros.gpt.model import GPT, PAPER_PARAMS, PRESETS, preset
+
+    print(f"{'preset':<7} {'layers':>6} {'embed':>6} {'heads':>5} {'parameters':>12} {'paper':>12} {'ratio':>6}")
+    for name, p in PRESETS.items():
+        n = GPT(preset(name, layout=args.layout)).num_params()
+        print(f"{name:<7} {p['n_layer']:>6} {p['n_embd']:>6} {p['n_head']:>5} {n:>12,} {PAPER_PARAMS[name]:>12,} "
+              f"{n / PAPER_PARAMS[name]:>6.3f}")
+    print("(every parameter counted, embeddings and head included; a GPT-2 block has 12 d^2 + 13 d; "
+          "state = 10 vehicles x 11 normalised features)")
+    return 0
+
+
+def cmd_shield_check(args: argparse.Namespace) -> int:
+    from mtd_ros.data.dataset import Dataset
+    from mtd_ros.gpt.calibration import format_reliability, shield_predictions
+    from mtd_ros.policies import make_policy
+
+    policy = make_policy("gpt", checkpoint=args.checkpoint, threads=1)
+    for folder in args.datasets:
+        predicted, labels = shield_predictions(policy, Dataset.load(folder))
+        print(format_reliability(folder, predicted, labels))
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from mtd_ros.gpt.train import add_arguments
+
+    tr = sub.add_parser("train-gpt", help="train MTD-GPT offline on datasets of episodes",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_arguments(tr)
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=cmd_train_gpt)
+
+    gpt = sub.add_parser("gpt", help="MTD-GPT model tools")
+    gsub = gpt.add_subparsers(dest="gpt_command", required=True)
+    params = gsub.add_parser("params", help="print every preset's parameter count next to the paper's size")
+    params.add_argument("--layout", default="step", choices=("step", "interleaved"))
+    params.set_defaults(func=cmd_gpt_params)
+    check = gsub.add_parser("shield-check", help="how well a shield head's chances match the true labels of "
+                            "recorded episodes (data it did not train on)")
+    check.add_argument("checkpoint", help="a GPT checkpoint with a shield head (gpt.json or its run folder)")
+    check.add_argument("datasets", nargs="+", help="dataset folders with shield labels (mtd dataset record --shield)")
+    check.set_defaults(func=cmd_shield_check)
