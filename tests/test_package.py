@@ -22,11 +22,14 @@ def test_schemas_are_package_data():
 
 
 def test_library_never_imports_rclpy():
-    modules = ["mtd_ros.sim.env", "mtd_ros.sim.simulation", "mtd_ros.eval.evaluation", "mtd_ros.wire.messages", "mtd_ros.bag",
-               "mtd_ros.policies", "mtd_ros.cli", "mtd_ros.experts"]
-    code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('rclpy' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "False"
+    """Every module of the library, imported: rclpy is not among what they pulled in."""
+    code = ("import importlib, pkgutil, sys, mtd_ros\n"
+            "for m in pkgutil.walk_packages(mtd_ros.__path__, 'mtd_ros.'):\n"
+            "    if not m.name.endswith('__main__'):\n"
+            "        importlib.import_module(m.name)\n"
+            "print(len(sys.modules), 'rclpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[1] == "False" and int(out[0]) > 100
 
 
 def test_nodes_keep_dds_on_loopback_unless_the_user_chose():

@@ -24,9 +24,10 @@ anything is allocated, and chunks are decompressed by a bounded stream (a zstd
 frame's header can claim gigabytes from a few kilobytes), so a crafted file
 fails with a ``BagError`` in bounded memory.
 
-The layer above policies' inputs: it imports core and wire only. Modules: ``codec`` (CDR, constants, errors),
-``writer``, ``reader``, ``info``, ``recover``; ``recorded`` (a bag's episodes as objects) and ``replay`` (a bag's
-messages on their recorded timeline) build on them.
+Modules: ``codec`` (CDR, constants, errors), ``writer``, ``reader``, ``info``, ``recover``; ``recorded`` (a bag's
+episodes as objects) and ``replay`` (a bag's messages on their recorded timeline) build on them.
+
+May import: core, wire, sim.
 """
 
 from mtd_ros.bag.codec import (

@@ -1,6 +1,6 @@
 """The ``mtd`` command line: one entry (``main``), one module per subcommand group, one error handler.
 
-The top layer: it may import every layer of the library; nothing in the library imports it.
+May import: every layer; nothing in the library imports it.
 """
 
 from mtd_ros.cli.common import (

@@ -11,24 +11,17 @@ from typing import Callable
 from mtd_ros.cli.common import HelpFormatter, OneLineParser, plain, run_command
 
 SUBCOMMANDS = ("mtd_ros.cli.evaluate", "mtd_ros.cli.bag", "mtd_ros.cli.data", "mtd_ros.cli.experts",
-               "mtd_ros.cli.gpt", "mtd_ros.cli.plot", "mtd_ros.cli.case", "mtd_ros_nodes.swap")
-"""The modules whose ``add_parser(sub)`` adds subcommands. ``mtd swap`` is a ROS client, so it lives with the
-nodes; it imports rclpy only when it runs."""
+               "mtd_ros.cli.gpt", "mtd_ros.cli.plot", "mtd_ros.cli.case")
+"""The modules whose ``add_parser(sub)`` adds subcommands."""
 
 PLUGIN_GROUP = "mtd_ros.commands"
-"""Entry points (``name = "module:add_parser"``) of other packages, or of ``mtd_ros.research``, that add theirs."""
+"""Entry points (``name = "module:add_parser"``) that add subcommands from elsewhere: ``mtd swap`` from the nodes
+(a ROS client), ``mtd research`` from ``mtd_ros.research``, and any other installed package's."""
 
 
 def _subcommand_hooks() -> list[Callable[[argparse._SubParsersAction], None]]:
-    hooks = []
-    for module in SUBCOMMANDS:
-        try:
-            hooks.append(import_module(module).add_parser)
-        except ModuleNotFoundError as exc:  # the nodes package is not installed
-            if not (exc.name and module.startswith(exc.name)):
-                raise
-    hooks += [ep.load() for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda ep: ep.name)]
-    return hooks
+    hooks = [import_module(module).add_parser for module in SUBCOMMANDS]
+    return hooks + [ep.load() for ep in sorted(entry_points(group=PLUGIN_GROUP), key=lambda ep: ep.name)]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,5 +3,7 @@
 - ``episodes``: read a bag's topics into whole, checked episodes (and say why any was refused);
 - ``dataset``: the trajectory container every learner reads (cloning and GPT training), and its files;
 - ``build``: bags -> dataset with the task mix and filters, and the manifest;
-- ``cli``: ``mtd dataset build / info``.
+- ``record``: a dataset recorded in-process, in resumable chunks; ``relabel``, ``deviations``, ``inprocess``.
+
+The commands are in ``mtd_ros.cli.data``. May import: core, wire, sim, bag, policies, planning, eval, views.
 """

@@ -7,4 +7,6 @@ PPO-MLP / DQN baselines, trained with Stable-Baselines3 on one intersection task
 - ``policy``: the registered ``expert`` policy, one model per task, routed by task.
 
 The observation normalisation they share with the GPT is ``mtd_ros.core.features``.
+
+May import: every layer up to data (not gpt).
 """

@@ -1,3 +1,9 @@
+"""Decision makers: the one ``Policy`` protocol and its registry (``base``), the simple policies, the rules, the
+clairvoyant ``oracle``, and the simulator's ``teacher``. ``expert`` and ``gpt`` register from their own layers.
+
+May import: core, wire, sim, bag.
+"""
+
 from mtd_ros.policies.base import (
     Policy,
     PolicyError,

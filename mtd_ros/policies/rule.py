@@ -40,9 +40,8 @@ only: it waits for the ego, and predicting it moving off would have the two wait
 times out.
 
 ``assess`` returns the quantities a decision is made of (``ASSESSMENT``), for a learner to
-see (``mtd_ros.gpt.inputs``). ``commit_horizon`` / ``commit_pet`` (off by default) add a
-check at the commitment only: speeding up throughout must stay that clear of every car
-predicted that far ahead.
+see (``mtd_ros.gpt.inputs``). A check at the commitment, tried and not shipped, lives in
+``mtd_ros.research.commit_check`` (the ``rule_map_commit`` policy).
 
 The ego's kinematics (its speed limit, the frame time of the env's integration and
 the decision period) come from the ``ScenarioConfig`` the policy is built with
@@ -118,7 +117,7 @@ class RulePolicy:
                  stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
                  approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
                  accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
-                 commit_horizon: float = 0.0, commit_pet: float = 0.0, merge_pet: float = 0.0,
+                 merge_pet: float = 0.0,
                  lead_angle: float = 30.0, waiting_gap: float = 0.0, scenario: ScenarioConfig | None = None) -> None:
         if predict not in ("line", "map"):
             raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
@@ -139,7 +138,6 @@ class RulePolicy:
         self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
         self.lead_angle, self.waiting_gap = float(lead_angle), float(waiting_gap)
         self._standing_ego: np.ndarray | None = None
-        self.commit_horizon, self.commit_pet = max(float(commit_horizon), self.horizon), float(commit_pet)
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
 
@@ -184,7 +182,7 @@ class RulePolicy:
 
     def _view(self, matrix: np.ndarray, task: str) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
         """The ego's position on ``task``'s route and its speed, the predicted conflict points (up to
-        ``commit_horizon``) and the lead car."""
+        ``_lookahead()``) and the lead car."""
         m = np.asarray(matrix, dtype=float)
         s0, v0 = self._ego_state(m, task)
         self._standing_ego = m[0, [_X, _Y]] if self.waiting_gap > 0 and v0 < 0.5 else None
@@ -291,7 +289,7 @@ class RulePolicy:
         """Rows (time, route position) where a crossing vehicle is predicted on the ego's path,
         and the lead car (route position, speed along the route) if one drives ahead on it."""
         route = self.route
-        taus = np.arange(0.0, self.commit_horizon + 1e-9, 0.25)
+        taus = np.arange(0.0, self._lookahead() + 1e-9, 0.25)
         rows = []
         xy, s_route, heading = route.xy[::4], route.s[::4], route.heading[::4]
         heading_vectors = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
@@ -376,13 +374,16 @@ class RulePolicy:
         return (self._standing_ego is not None and speed < 0.5
                 and float(np.hypot(*(p0 - self._standing_ego))) < self.waiting_gap)
 
+    def _lookahead(self) -> float:
+        """How far ahead [s] the other cars are predicted: the horizon (a subclass may look further at the
+        commitment than it decides on elsewhere)."""
+        return self.horizon
+
     def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
-        """Where speeding up now commits the ego (it could not stop after it): speeding up throughout stays
-        ``commit_pet`` clear of every car predicted up to ``commit_horizon`` (no check where neither is set)."""
-        if self.commit_pet <= 0.0 and self.commit_horizon <= self.horizon:
-            return True
-        t, s = ego_profile(s0, v0, ACC, ACC, self.commit_horizon, self.dt, self.vmax, self.period)
-        return self._margin(t, s, far) >= max(self.commit_pet, self.pet)
+        """Whether the ego may commit by speeding up now, where it could no longer stop after it: a hook that
+        always allows it here (``mtd_ros.research.commit_check`` checks it on ``far``, the points up to
+        ``_lookahead()``)."""
+        return True
 
     def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
         return self._margin(t, s, points) < self.pet
