@@ -41,7 +41,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections import Counter, OrderedDict
+from collections import OrderedDict
 
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -63,6 +63,7 @@ from mtd_ros.core.params import UsageError, parse_assignments
 from mtd_ros.core.provenance import checkpoint_hashes, code_identity
 from mtd_ros.core.scenario import FEATURES, ScenarioConfig
 from mtd_ros.core.tasks import check_action
+from mtd_ros.core.throttle import ThrottledLog
 from mtd_ros.policies import (
     PolicyError,
     check_params,
@@ -172,7 +173,8 @@ class DecisionNode(StackNode):
         self.answered_steps: OrderedDict[int, set[int]] = OrderedDict()
         """steps answered per recent episode (at most ANSWERED_EPISODES), to drop repeats"""
         self.answered = 0
-        self.dropped: Counter = Counter()
+        self.dropped = ThrottledLog(self.get_logger().warning)
+        """every dropped observation, counted by kind; at most one log line a second per kind"""
         self.depth = depth
         self.peer_timeout = float(peer_timeout)
         self.action_pub = self.create_publisher(String, ACTION_TOPIC, reliable_qos(depth))
@@ -200,8 +202,7 @@ class DecisionNode(StackNode):
         self.finish_without_publishers([sub], self.peer_timeout, sub.topic_name)
 
     def drop(self, reason: str, kind: str) -> None:
-        self.dropped[kind] += 1
-        self.get_logger().warning(f"dropped observation: {reason}")
+        self.dropped(kind, f"dropped observation: {reason}")
 
     def on_observation(self, msg: String, info: dict) -> None:
         start = time.perf_counter()
@@ -259,12 +260,13 @@ class DecisionNode(StackNode):
 
     def on_shutdown(self, executor) -> None:
         self.wait_acked([self.action_pub], timeout=2.0)
-        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.items()))
+        self.dropped.flush()
+        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.dropped.counts.items()))
         foreign = f", ignored {self.foreign} of other runs" if self.foreign else ""
         foreign += f", {self.late} answered late (they had waited a period)" if self.late else ""
         cut = int(getattr(self.policy, "cut", 0))
         foreign += f", {cut} checks cut short by the deadline" if cut else ""
-        self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.values())}"
+        self.get_logger().info(f"answered {self.answered} observations, dropped {sum(self.dropped.counts.values())}"
                                + (f" ({kinds})" if kinds else "") + foreign)
 
 

@@ -51,6 +51,7 @@ from std_msgs.msg import String
 
 from mtd_ros import bag
 from mtd_ros.core.tasks import TASKS
+from mtd_ros.core.throttle import counted
 from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.wire.fuzz import SEMANTIC, Fuzzer
@@ -73,9 +74,13 @@ class FuzzReport:
     junk_answered: int = 0
     decision_dropped: int = 0
     decision_drop_lines: int = 0
+    """warning lines the decision node logged for its drops (throttled: at most one a second per kind)"""
+    decision_drops_logged: int = 0
+    """the drops those lines stand for"""
     decision_kinds: str = ""
     simulator_rejected: int = 0
     simulator_reject_lines: int = 0
+    simulator_rejects_logged: int = 0
     simulator_kinds: str = ""
     recorder_oversized: int = 0
     oversized_sent: int = 0
@@ -105,6 +110,7 @@ class FuzzReport:
             f"{self.episodes_matching}/{self.episodes} episodes as in-process",
             f"recorder: {self.bag_messages} messages in the bag, {self.missing_in_bag} real ones missing, "
             f"{self.recorder_oversized} over max_message_size left out",
+            f"log lines for the drops: decision {self.decision_drop_lines}, simulator {self.simulator_reject_lines}",
             f"exit codes {self.exit_codes}; max RSS MiB {self.max_rss_mib}",
         ]
         lines += [f"FAILED: {f}" for f in self.failures] or ["PASS"]
@@ -240,7 +246,8 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
     report.junk_answered = len(from_decision) - len(real_keys)
 
     decision_log = logs["decision"].read_text(errors="replace")
-    report.decision_drop_lines = decision_log.count("dropped observation: ")
+    drop_lines = [line for line in decision_log.splitlines() if "dropped observation: " in line]
+    report.decision_drop_lines, report.decision_drops_logged = len(drop_lines), counted(drop_lines)
     summary = [line for line in decision_log.splitlines() if "answered " in line and " observations, dropped " in line]
     if summary:
         tail = summary[-1].split(" observations, dropped ", 1)[1]
@@ -250,11 +257,12 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
     if report.decision_dropped + report.junk_answered != junk_obs:
         fail(f"decision: {report.decision_dropped} dropped + {report.junk_answered} answered != {junk_obs} junk "
              "observations sent")
-    if report.decision_drop_lines != report.decision_dropped:
-        fail(f"decision: {report.decision_drop_lines} drop lines logged for {report.decision_dropped} drops")
+    if report.decision_drops_logged != report.decision_dropped:
+        fail(f"decision: its drop lines count {report.decision_drops_logged} drops, it made {report.decision_dropped}")
 
     sim_log = logs["simulator"].read_text(errors="replace")
-    report.simulator_reject_lines = sim_log.count("dropped action: ") + sim_log.count("ignored action for ")
+    reject_lines = [line for line in sim_log.splitlines() if "dropped action: " in line or "ignored action for " in line]
+    report.simulator_reject_lines, report.simulator_rejects_logged = len(reject_lines), counted(reject_lines)
     done = [line for line in sim_log.splitlines() if "episodes; rejected " in line]
     if done:
         tail = done[-1].split("episodes; rejected ", 1)[1]
@@ -264,8 +272,9 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
     if report.simulator_rejected != expected:
         fail(f"simulator: rejected {report.simulator_rejected} actions, expected {expected} "
              f"({report.sent[ACTION]} junk + {report.junk_answered} answers to junk observations)")
-    if report.simulator_reject_lines != report.simulator_rejected:
-        fail(f"simulator: {report.simulator_reject_lines} lines logged for {report.simulator_rejected} rejections")
+    if report.simulator_rejects_logged != report.simulator_rejected:
+        fail(f"simulator: its lines count {report.simulator_rejects_logged} rejections, it made "
+             f"{report.simulator_rejected}")
 
     ends = {e["episode"]: e for e in (decode(t, EPISODE_EVENT) for t in received[EPISODE_EVENT]
                                       if hash(t) not in junk) if e["event"] == "end"}
@@ -279,7 +288,7 @@ def _check(report: FuzzReport, received: dict[str, list[str]], junk: set[int], l
         fail(f"{report.episodes - report.episodes_matching} episodes differ from the in-process run")
 
     recorder_log = logs["recorder"].read_text(errors="replace")
-    report.recorder_oversized = recorder_log.count("not recorded: a message of")
+    report.recorder_oversized = counted(line for line in recorder_log.splitlines() if "not recorded: a message of" in line)
     try:
         texts = Counter(m.text() for m in bag.read_messages(folder))
     except bag.BagError as exc:

@@ -55,6 +55,7 @@ from mtd_ros.bag import (
     WriterOptions,
     string_from_cdr,
 )
+from mtd_ros.core.throttle import ThrottledLog
 from mtd_ros.views.foxglove import SceneRecorder
 from mtd_ros.wire.messages import run_id_of
 
@@ -115,7 +116,8 @@ class RecorderNode(StackNode):
             raise StartupError(f"cannot record to {folder}: {exc}") from None
         self.folder = folder
         self.count = 0
-        self.oversized = 0
+        self.oversized = ThrottledLog(self.get_logger().warning)
+        """messages over max_message_size, not recorded; at most one log line a second"""
         self.last_message = time.monotonic()
         self.subs = []
         self.sub_of: dict[str, object] = {}
@@ -147,9 +149,8 @@ class RecorderNode(StackNode):
         if self.exit_code:
             return  # writing failed: the bag is finished
         if len(data) > self.max_size:
-            self.oversized += 1
-            self.get_logger().warning(f"not recorded: a message of {len(data)} bytes on {topic}, more than "
-                                      f"max_message_size {self.max_size}")
+            self.oversized("oversized", f"not recorded: a message of {len(data)} bytes on {topic}, more than "
+                                        f"max_message_size {self.max_size}")
             return
         if self.is_foreign(run_of(data), f"messages on {topic} (not recorded)"):
             self.foreign_by_topic[topic] += 1
@@ -189,7 +190,9 @@ class RecorderNode(StackNode):
             self.exit_code = 1
         files = ", ".join(f.path.name for f in self.writer.files)
         recorded = sum(f.message_count for f in self.writer.files)
-        skipped = f"; {self.oversized} over max_message_size not recorded" if self.oversized else ""
+        self.oversized.flush()
+        oversized = sum(self.oversized.counts.values())
+        skipped = f"; {oversized} over max_message_size not recorded" if oversized else ""
         foreign = f"; left out {self.foreign} of other runs" if self.foreign else ""
         self.get_logger().info(f"wrote {recorded} messages to {self.folder} ({files}){skipped}{foreign}")
 

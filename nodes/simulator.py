@@ -26,7 +26,6 @@ from __future__ import annotations
 import re
 import sys
 import time
-from collections import Counter
 from functools import partial
 from typing import Any
 
@@ -54,6 +53,7 @@ from mtd_ros.core.params import UsageError, parse_assignments
 from mtd_ros.core.provenance import code_identity
 from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.core.tasks import SLOW_DOWN, TASKS
+from mtd_ros.core.throttle import ThrottledLog
 from mtd_ros.policies import PolicyError
 from mtd_ros.policies.teacher import Teacher
 from mtd_ros.sim.simulation import EpisodeSpec, Simulation, episode_plan, start_event
@@ -203,7 +203,8 @@ class SimulatorNode(StackNode):
         self.sent_at = 0.0
         self.pending: int | None = None
         self.fallbacks = 0
-        self.rejected: Counter = Counter()
+        self.rejected = ThrottledLog(self.get_logger().warning)
+        """every rejected action, counted by kind; at most one log line a second per kind"""
         """actions not acted on, by kind: the decoder's (json, schema, size, ...) or ``stray``"""
         self.started = False
         self.poll = self.create_timer(0.02, self.on_poll)
@@ -294,9 +295,10 @@ class SimulatorNode(StackNode):
             return
         if behind:
             self.get_logger().warning(f"finishing without the last answers of {', '.join(behind)}")
-        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.items()))
+        self.rejected.flush()
+        kinds = ", ".join(f"{kind}: {n}" for kind, n in sorted(self.rejected.counts.items()))
         foreign = f"; ignored {self.foreign} actions of other runs" if self.foreign else ""
-        self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.values())} actions"
+        self.get_logger().info(f"done: {len(self.plan)} episodes; rejected {sum(self.rejected.counts.values())} actions"
                                + (f" ({kinds})" if kinds else "") + foreign)
         self.finished = True
 
@@ -352,8 +354,7 @@ class SimulatorNode(StackNode):
         try:
             doc = decode(msg.data, ACTION)
         except MessageError as exc:
-            self.rejected[exc.kind] += 1
-            self.get_logger().warning(f"dropped action: {exc}")
+            self.rejected(exc.kind, f"dropped action: {exc}")
             return
         if self.is_foreign(doc.get("run_id"), f"actions on {self.resolved[name]}"):
             return
@@ -363,9 +364,8 @@ class SimulatorNode(StackNode):
             return  # a shadow's answer: the recorder has it, the car does not execute it
         obs = self.obs
         if obs is None or (doc["episode"], doc["step"]) != (obs.episode, obs.step):
-            self.rejected["stray"] += 1
             waiting = f"waiting for episode {obs.episode} step {obs.step}" if obs else "no step is waiting"
-            self.get_logger().warning(f"ignored action for episode {doc['episode']} step {doc['step']}: {waiting}")
+            self.rejected("stray", f"ignored action for episode {doc['episode']} step {doc['step']}: {waiting}")
             return
         if self.mode == "lockstep":
             self.step(doc["action"])

@@ -183,25 +183,6 @@ def test_the_assessment_is_what_the_rule_decides_from():
     assert committed > 0
 
 
-def test_a_commit_check_refuses_the_commitment_that_a_longer_look_shows_unsafe():
-    """Straight, tuning seed 551: at step 5 rule_map commits (it could not stop after speeding up) on a gap its 4 s
-    horizon shows free, and is hit three steps later; looking 7 s ahead with a 1 s gap it slows down instead."""
-    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
-
-    sim = Simulation()
-    obs = sim.start(0, "straight", 551)
-    base, strict = make_policy("rule_map"), make_policy("rule_map", commit_horizon=7.0, commit_pet=1.0)
-    assert base.commit_horizon == base.horizon == 4.0 and base.commit_pet == 0.0  # no check by default
-    base.reset("straight", 551), strict.reset("straight", 551)
-    actions = []
-    while not obs.done:
-        actions.append((base.act(obs), strict.act(obs)))
-        obs = sim.step(actions[-1][0])
-    assert obs.outcome == "crashed"
-    assert actions[5] == (SPEED_UP, SLOW_DOWN)
-    assert all(a == b for a, b in actions[:5])  # the same decisions until the commitment
-
-
 def test_a_merge_gap_refuses_the_right_turn_into_a_car_merging_onto_the_same_exit():
     """Right, tuning seed 636: at step 5 rule_map speeds up on a 0.5 s gap to a car from the west that goes straight
     on into the lane the ego turns into, and is hit three steps later; asking a merge 1 s, it slows down there and

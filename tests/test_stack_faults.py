@@ -11,6 +11,7 @@ import pytest
 from stack_helpers import NodeRun, Probe
 
 from mtd_ros import bag
+from mtd_ros.core.throttle import counted
 from mtd_ros.sim.env import FEATURES
 from mtd_ros.wire.messages import Observation, action_doc, encode
 
@@ -55,9 +56,12 @@ def test_decision_node_drops_each_kind_of_invalid_observation(tmp_path):
                                                                           (1, 1, "constant-cruise")]
         assert decision.stop() == 0
         log = decision.log()
-        for reason in invalid:
+        # throttled: the first drop of each kind is logged at once, the rest of a second in one line with its count
+        first_of_each_kind = list(invalid)[:4]  # json, schema, non_finite, shape; then two more schema errors
+        for reason in first_of_each_kind:
             assert reason in log, f"no warning with {reason!r} in:\n{log}"
-        assert "must be a JSON object" in log
+        assert "must be a JSON object" in log  # the last schema error of the second, with the count of the others
+        assert counted(line for line in log.splitlines() if "dropped observation: " in line) == 7
         assert "answered 2 observations, dropped 7" in log
     finally:
         decision.kill()

@@ -17,11 +17,17 @@ from typing import Any
 from mtd_ros.core.features import NORM_FEATURES, NORMALISATION
 from mtd_ros.core.tasks import ACTIONS, TASKS
 from mtd_ros.gpt.inputs import state_dim
-from mtd_ros.gpt.model import GPT, PRESETS, GPTConfig
+from mtd_ros.gpt.model import GPT, PRESETS
 from mtd_ros.sim.env import FEATURES
 
 FORMAT = "mtd_ros/GPT/1"
 RETRAIN = "train a new one with `mtd train-gpt --data DIR -o OUT`"
+RESEARCH_HEADS = {
+    "value_head": "the outcome head: drive it with `gpt_value:checkpoint=PATH` (mtd_ros.research.outcome_head)",
+    "shield_head": "a shield head: drive it with `gpt_shield:checkpoint=PATH` (mtd_ros.research.shield)",
+}
+"""Config fields of the experiments' models (``mtd_ros.research.heads``). Older checkpoints hold them; off, they
+mean this model and are dropped; on, the checkpoint is a research model's, and loading it here says whose."""
 
 
 class CheckpointError(ValueError):
@@ -76,8 +82,10 @@ def save(model: GPT, path: str | Path, *, preset: str, vehicles_count: int, meta
     return path
 
 
-def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "cpu") -> Checkpoint:
-    """Load a checkpoint; with ``vehicles_count``, check that it fits the scenario's observations."""
+def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "cpu",
+         model_class: type[GPT] = GPT) -> Checkpoint:
+    """Load a checkpoint; with ``vehicles_count``, check that it fits the scenario's observations. ``model_class``
+    (a ``GPT`` subclass with its ``config_class``) is for the experiments' models (``mtd_ros.research``)."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
@@ -98,13 +106,18 @@ def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "
     if meta["preset"] not in PRESETS:
         raise CheckpointError(f"{p}: unknown preset {meta['preset']!r} (known: {', '.join(PRESETS)}); "
                               "it was written by other code")
-    known = {f.name for f in fields(GPTConfig)}
-    unknown = sorted(set(meta["config"]) - known)
+    known = {f.name for f in fields(model_class.config_class)}
+    fields_given = dict(meta["config"])
+    for name in set(RESEARCH_HEADS) - known:
+        if fields_given.get(name):
+            raise CheckpointError(f"{p}: this checkpoint has {RESEARCH_HEADS[name]}")
+        fields_given.pop(name, None)
+    unknown = sorted(set(fields_given) - known)
     if unknown:
         raise CheckpointError(f"{p}: config fields {unknown} are unknown to this code (known: {sorted(known)}); "
                               "it was written by a newer or other version")
     try:
-        config = GPTConfig(**meta["config"])
+        config = model_class.config_class(**fields_given)
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{p}: bad model config: {exc}") from None
     obs = meta["observation"]
@@ -132,7 +145,7 @@ def load(path: str | Path, *, vehicles_count: int | None = None, device: str = "
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"{weights}: not a readable safetensors file ({exc}); it is truncated or corrupt: "
                               f"copy it again or {RETRAIN}") from None
-    model = GPT(config)
+    model = model_class(config)
     expected = model.state_dict()
     problems = [f"{k} missing" for k in expected if k not in state]
     problems += [f"{k} unexpected" for k in state if k not in expected]

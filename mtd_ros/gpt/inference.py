@@ -85,8 +85,7 @@ class FastDecoder:
         # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out
         self.layers = [(*_folded(b.attn.c_attn, b.ln_1, q_scale), *_folded(b.attn.c_proj),
                         *_folded(b.mlp.c_fc, b.ln_2), *_folded(b.mlp.c_proj)) for b in model.h]
-        heads = [_folded(model.head, model.ln_f)] + ([_folded(model.value, model.ln_f)] if c.value_head else []) + (
-            [_folded(model.shield, model.ln_f)] if c.shield_head else [])
+        heads = [_folded(head, model.ln_f) for head in model.output_heads()]
         self.out = (np.concatenate([w for w, _ in heads], axis=1), np.concatenate([b for _, b in heads]))
         self.max_tokens = c.context * c.tokens_per_step
         self.kv = np.zeros((len(self.layers), 2, self.n_head, self.max_tokens, self.hd), np.float32)
@@ -96,13 +95,13 @@ class FastDecoder:
         self.n = 0
 
     def extend(self, x: np.ndarray) -> np.ndarray:
-        """Append ``x`` (n, d) after the cached tokens; logits (``config.outputs``,) of the last one."""
+        """Append ``x`` (n, d) after the cached tokens; logits (every output head's, concatenated) of the last one."""
         if self.n + x.shape[0] > self.max_tokens:
             raise ValueError(f"the cache holds {self.max_tokens} tokens; recompute the window instead")
         return self._forward(x, self.n)
 
     def recompute(self, x: np.ndarray) -> np.ndarray:
-        """Forget the cache and run the whole window ``x`` (N, d); logits (``config.outputs``,) of its last token."""
+        """Forget the cache and run the whole window ``x`` (N, d); logits (every output head's, concatenated) of its last token."""
         return self._forward(x, 0)
 
     def _normalised(self, x: np.ndarray) -> np.ndarray:

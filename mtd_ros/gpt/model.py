@@ -10,13 +10,8 @@ return-to-go g_t (divided by ``rtg_scale``), the previous executed action a_{t-1
 - ``interleaved`` (the Decision Transformer's): tokens (g_t, s_t, a_t) per step, the task
   added to each; a_t is predicted from the s_t token's output.
 
-With ``value_head`` the model also predicts, for each of the three actions, the chance that the
-episode arrives if that action is taken now (a logit per action, trained on the outcomes of
-the actions the data executed). The Decision Transformer's return conditioning cannot tell a
-good decision from a lucky one in a stochastic scene (the return it conditions on is partly
-luck); an outcome head averages the luck out, so the policy can pick the action that arrives
-most often. Such a model is trained without the return-to-go input (``rtg_input``), which
-would tell it the outcome it is asked to predict.
+One head: the logits of the three actions. Experiments with more heads (an outcome head, a
+shield) subclass ``GPT`` in ``mtd_ros.research`` (``build_heads``, ``output_heads``).
 
 Positions are told by a learned embedding of the absolute episode timestep (no
 position-in-window embedding), so every token's embedding depends on that token alone:
@@ -43,7 +38,6 @@ LAYOUTS: tuple[str, ...] = ("step", "interleaved")
 N_ACTIONS = 3
 N_TASKS = 3
 START = N_ACTIONS  # the "previous action" of step 0
-SHIELD_OUTPUTS = 1 + N_ACTIONS  # the go logit, then each action's stop logit
 IGNORE = -100  # target of a step without a label (padding, or no teacher label)
 
 
@@ -62,10 +56,8 @@ class GPTConfig:
     rtg_scale: float = 10.0
     bias: bool = True
     rtg_input: bool = True
-    value_head: bool = False
     action_input: bool = True  # off: every step's previous action reads START (the copycat ablation)
     time_input: bool = True  # off: no timestep embedding; only the causal order tells positions (the ablation)
-    shield_head: bool = False  # P(arrive | speed up throughout), and per action P(not hit | it, then slow down)
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
@@ -75,12 +67,6 @@ class GPTConfig:
         check_inputs(self.inputs)
         if self.n_embd % self.n_head:
             raise ValueError(f"n_embd {self.n_embd} is not a multiple of n_head {self.n_head}")
-
-    @property
-    def outputs(self) -> int:
-        """Logits per step: the 3 actions, then (``value_head``) the 3 actions' arrival logits, then
-        (``shield_head``) the go logit and the 3 actions' stop logits."""
-        return N_ACTIONS * (1 + int(self.value_head)) + SHIELD_OUTPUTS * int(self.shield_head)
 
     @property
     def tokens_per_step(self) -> int:
@@ -116,148 +102,22 @@ class CausalSelfAttention(nn.Module):
         self.n_head = config.n_head
         self.dropout = config.dropout
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        B, T, C = x.size()
-        q, k, v = self.c_attn(x).view(B, T, 3, self.n_head, C // self.n_head).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
-        y = y.transpose(1, 2).reshape(B, T, C)
-        return self.resid_dropout(self.c_proj(y))
-
-
-class MLP(nn.Module):
-    def __init__(self, config: GPTConfig) -> None:
-        super().__init__()
-        self.c_fc = nn.Linear(config.n_embd, 4 * config.n_embd, bias=config.bias)
-        self.c_proj = nn.Linear(4 * config.n_embd, config.n_embd, bias=config.bias)
-        self.dropout = nn.Dropout(config.dropout)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.dropout(self.c_proj(F.gelu(self.c_fc(x))))
-
-
-class Block(nn.Module):
-    def __init__(self, config: GPTConfig) -> None:
-        super().__init__()
-        self.ln_1 = nn.LayerNorm(config.n_embd, bias=config.bias)
-        self.attn = CausalSelfAttention(config)
-        self.ln_2 = nn.LayerNorm(config.n_embd, bias=config.bias)
-        self.mlp = MLP(config)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x + self.attn(self.ln_1(x))
-        return x + self.mlp(self.ln_2(x))
-
-
-class GPT(nn.Module):
-    def __init__(self, config: GPTConfig) -> None:
-        super().__init__()
-        self.config = config
-        d = config.n_embd
-        tasks = N_TASKS if config.task_input else 0
-        if config.layout == "step":
-            # one linear over [state, rtg, one-hot previous action (+ START), one-hot task]
-            self.embed_step = nn.Linear(config.state_dim + 1 + N_ACTIONS + 1 + tasks, d)
-        else:
-            self.embed_state = nn.Linear(config.state_dim, d)
-            self.embed_rtg = nn.Linear(1, d)
-            self.embed_action = nn.Embedding(N_ACTIONS, d)
-            if config.task_input:
-                self.embed_task = nn.Embedding(N_TASKS, d)
-        if config.time_input:
-            self.wte_time = nn.Embedding(config.max_timestep, d)
-        self.drop = nn.Dropout(config.dropout)
-        self.h = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
-        self.ln_f = nn.LayerNorm(d, bias=config.bias)
-        self.head = nn.Linear(d, N_ACTIONS, bias=False)
-        if config.value_head:
-            self.value = nn.Linear(d, N_ACTIONS)
-        if config.shield_head:
-            self.shield = nn.Linear(d, SHIELD_OUTPUTS)
-        self.apply(self._init_weights)
-        for name, p in self.named_parameters():
-            if name.endswith("c_proj.weight"):
-                torch.nn.init.normal_(p, mean=0.0, std=0.02 / math.sqrt(2 * config.n_layer))
-
-    def _init_weights(self, module: nn.Module) -> None:
-        if isinstance(module, (nn.Linear, nn.Embedding)):
-            torch.nn.init.normal_(module.weight, mean=0.0, std=0.02)
-            if getattr(module, "bias", None) is not None:
-                torch.nn.init.zeros_(module.bias)
-
-    def num_params(self) -> int:
-        return sum(p.numel() for p in self.parameters())
-
-    def embed(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
-              tasks: torch.Tensor) -> torch.Tensor:
-        """(B, T) steps -> (B, T * tokens_per_step, n_embd) token embeddings, each a function of its own step only.
-
-        ``states`` (B, T, state_dim), ``rtg`` (B, T) unscaled, ``prev_actions`` (B, T) in 0..START,
-        ``timesteps`` (B, T), ``tasks`` (B,).
-        """
-        c = self.config
-        B, T = prev_actions.shape
-        g = (rtg / c.rtg_scale if c.rtg_input else torch.zeros_like(rtg)).unsqueeze(-1)
-        if not c.action_input:
-            prev_actions = torch.full_like(prev_actions, START)
-        if c.time_input:
-            time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
-        else:
-            time = states.new_zeros(B, T, c.n_embd)
-        if c.layout == "step":
-            parts = [states, g, F.one_hot(prev_actions, N_ACTIONS + 1).to(states.dtype)]
-            if c.task_input:
-                parts.append(F.one_hot(tasks, N_TASKS).to(states.dtype)[:, None, :].expand(B, T, N_TASKS))
-            return self.embed_step(torch.cat(parts, dim=-1)) + time
-        # a_t is the next step's previous action; the last step's a_t is never seen by a prediction
-        actions = torch.cat([prev_actions[:, 1:], prev_actions.new_zeros(B, 1)], dim=1).clamp(max=N_ACTIONS - 1)
-        tokens = torch.stack([self.embed_rtg(g), self.embed_state(states), self.embed_action(actions)], dim=2)
-        tokens = tokens + time[:, :, None, :]
-        if c.task_input:
-            tokens = tokens + self.embed_task(tasks)[:, None, None, :]
-        return tokens.reshape(B, 3 * T, c.n_embd)
-
-    def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
-                tasks: torch.Tensor, targets: torch.Tensor | None = None, value_targets: torch.Tensor | None = None,
-                value_weight: float = 1.0, soft_targets: torch.Tensor | None = None,
-                shield_targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Logits (B, T, ``config.outputs``) for every step; with ``targets`` (IGNORE where none) also the loss.
-
-        The loss is the mean cross-entropy of the actions (against ``soft_targets`` (B, T, 3), a teacher's
-        action probabilities, where given: negative rows where not), plus (``value_head``) ``value_weight`` times the
-        binary cross-entropy of each action's arrival logit against ``value_targets`` (B, T, 3): 1 / 0 whether
-        taking that action there arrived, negative where unknown, plus (``shield_head``) the binary cross-entropy of
-        the shield's logits against ``shield_targets`` (B, T, 4): the go outcome, then each action's stop outcome
-        (``mtd_ros.data.shield``), negative where unknown.
-        """
+    def features(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor,
+                 timesteps: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
+        """(B, T, n_embd): the last hidden state of every step's prediction (the s_t tokens when interleaved)."""
         x = self.drop(self.embed(states, rtg, prev_actions, timesteps, tasks))
         for block in self.h:
             x = block(x)
         x = self.ln_f(x)
-        if self.config.layout == "interleaved":
-            x = x[:, 1::3]  # the s_t tokens
-        logits = self.head(x)
+        return x[:, 1::3] if self.config.layout == "interleaved" else x
+
+    def forward(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
+                tasks: torch.Tensor, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Logits (B, T, 3) for every step; with ``targets`` (IGNORE where none) also their mean cross-entropy."""
+        logits = self.head(self.features(states, rtg, prev_actions, timesteps, tasks))
         loss = None
-        if targets is not None and soft_targets is None:
+        if targets is not None:
             loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS), targets.reshape(-1), ignore_index=IGNORE)
-        elif targets is not None:
-            flat, asked = targets.reshape(-1), targets.reshape(-1) != IGNORE
-            soft = soft_targets.reshape(-1, N_ACTIONS)
-            dist = torch.where(soft[:, :1] >= 0, soft, F.one_hot(flat.clamp(min=0), N_ACTIONS).to(soft.dtype))
-            loss = F.cross_entropy(logits.reshape(-1, N_ACTIONS)[asked], dist[asked])
-        if self.config.value_head:
-            values = self.value(x)
-            if loss is not None and value_targets is not None:
-                mask = value_targets >= 0
-                if mask.any():  # a batch may hold no step with a known outcome
-                    loss = loss + value_weight * F.binary_cross_entropy_with_logits(values[mask], value_targets[mask])
-            logits = torch.cat([logits, values], dim=-1)
-        if self.config.shield_head:
-            shield = self.shield(x)
-            if loss is not None and shield_targets is not None:
-                mask = shield_targets >= 0
-                if mask.any():
-                    loss = loss + F.binary_cross_entropy_with_logits(shield[mask], shield_targets[mask])
-            logits = torch.cat([logits, shield], dim=-1)
         return logits, loss
 
     def configure_optimizer(self, lr: float, weight_decay: float, betas: tuple[float, float] = (0.9, 0.95),

@@ -14,17 +14,6 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:target_left=11,target_right=10.5  per task
     gpt:context=20                        a shorter context than trained
     gpt:fast=false                        recompute the whole window every step (the reference)
-    gpt:decode=policy                     a model with an outcome head: follow its action head only
-    gpt:decode=value,margin=0.05          ... follow the action head unless another action's predicted chance
-                                          of arriving is higher by more than ``margin`` (the checkpoint's
-                                          default, where it has an outcome head)
-    gpt:decode=product                    ... the action of most p(action) x p(arrive | action): the data's
-                                          policy kept only where it arrived (success-filtered cloning)
-    gpt:decode=shield,threshold=0.9       a model with a shield head: speed up where speeding up arrives with
-                                          chance >= threshold, else follow the action head where its action
-                                          keeps a way out, else the safest (mtd_ros.data.shield.safe_action;
-                                          the checkpoint's default, where it has a shield head)
-    gpt:take_gaps=false                   ... the shield only vetoes: it never speeds up where the head would not
     gpt:check=imagined                    the model's action, checked where it commits the ego on futures rebuilt
                                           from the observation (``imagined``'s check with its defaults,
                                           mtd_ros.planning.sampled): where the action crashes in more than one of
@@ -37,6 +26,10 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           mtd_ros.planning.sampled: futures, horizon, frequency, accept,
                                           patience, wait, rush, margin, styles, memory, motion, unseen,
                                           stratify, workers); unset, ``imagined``'s default
+
+The experiments' models with more heads drive as ``gpt_value`` (an outcome head: ``decode=value|product``,
+``margin``) and ``gpt_shield`` (a shield head: ``threshold``, ``take_gaps``), from ``mtd_ros.research``; they
+subclass this policy (``_load``, ``_choose``).
 """
 
 from __future__ import annotations
@@ -48,12 +41,10 @@ from typing import Any
 import numpy as np
 
 from mtd_ros.core.tasks import ACTIONS, TASKS
-from mtd_ros.data.shield import safe_action
 from mtd_ros.planning.sampled import RealtimeHooks
 from mtd_ros.policies.base import PolicyError, register
 from mtd_ros.wire.messages import Observation
 
-DECODES = ("policy", "value", "product", "shield")
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
 
@@ -69,11 +60,10 @@ class GPTPolicy(RealtimeHooks):
                  target_left: float | str | None = None, target_straight: float | str | None = None,
                  target_right: float | str | None = None, context: int | None = None, device: str = "cpu",
                  threads: int | None = None, vehicles_count: int | None = None, fast: bool = True,
-                 decode: str | None = None, margin: float | None = None, threshold: float | None = None,
-                 take_gaps: bool = True, check: str = "none", scenario: Any = None, **check_settings: Any) -> None:
+                 check: str = "none", scenario: Any = None, **check_settings: Any) -> None:
         import torch
 
-        from mtd_ros.gpt.checkpoint import CheckpointError, load
+        from mtd_ros.gpt.checkpoint import CheckpointError
         from mtd_ros.gpt.inference import FastDecoder
         from mtd_ros.gpt.inputs import StateEncoder
 
@@ -91,10 +81,9 @@ class GPTPolicy(RealtimeHooks):
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         try:
-            self.checkpoint = load(checkpoint, vehicles_count=None if vehicles_count is None else int(vehicles_count),
-                                   device=device)
+            self.checkpoint = self._load(checkpoint, None if vehicles_count is None else int(vehicles_count), device)
         except CheckpointError as exc:
-            raise PolicyError(f"gpt: {exc}") from None
+            raise PolicyError(f"{self.name}: {exc}") from None
         self.model = self.checkpoint.model
         path = self.checkpoint.path
         self.checkpoints = [path, path.with_name(self.checkpoint.meta.get("weights", path.stem + ".safetensors"))]
@@ -105,12 +94,6 @@ class GPTPolicy(RealtimeHooks):
         given = {"left": target_left, "straight": target_straight, "right": target_right}
         self.targets = {t: self._target(t, given[t] if given[t] is not None else target) for t in TASKS}
         self.fast = bool(fast)
-        self.decode, self.margin = self._decoding(decode, margin)
-        self.threshold = float((self.checkpoint.meta.get("decode") or {}).get("threshold", 0.9)
-                               if threshold is None else threshold)
-        if not 0.0 < self.threshold <= 1.0:
-            raise PolicyError(f"gpt: threshold is a probability, in (0, 1], got {threshold}")
-        self.take_gaps = bool(take_gaps)
         if check not in CHECKS:
             raise PolicyError(f"gpt: check must be one of {', '.join(CHECKS)}, got {check!r}")
         self.check = None
@@ -146,21 +129,11 @@ class GPTPolicy(RealtimeHooks):
                               f"return statistics {sorted(stats) or '(none recorded)'}")
         return float(stats[value])
 
-    def _decoding(self, decode: str | None, margin: float | None) -> tuple[str, float]:
-        default = self.checkpoint.meta.get("decode") or {}
-        decode = decode or default.get("rule") or ("value" if self.config.value_head else "policy")
-        if decode not in DECODES:
-            raise PolicyError(f"gpt: decode must be one of {', '.join(DECODES)}, got {decode!r}")
-        if decode == "shield" and not self.config.shield_head:
-            raise PolicyError("gpt: decode=shield needs a model with a shield head (mtd train-gpt --shield-head on "
-                              "data recorded with --shield); this checkpoint has none")
-        if decode in ("value", "product") and not self.config.value_head:
-            raise PolicyError(f"gpt: decode={decode} needs a model with an outcome head (mtd train-gpt --value-head); "
-                              "this checkpoint has none")
-        margin = float(default.get("margin", 0.0) if margin is None else margin)
-        if not 0.0 <= margin <= 1.0:
-            raise PolicyError(f"gpt: margin is a difference of probabilities, 0..1, got {margin}")
-        return decode, margin
+    def _load(self, checkpoint: str, vehicles_count: int | None, device: str) -> Any:
+        """The checkpoint (``mtd_ros.gpt.checkpoint.Checkpoint``); a subclass loads its own model class."""
+        from mtd_ros.gpt.checkpoint import load
+
+        return load(checkpoint, vehicles_count=vehicles_count, device=device)
 
     def _prepare_embedding(self) -> None:
         """Per-token embedding weights as NumPy arrays, so one step's embedding costs a handful of operations."""
@@ -245,26 +218,8 @@ class GPTPolicy(RealtimeHooks):
         return self.prev_action
 
     def _choose(self, logits: np.ndarray) -> int:
-        n = len(ACTIONS)
-        action = int(logits[:n].argmax())
-        if self.decode == "policy":
-            return action
-        if self.decode == "shield":
-            p = self.shield_chances(logits)
-            go = np.full(n, np.nan)
-            go[-1] = p[0]  # the go chance is speed up's
-            return safe_action(action, go, p[1:], self.threshold, self.take_gaps)
-        arrive = 1.0 / (1.0 + np.exp(-logits[n:2 * n].astype(np.float64)))
-        if self.decode == "product":
-            policy = np.exp(logits[:n] - logits[:n].max())
-            return int((policy / policy.sum() * arrive).argmax())
-        best = int(arrive.argmax())
-        return best if float(arrive[best] - arrive[action]) > self.margin else action
-
-    def shield_chances(self, logits: np.ndarray) -> np.ndarray:
-        """(4,) from one step's logits: the shield head's go chance, then its three stop chances."""
-        first = len(ACTIONS) * (1 + int(self.config.value_head))
-        return 1.0 / (1.0 + np.exp(-logits[first:first + 1 + len(ACTIONS)].astype(np.float64)))
+        """The action from one step's logits: the action head's argmax (a subclass decodes its other heads)."""
+        return int(logits[:len(ACTIONS)].argmax())
 
     # ---- the two ways to the logits ----------------------------------------
 

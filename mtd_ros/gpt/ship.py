@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.gpt.checkpoint import load, resolve
@@ -32,25 +32,16 @@ def evaluation_rows(path: str | Path) -> dict[str, Any]:
 
 
 def ship(source: str | Path, dest: Path = SHIPPED, evaluation: str | Path | None = None,
-         margin: float | None = None, threshold: float | None = None) -> Path:
-    """Check that ``source`` loads, copy it to ``dest/gpt.json`` (+ weights) and rewrite ``dest/PROVENANCE.md``.
-
-    ``margin``: the decision margin (chosen on tuning seeds) a model with an outcome head ships with;
-    ``threshold``: the shield threshold (chosen on tuning seeds) a model with a shield head ships with.
-    """
+         decode: dict[str, Any] | None = None, decides_by: str = "the action head (argmax)",
+         loader: Callable[[Path], Any] = load) -> Path:
+    """Check that ``source`` loads (with ``loader``), copy it to ``dest/gpt.json`` (+ weights) and rewrite
+    ``dest/PROVENANCE.md``. ``decode`` (the experiments' models, ``mtd_ros.research``) goes into the shipped meta:
+    how its policy decodes by default, with what was chosen on tuning seeds; ``decides_by`` says it in words."""
     src = resolve(source)
-    checkpoint = load(src)
+    loader(src)
     meta = json.loads(src.read_text())
-    if margin is not None:
-        if not checkpoint.model.config.value_head:
-            raise ValueError(f"{src}: --margin is for a model with an outcome head; this one has none")
-        meta["decode"] = {"rule": "value", "margin": float(margin)}
-    if threshold is not None:
-        if not checkpoint.model.config.shield_head:
-            raise ValueError(f"{src}: --threshold is for a model with a shield head; this one has none")
-        if not 0.0 < threshold <= 1.0:
-            raise ValueError(f"--threshold is a probability, in (0, 1], got {threshold}")
-        meta["decode"] = {"rule": "shield", "threshold": float(threshold)}
+    if decode is not None:
+        meta["decode"] = decode
     dest.mkdir(parents=True, exist_ok=True)
     weights = src.with_name(meta["weights"])
     (dest / "gpt.safetensors").write_bytes(weights.read_bytes())
@@ -58,11 +49,11 @@ def ship(source: str | Path, dest: Path = SHIPPED, evaluation: str | Path | None
     if evaluation:
         meta["evaluation"] = evaluation_rows(evaluation)
     (dest / "gpt.json").write_text(json.dumps(meta, indent=1) + "\n")
-    (dest / "PROVENANCE.md").write_text(provenance_markdown(meta))
+    (dest / "PROVENANCE.md").write_text(provenance_markdown(meta, decides_by))
     return dest / "gpt.json"
 
 
-def provenance_markdown(meta: dict[str, Any]) -> str:
+def provenance_markdown(meta: dict[str, Any], decides_by: str = "the action head (argmax)") -> str:
     t, p = meta.get("train", {}), meta.get("provenance", {})
     c = meta["config"]
     lines = ["# Shipped MTD-GPT: provenance", "",
@@ -71,7 +62,7 @@ def provenance_markdown(meta: dict[str, Any]) -> str:
              f"layout {c['layout']}, task input {c['task_input']}, return-to-go input {c.get('rtg_input', True)}, "
              f"outcome head {c.get('value_head', False)}, K = {c['context']}, step {meta.get('step')}",
              f"- shield head {c.get('shield_head', False)}; inputs {c.get('inputs', 'observation')}",
-             "- decides by: " + decides_by(meta.get("decode") or {}),
+             "- decides by: " + decides_by,
              f"- command: `{p.get('command')}`",
              f"- seed {t.get('seed')}, labels {t.get('labels')}, success only {t.get('success_only')}, "
              f"task mix {t.get('task_mix')}, batch {t.get('batch_size')}, lr {t.get('lr')}",
@@ -93,27 +84,14 @@ def provenance_markdown(meta: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def decides_by(decode: dict[str, Any]) -> str:
-    if decode.get("rule") == "value":
-        return (f"the action head, unless another action's predicted chance of arriving is higher by more than "
-                f"{decode['margin']}")
-    if decode.get("rule") == "shield":
-        return (f"the shield (threshold {decode['threshold']}): speed up where the predicted chance that speeding "
-                "up arrives clears it, else the action head where its action keeps a way out, else the safest")
-    return "the action head (argmax)"
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mtd_ros.gpt.ship", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--source", required=True, help="trained checkpoint: run folder, .../best or a gpt.json")
     parser.add_argument("--evaluation", help="an `mtd evaluate --json` file with the gpt's rows")
     parser.add_argument("--dest", default=str(SHIPPED), help="where to ship it (default: the package's)")
-    parser.add_argument("--margin", type=float, help="decision margin of a model with an outcome head (gpt:margin=)")
-    parser.add_argument("--threshold", type=float, help="shield threshold of a model with a shield head "
-                        "(gpt:threshold=)")
     args = parser.parse_args(argv)
-    path = ship(args.source, Path(args.dest), args.evaluation, args.margin, args.threshold)
+    path = ship(args.source, Path(args.dest), args.evaluation)
     print(f"wrote {path} (+ gpt.safetensors) and {path.with_name('PROVENANCE.md')}")
     return 0
 
