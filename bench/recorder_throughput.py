@@ -44,13 +44,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
-from mtd_ros_nodes.ros_common import OBSERVATION_TOPIC, StackNode, reliable_qos, run  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from bench.common import Row, child_env, write_rows  # noqa: E402
 from mtd_ros import bag  # noqa: E402
 from mtd_ros.wire.messages import Observation, encode  # noqa: E402
+from mtd_ros_nodes.ros_common import OBSERVATION_TOPIC, StackNode, reliable_qos, run  # noqa: E402
 
 FEATURES = ("presence", "x", "y", "vx", "vy", "heading")
 RUN_ID = "bench0001"

@@ -45,10 +45,10 @@ def observation_texts(n: int) -> list[str]:
 def echo() -> int:
     """The raw side: answer every observation with the same action bytes, nothing parsed."""
     import rclpy
-    from mtd_ros_nodes.ros_common import reliable_qos
     from std_msgs.msg import String
 
     from mtd_ros.wire.messages import action_doc, encode
+    from mtd_ros_nodes.ros_common import reliable_qos
 
     rclpy.init()
     node = rclpy.create_node("echo", namespace="/rt_raw")
@@ -67,9 +67,10 @@ def echo() -> int:
 
 def measure(trips: int, warmup: int) -> dict[str, list[float]]:
     import rclpy
-    from mtd_ros_nodes.ros_common import reliable_qos
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
+
+    from mtd_ros_nodes.ros_common import reliable_qos
 
     texts = observation_texts(trips + warmup)
     procs = {

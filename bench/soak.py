@@ -33,8 +33,6 @@ from collections import Counter, defaultdict  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import mtd_ros_nodes  # noqa: E402,F401  (the loopback DDS profile, inherited by the nodes)
-from mtd_ros_nodes.launcher import node_command  # noqa: E402
-
 from mtd_ros import bag  # noqa: E402
 from mtd_ros.core.procstat import open_fds, rss_bytes  # noqa: E402
 from mtd_ros.core.tasks import TASKS  # noqa: E402
@@ -45,6 +43,7 @@ from mtd_ros.wire.messages import (  # noqa: E402
     MessageError,
     decode,
 )
+from mtd_ros_nodes.launch_params import node_command  # noqa: E402
 
 LIMIT = 0.10
 

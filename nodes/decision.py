@@ -43,20 +43,6 @@ import sys
 import time
 from collections import OrderedDict
 
-from mtd_ros_nodes.ros_common import (
-    ACTION_TOPIC,
-    OBSERVATION_TOPIC,
-    POLICY_TOPIC,
-    RUN_ID_HELP,
-    Param,
-    StackNode,
-    StartupError,
-    declare,
-    help_text,
-    latched_qos,
-    reliable_qos,
-    run,
-)
 from std_msgs.msg import String
 
 from mtd_ros.core.params import UsageError, parse_assignments
@@ -78,6 +64,20 @@ from mtd_ros.wire.messages import (
     action_doc,
     decode_observation,
     encode,
+)
+from mtd_ros_nodes.ros_common import (
+    ACTION_TOPIC,
+    OBSERVATION_TOPIC,
+    POLICY_TOPIC,
+    RUN_ID_HELP,
+    Param,
+    StackNode,
+    StartupError,
+    declare,
+    help_text,
+    latched_qos,
+    reliable_qos,
+    run,
 )
 
 ANSWERED_EPISODES = 16

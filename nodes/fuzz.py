@@ -39,13 +39,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import rclpy
-from mtd_ros_nodes.launcher import node_command
-from mtd_ros_nodes.ros_common import (
-    ACTION_TOPIC,
-    EPISODE_TOPIC,
-    OBSERVATION_TOPIC,
-    reliable_qos,
-)
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
@@ -56,6 +49,13 @@ from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.wire.fuzz import SEMANTIC, Fuzzer
 from mtd_ros.wire.messages import ACTION, EPISODE_EVENT, OBSERVATION, decode
+from mtd_ros_nodes.launch_params import node_command
+from mtd_ros_nodes.ros_common import (
+    ACTION_TOPIC,
+    EPISODE_TOPIC,
+    OBSERVATION_TOPIC,
+    reliable_qos,
+)
 
 TOPICS = {OBSERVATION: "/" + OBSERVATION_TOPIC, ACTION: "/" + ACTION_TOPIC, EPISODE_EVENT: "/" + EPISODE_TOPIC}
 SHARES = {OBSERVATION: 0.45, ACTION: 0.45, EPISODE_EVENT: 0.10}

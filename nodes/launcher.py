@@ -35,18 +35,14 @@ while the run goes. A shadow takes its spec and the scenario, not the params fil
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import re
 import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 import uuid
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -55,24 +51,19 @@ from tqdm import tqdm
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
 from mtd_ros.core.params import UsageError
 from mtd_ros.core.tasks import TASKS
+from mtd_ros.eval.bag_outcomes import outcome_table, render_hint
+from mtd_ros.sim.simulation import split_episodes
+from mtd_ros_nodes.launch_params import (  # noqa: F401
+    PROFILES,
+    check,
+    given,
+    node_command,
+    read_params_file,
+)
+from mtd_ros_nodes.shadows import shadow_namespace, shadow_topics
+from mtd_ros_nodes.supervise import NodeProcess, Pair
 
 ROLES = ("simulator", "decision", "recorder")
-
-
-@dataclass(frozen=True)
-class Profile:
-    help: str
-    policy: str
-    episodes: int
-    record: bool
-    """record the full bag by default"""
-    lockstep_only: bool
-
-
-PROFILES = {
-    "drive": Profile("simulator + decision [+ recorder]: drive and print the outcome table", "rule", 3, True, False),
-    "collect": Profile("simulator + decision + recorder in lockstep: record a data set", "expert", 50, True, True),
-}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -120,286 +111,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def ros_value(value: object) -> str:
-    """A parameter value as ``-p name:=value`` needs it (YAML; floats keep their point)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(ros_value(v) for v in value) + "]"
-    if isinstance(value, str):
-        return json.dumps(value)
-    return repr(value)
-
-
-def node_command(module: str, params: dict[str, object], namespace: str = "", params_file: str | None = None,
-                 defaults: dict[str, object] | None = None, workdir: Path | None = None,
-                 node_name: str | None = None, remaps: dict[str, str] | None = None) -> list[str]:
-    """The node's command line: ``defaults``, then the params file, then ``params``, the last value winning.
-
-    rcl applies parameter entries in the order their node names first appear: every
-    ``-p`` goes to ``/**``, so a ``-p`` after a params file loses to the file's own
-    entry for the node. With a file, ``params`` therefore go into a second file in
-    ``workdir``, under the node's full name, after the user's. ``node_name`` renames
-    the node (``-r __node:=``); the params file must then use that name.
-    """
-    def flags(values: dict[str, object]) -> list[str]:
-        return [arg for key, value in values.items() for arg in ("-p", f"{key}:={ros_value(value)}")]
-
-    cmd = [sys.executable, "-u", "-m", f"mtd_ros_nodes.{module}", "--ros-args"]
-    if namespace:
-        cmd += ["-r", f"__ns:={namespace}"]
-    if node_name and node_name != module:
-        cmd += ["-r", f"__node:={node_name}"]
-    for source, target in (remaps or {}).items():
-        cmd += ["-r", f"{source}:={target}"]
-    cmd += flags(defaults or {})
-    if not params_file:
-        return cmd + flags(params)
-    cmd += ["--params-file", params_file]
-    if params:
-        full_name = "/".join(("", *filter(None, namespace.split("/")), node_name or module))
-        lines = [f"{full_name}:", "  ros__parameters:", *(f"    {k}: {ros_value(v)}" for k, v in params.items())]
-        path = (workdir or Path(tempfile.mkdtemp(prefix="mtd_launch_"))) / f"{node_name or module}_overrides.yaml"
-        path.write_text("\n".join(lines) + "\n")
-        cmd += ["--params-file", str(path)]
-    return cmd
-
-
-def given(args: argparse.Namespace, *names: str) -> dict[str, object]:
-    """The options among ``names`` that were given on the command line (their default is None)."""
-    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
-
-
-class NodeProcess:
-    """One node as a child process in its own session, its output forwarded with a prefix."""
-
-    lock = threading.Lock()
-
-    def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
-                 params_file: str | None = None, defaults: dict[str, object] | None = None,
-                 workdir: Path | None = None, node_name: str | None = None,
-                 on_line: Callable[[str], bool] | None = None, remaps: dict[str, str] | None = None) -> None:
-        self.name = name
-        self.on_line = on_line
-        cmd = node_command(module, params, namespace, params_file, defaults, workdir, node_name, remaps)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"}
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
-                                     start_new_session=True, text=True, bufsize=1)
-        self.thread = threading.Thread(target=self._forward, daemon=True)
-        self.thread.start()
-
-    def _forward(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            if self.on_line is not None and not self.on_line(line):
-                continue
-            with self.lock:
-                tqdm.write(f"[{self.name}] {line.rstrip()}")
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def stop(self, timeout: float) -> int:
-        """SIGINT, then SIGKILL if it has not exited within ``timeout`` seconds."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                print(f"[launch] {self.name} did not stop in {timeout:g} s, killing it", flush=True)
-                self.proc.kill()
-                self.proc.wait()
-        self.thread.join(timeout=5)
-        return self.proc.returncode
-
-
-def policy_label(bag: Path) -> str:
-    """The policy the decision node ran, as its first recorded action names it."""
-    from mtd_ros.bag import read_messages, topic_names
-    from mtd_ros.wire.messages import ACTION, MessageError, decode
-
-    topics = [t for t in topic_names(bag) if t.rsplit("/", 1)[-1] == "action" and "/shadow/" not in t]
-    for msg in read_messages(bag, topics) if topics else ():
-        try:
-            return decode(msg.text(), ACTION)["policy"]
-        except (MessageError, ValueError):
-            continue
-    return "policy"
-
-
-def outcome_table(bags: Path | list[Path], label: str | None = None) -> str:
-    """Per-task outcomes of the episodes that ended in the bag(s); ``label`` defaults to the recorded policy."""
-    from mtd_ros.bag import RUN_METADATA, episode_events, metadata
-    from mtd_ros.eval.evaluation import EpisodeResult, format_table, summarise
-
-    bags = [bags] if isinstance(bags, Path) else bags
-    label = label or policy_label(bags[0])
-    results = [EpisodeResult(e["episode"], e["task"], e["seed"], e["outcome"], e["return"], e["length"])
-               for bag in bags for e in episode_events(bag) if e["event"] == "end"]
-    table = format_table({label: summarise(results)}) if results else "no episode ended"
-    for bag in bags:
-        run = metadata(bag, RUN_METADATA)
-        foreign = int(run.get("foreign_messages", 0))
-        if foreign:
-            topics = ", ".join(f"{k.split(' ', 1)[1]}: {v}" for k, v in sorted(run.items())
-                               if k.startswith("foreign /"))
-            table += (f"\nforeign messages: {foreign} from other runs on this ROS domain were seen and ignored "
-                      f"({topics}); this run {run.get('run_id')} used only its own")
-    return table
-
-
-def read_params_file(path: str, names: dict[str, str], workdir: Path) -> tuple[str, dict[str, dict[str, Any]]]:
-    """The user's params file with its node keys renamed to this run's node names, and each role's values.
-
-    A key whose last part is a role (``simulator``, ``/car1/decision``) is renamed
-    to ``names[role]``; ``/**`` applies to every role, a role's own entry wins.
-    """
-    import yaml
-
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise UsageError(f"--params-file {path}: cannot read it as YAML ({type(exc).__name__}: {exc})".split("\n")[0])
-    if not isinstance(doc, dict) or not all(isinstance(v, dict) for v in doc.values()):
-        raise UsageError(f"--params-file {path}: expected node names mapping to ros__parameters")
-    renamed, wildcard, own = {}, {}, {role: {} for role in names}
-    for key, entry in doc.items():
-        stem = str(key).rstrip("/")
-        base = stem.rsplit("/", 1)[-1]
-        params = entry.get("ros__parameters") or {}
-        if base in names:
-            renamed[stem[: len(stem) - len(base)] + names[base]] = entry
-            own[base].update(params)
-        else:
-            renamed[key] = entry
-            if key == "/**":
-                wildcard.update(params)
-    out = workdir / "params.yaml"
-    out.write_text(yaml.safe_dump(renamed, sort_keys=False))
-    return str(out), {role: {**wildcard, **own[role]} for role in names}
-
-
-def effective(table: list, *layers: dict[str, Any], role: str) -> dict[str, Any]:
-    """A node's parameter values: its declared defaults under ``layers`` (later wins), types checked."""
-    values = {p.name: p.default for p in table}
-    for layer in layers:
-        for key, value in layer.items():
-            if key not in values:
-                continue
-            want = type(values[key])
-            ok = isinstance(value, want) and not (want is int and isinstance(value, bool)) or (
-                want is float and isinstance(value, int) and not isinstance(value, bool))
-            if not ok:
-                kind = next(p.type_name for p in table if p.name == key)
-                raise UsageError(f"{role} parameter {key}: expected {kind}, got {value!r}")
-            values[key] = value
-    return values
-
-
-def shadow_names(driver: str, shadows: list[str]) -> dict[str, str]:
-    """Name -> spec of each shadow: its policy's name, ``_2``, ``_3`` ... where it repeats (the driver's too)."""
-    from mtd_ros.policies.base import PolicySpec
-
-    taken, out = [driver], {}
-    for spec in shadows:
-        base = PolicySpec.parse(spec).name.replace("-", "_")
-        name, n = base, 1
-        while name in taken:
-            n += 1
-            name = f"{base}_{n}"
-        taken.append(name)
-        out[name] = spec
-    return out
-
-
-def check(args: argparse.Namespace, sim_params: dict[str, Any], decision_params: dict[str, Any],
-          file_values: dict[str, dict[str, Any]]) -> tuple[dict[str, Any], dict[str, str]]:
-    """Everything that can be checked before a node starts; ``UsageError`` (or ``ValueError``) says what to fix.
-
-    Returns the simulator's effective parameters (what it will run) and the shadows by name;
-    ``sim_params`` gets their names and the primary's.
-    """
-    from mtd_ros_nodes import decision, simulator
-
-    from mtd_ros.policies.base import PolicySpec
-
-    profile = PROFILES[args.profile]
-    dec = effective(decision.parameters(), {"policy": profile.policy}, file_values["decision"], decision_params,
-                    role="decision")
-    decision.policy_spec(dec["policy"], dec["policy_params"])
-    shadows = {}
-    if args.shadow:
-        for spec in args.shadow:
-            decision.policy_spec(spec, "{}")
-        primary = PolicySpec.parse(dec["policy"]).name.replace("-", "_")
-        shadows = shadow_names(primary, args.shadow)
-        sim_params.update(primary=primary, shadows=list(shadows))
-    sim = effective(simulator.parameters(), {"episodes": profile.episodes}, file_values["simulator"], sim_params,
-                    role="simulator")
-    simulator.settings(sim)
-    return sim, shadows
-
-
-def shadow_namespace(namespace: str, name: str) -> str:
-    from mtd_ros_nodes.ros_common import SHADOW_NAMESPACE
-
-    return f"{namespace.rstrip('/')}/{SHADOW_NAMESPACE}/{name}"
-
-
-def shadow_topics(shadows: dict[str, str]) -> list[str]:
-    """What the recorder records with shadows: its default topics and each shadow's actions and policy info."""
-    from mtd_ros_nodes.recorder import PARAMETERS
-    from mtd_ros_nodes.ros_common import ACTION_TOPIC, POLICY_TOPIC, shadow_topic
-
-    (topics,) = [p.default for p in PARAMETERS if p.name == "topics"]
-    return [*topics, *(shadow_topic(name, t) for name in shadows for t in (ACTION_TOPIC, POLICY_TOPIC))]
-
-
-def split_episodes(episodes: int, seed: int, pairs: int) -> list[tuple[int, int]]:
-    """(episodes per task, first seed) of each pair: contiguous seed ranges that together are ``seed..``."""
-    base, extra = divmod(episodes, pairs)
-    out, first = [], seed
-    for i in range(pairs):
-        n = base + (i < extra)
-        if n:
-            out.append((n, first))
-        first += n
-    return out
-
-
 EPISODE_LINE = re.compile(r"\]: episode \d+ \(\w+, seed \d+\): (arrived|crashed|timeout|decision_timeout)")
 
 
-def render_hint(bag: Path) -> str:
-    """The one command that draws the bag's first ended episode."""
-    from mtd_ros.bag import episode_events
-
-    ended = [e["episode"] for e in episode_events(bag) if e["event"] == "end"]
-    if not ended:
-        return f"no episode ended; `mtd render {bag} --episode N -o episode.gif` draws a recorded one"
-    return f"see it: mtd render {bag} --episode {ended[0]} -o episode{ended[0]}.gif"
-
-
-@dataclass
-class Pair:
-    """One simulator / decision / recorder set of a launch."""
-
-    simulator: NodeProcess
-    decision: NodeProcess
-    recorder: NodeProcess
-    bag: Path
-    shadows: list[NodeProcess]
-
-    @property
-    def deciders(self) -> list[NodeProcess]:
-        return [self.decision, *self.shadows]
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    stamp = time.strftime("%Y%m%d_%H%M%S")
-    run_id = uuid.uuid4().hex[:8]
-    names = {role: f"{role}_{run_id}" for role in ROLES}
+def node_parameters(args: argparse.Namespace, run_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The simulator's and the decision node's parameters from the options given (the rest is their defaults)."""
     profile = PROFILES[args.profile]
     sim_params = {**given(args, "tasks", "episodes", "seed", "mode", "action_timeout", "traffic_density",
                           "duration", "policy_frequency", "teacher"), "wait_recorders": 1, "run_id": run_id}
@@ -418,6 +134,96 @@ def main(argv: list[str] | None = None) -> int:
                                            else [])]
     if decision_scenario:
         decision_params["scenario"] = decision_scenario
+    return sim_params, decision_params
+
+
+def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id: str, names: dict[str, str],
+                sim_params: dict[str, Any], decision_params: dict[str, Any], shadows: dict[str, str],
+                params_file: str | None, bag: Path, temp: Path, simulator_line: Callable[[str], bool]) -> list[Pair]:
+    """Start every pair's recorder, decision node, shadows and simulator, in that order."""
+    profile = PROFILES[args.profile]
+    shadow_params = {k: v for k, v in decision_params.items() if k != "policy_params"}
+    pairs: list[Pair] = []
+    for i, (episodes, seed) in enumerate(shares):
+        one = len(shares) == 1
+        ns = args.namespace if one else f"{args.namespace.rstrip('/')}/pair{i}"
+        tag = "" if one else f"{i}"
+        work = temp / f"pair{i}"
+        work.mkdir()
+        pair_bag = bag if one else bag / f"pair{i}"
+        recorder_params = {"output": str(pair_bag), "run_id": run_id, **({"scene": True} if args.scene else {})}
+        if shadows:
+            recorder_params["topics"] = shadow_topics(shadows)
+        pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
+        recorder = NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
+                               node_name=names["recorder"])
+        decision = NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
+                               {"policy": profile.policy}, work, names["decision"])
+        observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
+        shadow_nodes = [
+            NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
+                        shadow_namespace(ns, name), node_name=names["decision"],
+                        remaps={"mtd/observation": observations})
+            for name, spec in shadows.items()]
+        simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
+                                {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
+        pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
+    return pairs
+
+
+def supervise(pairs: list[Pair], stop: threading.Event) -> NodeProcess | None:
+    """Wait for the simulators to finish; the node that failed before them, if one did (a shadow may go)."""
+    gone: set[str] = set()
+    while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
+        failed_early = None
+        for p in pairs:
+            for node in (p.decision, p.recorder):
+                if node.poll() is not None and p.simulator.poll() is None:
+                    failed_early = node
+            for node in p.shadows:  # the car does not need a shadow: the run goes on without it
+                if node.poll() is not None and node.name not in gone:
+                    gone.add(node.name)
+                    print(f"[launch] {node.name} exited with {node.poll()}; the run goes on without it (a swap to "
+                          "it is refused; if the car followed it, the fallback drives)", flush=True)
+        if failed_early:
+            print(f"[launch] {failed_early.name} exited with {failed_early.poll()} before the simulator finished",
+                  flush=True)
+            return failed_early
+        time.sleep(0.1)
+    return None
+
+
+def stop_in_order(pairs: list[Pair]) -> dict[str, int]:
+    """Simulators, then decision nodes, then recorders (so the bag holds every answer); their exit codes."""
+    codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs}
+    codes.update({node.name: node.stop(15.0) for p in pairs for node in p.deciders})
+    codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs})
+    return codes
+
+
+def report(args: argparse.Namespace, pairs: list[Pair], shadows: dict[str, str]) -> None:
+    """The outcome table from the finished bags, where they are and how to look at them."""
+    done = [p.bag for p in pairs if (p.bag / "metadata.yaml").exists()]
+    if done:
+        print(outcome_table(done, args.policy))  # None: the policy named in the bag
+        if not args.no_record:
+            for b in done:
+                print(f"bag: {b}   (mtd bag info {b})")
+            print(render_hint(done[0]))
+            if shadows:
+                print(f"compare the shadows with the driver: mtd bag compare {done[0]}")
+    for p in pairs:
+        if p.bag not in done and p.bag.exists():
+            print(f"mtd-launch: the bag {p.bag} was not finished; `mtd bag recover` salvages its complete "
+                  "chunks", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    stamp = time.strftime("%Y%m%d_%H%M%S")
+    run_id = uuid.uuid4().hex[:8]
+    names = {role: f"{role}_{run_id}" for role in ROLES}
+    sim_params, decision_params = node_parameters(args, run_id)
     temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter files, the bag of --no-record
     try:
         bag = None if args.no_record else Path(args.bag_dir) if args.bag_dir else Path("runs") / f"{args.profile}_{stamp}"
@@ -454,69 +260,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[launch] shadows: {', '.join(f'{n} ({s})' for n, s in shadows.items())}, each in "
               f"{shadow_namespace(args.namespace, '<name>')}; hand the car to one while it drives: "
               f"mtd swap {next(iter(shadows))}", flush=True)
-    shadow_params = {k: v for k, v in decision_params.items() if k != "policy_params"}
-    pairs: list[Pair] = []
-    for i, (episodes, seed) in enumerate(shares):
-        one = len(shares) == 1
-        ns = args.namespace if one else f"{args.namespace.rstrip('/')}/pair{i}"
-        tag = "" if one else f"{i}"
-        work = temp / f"pair{i}"
-        work.mkdir()
-        pair_bag = bag if one else bag / f"pair{i}"
-        recorder_params = {"output": str(pair_bag), "run_id": run_id, **({"scene": True} if args.scene else {})}
-        if shadows:
-            recorder_params["topics"] = shadow_topics(shadows)
-        pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
-        recorder = NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
-                               node_name=names["recorder"])
-        decision = NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
-                               {"policy": profile.policy}, work, names["decision"])
-        observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
-        shadow_nodes = [
-            NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
-                        shadow_namespace(ns, name), node_name=names["decision"],
-                        remaps={"mtd/observation": observations})
-            for name, spec in shadows.items()]
-        simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
-                                {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
-        pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
-    failed_early = None
-    gone: set[str] = set()
-    while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
-        for p in pairs:
-            for node in (p.decision, p.recorder):
-                if node.poll() is not None and p.simulator.poll() is None:
-                    failed_early = node
-            for node in p.shadows:  # the car does not need a shadow: the run goes on without it
-                if node.poll() is not None and node.name not in gone:
-                    gone.add(node.name)
-                    print(f"[launch] {node.name} exited with {node.poll()}; the run goes on without it (a swap to "
-                          "it is refused; if the car followed it, the fallback drives)", flush=True)
-        if failed_early:
-            print(f"[launch] {failed_early.name} exited with {failed_early.poll()} before the simulator finished",
-                  flush=True)
-            break
-        time.sleep(0.1)
-    codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs}
-    codes.update({node.name: node.stop(15.0) for p in pairs for node in p.deciders})
-    codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs})
+    pairs = start_pairs(args, shares, run_id, names, sim_params, decision_params, shadows, params_file, bag, temp,
+                        simulator_line)
+    failed_early = supervise(pairs, stop)
+    codes = stop_in_order(pairs)
     if bar is not None:
         bar.close()
     failed = {name: code for name, code in codes.items() if code != 0}
     try:
-        done = [p.bag for p in pairs if (p.bag / "metadata.yaml").exists()]
-        if done:
-            print(outcome_table(done, args.policy))  # None: the policy named in the bag
-            if not args.no_record:
-                for b in done:
-                    print(f"bag: {b}   (mtd bag info {b})")
-                print(render_hint(done[0]))
-                if shadows:
-                    print(f"compare the shadows with the driver: mtd bag compare {done[0]}")
-        for p in pairs:
-            if p.bag not in done and p.bag.exists():
-                print(f"mtd-launch: the bag {p.bag} was not finished; `mtd bag recover` salvages its complete "
-                      "chunks", file=sys.stderr)
+        report(args, pairs, shadows)
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     if failed or failed_early or stop.is_set():

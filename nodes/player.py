@@ -19,7 +19,6 @@ import threading
 import time
 
 import rclpy
-from mtd_ros_nodes.ros_common import reliable_qos, wants_help
 from rclpy.duration import Duration
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
@@ -27,6 +26,7 @@ from std_msgs.msg import String
 from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names
 from mtd_ros.bag.replay import parse_remaps, schedule
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
+from mtd_ros_nodes.ros_common import reliable_qos, wants_help
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

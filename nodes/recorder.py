@@ -27,6 +27,19 @@ from collections import Counter
 from functools import partial
 from pathlib import Path
 
+from std_msgs.msg import String
+
+from mtd_ros.bag import (
+    RUN_METADATA,
+    BagError,
+    BagWriteError,
+    BagWriter,
+    WriterOptions,
+    string_from_cdr,
+)
+from mtd_ros.core.throttle import ThrottledLog
+from mtd_ros.views.foxglove import SceneRecorder
+from mtd_ros.wire.messages import run_id_of
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
     EPISODE_TOPIC,
@@ -45,19 +58,6 @@ from mtd_ros_nodes.ros_common import (
     run,
     take_queued,
 )
-from std_msgs.msg import String
-
-from mtd_ros.bag import (
-    RUN_METADATA,
-    BagError,
-    BagWriteError,
-    BagWriter,
-    WriterOptions,
-    string_from_cdr,
-)
-from mtd_ros.core.throttle import ThrottledLog
-from mtd_ros.views.foxglove import SceneRecorder
-from mtd_ros.wire.messages import run_id_of
 
 BURST = 200
 """queued messages a callback takes at most before the executor runs again (timers, other topics)"""

@@ -29,22 +29,6 @@ import time
 from functools import partial
 from typing import Any
 
-from mtd_ros_nodes.ros_common import (
-    ACTION_TOPIC,
-    EPISODE_TOPIC,
-    OBSERVATION_TOPIC,
-    RUN_ID_HELP,
-    SWAP_TOPIC,
-    TEACHER_TOPIC,
-    Param,
-    StackNode,
-    StartupError,
-    declare,
-    help_text,
-    reliable_qos,
-    run,
-    shadow_topic,
-)
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
@@ -66,6 +50,22 @@ from mtd_ros.wire.messages import (
     episode_event_doc,
     swap_doc,
     teacher_doc,
+)
+from mtd_ros_nodes.ros_common import (
+    ACTION_TOPIC,
+    EPISODE_TOPIC,
+    OBSERVATION_TOPIC,
+    RUN_ID_HELP,
+    SWAP_TOPIC,
+    TEACHER_TOPIC,
+    Param,
+    StackNode,
+    StartupError,
+    declare,
+    help_text,
+    reliable_qos,
+    run,
+    shadow_topic,
 )
 
 MODES = ("lockstep", "realtime")

@@ -57,13 +57,13 @@ def request_swap(driver: str, namespace: str = "/", simulator: str | None = None
     the ``Swap`` document the simulator publishes when the new node takes over.
     """
     import rclpy
-    from mtd_ros_nodes.ros_common import SWAP_TOPIC, reliable_qos
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from std_msgs.msg import String
 
     from mtd_ros.wire.messages import SWAP, MessageError, decode
+    from mtd_ros_nodes.ros_common import SWAP_TOPIC, reliable_qos
 
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -16,11 +16,12 @@ from pathlib import Path
 from typing import Callable
 
 import rclpy
-from mtd_ros_nodes.launcher import ros_value
-from mtd_ros_nodes.ros_common import reliable_qos
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
+
+from mtd_ros_nodes.launch_params import ros_value
+from mtd_ros_nodes.ros_common import reliable_qos
 
 TIMEOUT = 60.0
 

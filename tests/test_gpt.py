@@ -600,7 +600,6 @@ def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and
     with pytest.raises(PolicyError, match="no parameter futures"):
         make_policy("gpt", check="imagined", futures=12)
     assert make_policy("gpt", check="imagined", check_workers=2).check.pool.workers == 2
-    assert make_policy("gpt", check="imagined", check_wait=True).check.wait
     tuned = make_policy("gpt", check="imagined", check_futures=12, check_accept=2).check
     assert (tuned.futures, tuned.accept, tuned.horizon) == (12, 2, 6)
     policy.deadline = 12.5  # what a realtime decision node sets: the check's

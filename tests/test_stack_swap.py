@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-from mtd_ros_nodes.ros_common import reliable_qos
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from stack_helpers import TIMEOUT, NodeRun, Probe
@@ -21,6 +20,7 @@ from mtd_ros import bag
 from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.policies import make_policy
 from mtd_ros.wire.messages import Observation
+from mtd_ros_nodes.ros_common import reliable_qos
 
 MTD = str(Path(sys.executable).parent / "mtd")
 DRIVER = "constant:action=1"

@@ -13,7 +13,7 @@ from mtd_ros.cli.common import scenario_from_args
 from mtd_ros.core.tasks import OUTCOMES, TASKS
 from mtd_ros.data.build import MIXES, BuildOptions, build
 from mtd_ros.data.dataset import Dataset, DatasetError, read_manifest
-from mtd_ros.data.shield import STOP_HORIZON
+from mtd_ros.data.record import add_record_arguments
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -57,20 +57,10 @@ def cmd_deviations(args: argparse.Namespace) -> int:
     )
 
     datasets = [Dataset.load(folder) for folder in args.datasets]
-    from mtd_ros.data.counterfactual import (
-        counterfactual_summary,
-        format_counterfactual,
-    )
-    from mtd_ros.data.shield import format_shield, shield_summary
-
     for folder, data in zip(args.datasets, datasets):
         print(format_deviations(folder, deviation_outcomes(data)))
         if steps := deviating_steps(data):
             print(format_deviating(folder, steps))
-        if data.counterfactual_steps().any():
-            print(format_counterfactual(folder, counterfactual_summary(data)))
-        if data.shield_steps().any():
-            print(format_shield(folder, shield_summary(data)))
         if data.teacher_prob_steps().any():
             print(format_confidence(folder, teacher_confidence(data)))
         print(format_standstill(folder, standstill_labels(data)))
@@ -135,10 +125,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=cmd_record)
     add_relabel_parser(ds_sub)
     dv = ds_sub.add_parser("deviations", help="how episodes that left the teacher's action ended (data with "
-                           "teacher labels), what the counterfactual outcomes and the shield labels say (data with "
-                           "them), how sure the teacher was (data with its action probabilities), what stopped states "
-                           "were labelled, and the "
-                           "arrival base rate of the steps")
+                           "teacher labels), how sure the teacher was (data with its action probabilities), what "
+                           "stopped states were labelled, and the arrival base rate of the steps (the counterfactual "
+                           "outcomes and shield labels: mtd research labels)")
     dv.add_argument("datasets", nargs="+", help="dataset folders")
     dv.set_defaults(func=cmd_deviations)
     i = ds_sub.add_parser("info", help="what a dataset holds (its manifest)")
@@ -148,59 +137,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from mtd_ros.data.record import record
-    from mtd_ros.policies.base import PolicySpec
-    from mtd_ros.sim.simulation import Simulation
+    from mtd_ros.data.record import record, run_from_arguments
 
-    config = scenario_from_args(args.scenario)
-    sim = Simulation(config)
-    for spec in (args.policy, args.teacher, args.counterfactual):
-        if spec:
-            PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails before any worker starts
-    if args.episodes < 1 or args.chunk < 1:
-        raise ValueError("--episodes and --chunk must be at least 1")
-    if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
-        raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
-    if args.shield is not None and args.shield < 1:
-        raise ValueError(f"--shield is the stop horizon in decision steps, at least 1, got {args.shield}")
-    if args.shielded and args.shield is None:
-        raise ValueError("--shielded gates the driver by the shield labels: give --shield too")
-    run = {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
-           "counterfactual": args.counterfactual, "episodes": args.episodes, "seed": args.seed,
-           **({"shield": args.shield, "shielded": args.shielded} if args.shield is not None else {}),
-           "chunk": args.chunk, "scenario": config.to_dict(),
-           "command": " ".join(["mtd", *sys.argv[1:]])}
+    run = run_from_arguments(args, scenario_from_args(args.scenario), " ".join(["mtd", *sys.argv[1:]]))
     start = time.perf_counter()
     data = record(run, Path(args.output), args.workers, progress=not args.quiet)
     return print_written(data.manifest, args.output, time.perf_counter() - start)
-
-
-def add_record_arguments(r: argparse.ArgumentParser) -> None:
-    r.add_argument("--policy", required=True, help="the driving policy spec, name[:key=value,...]")
-    r.add_argument("--teacher", help="a policy spec that labels every visited state (e.g. expert, oracle)")
-    r.add_argument("--beta", type=float, default=0.0,
-                   help="chance the teacher's action is executed instead of the driver's, per step (exploration "
-                        "around the teacher: --policy random --teacher expert --beta 0.85)")
-    r.add_argument("--counterfactual", metavar="POLICY",
-                   help="also take each action at every state on a copy of the env, this policy driving on from "
-                        "there, and record whether it arrives (action_outcomes: targets for --value-head; "
-                        "~3 rollouts per step, so ~30x slower)")
-    r.add_argument("--shield", type=int, nargs="?", const=STOP_HORIZON, metavar="HORIZON",
-                   help="also label every state, on copies of the env, with whether speeding up to the end "
-                        f"arrives and whether each action, then slowing down for HORIZON steps (default "
-                        f"{STOP_HORIZON}), is not hit: targets for --shield-head, two to four short rollouts per step")
-    r.add_argument("--shielded", action="store_true",
-                   help="with --shield: execute the driver's action only where those outcomes keep a way out, "
-                        "else the safe one (the clairvoyant shield as a veto: the driver still decides when to "
-                        "go; data on the states a shielded driver visits)")
-    r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
-    r.add_argument("--episodes", type=int, required=True, help="episodes per task")
-    r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
-    r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
-    r.add_argument("--workers", type=int, default=2, help="processes")
-    r.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
-    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def cmd_relabel(args: argparse.Namespace) -> int:
@@ -215,7 +157,8 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
 def add_relabel_parser(ds_sub: argparse._SubParsersAction) -> None:
     r = ds_sub.add_parser("relabel", help="label every step of a dataset again with a teacher's action and action "
-                          "probabilities (for train-gpt --soft-labels): a memoryless teacher needs no simulator, one "
+                          "probabilities (what mtd research train-soft-labels learns): a memoryless teacher needs no "
+                          "simulator, one "
                           "that reads it (sampled, oracle) labels each episode replayed from its seed",
                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     r.add_argument("dataset", help="dataset folder")

@@ -14,6 +14,7 @@ into ``DIR`` at the end.
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -23,28 +24,29 @@ from typing import Any
 from tqdm import tqdm
 
 from mtd_ros.core.provenance import provenance
+from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset, read_manifest
 
 RUN_FILE = "record.json"
 
 
 def _record_chunk(job: dict[str, Any]) -> str:
-    from mtd_ros.data.inprocess import record_episodes
+    from mtd_ros.data.inprocess import labels_from_spec, record_episodes
     from mtd_ros.policies.base import set_torch_threads
     from mtd_ros.sim.env import ScenarioConfig
 
     set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
                                ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"],
-                               counterfactual=job.get("counterfactual"), shield=job.get("shield"),
-                               shielded=bool(job.get("shielded")))
+                               labels=[labels_from_spec(spec) for spec in job.get("labels", ())])
     for e in episodes:
         e.source = f"in-process seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
     folder = Path(job["folder"])
     tmp = folder.with_name(folder.name + ".tmp")
-    Dataset.from_episodes(episodes, {"recorded": {k: job.get(k) for k in ("policy", "teacher", "beta", "seed",
-                                                                          "counterfactual", "shield",
-                                                                          "shielded")}}).save(tmp)
+    recorded = {k: job.get(k) for k in ("policy", "teacher", "beta", "seed")}
+    if job.get("labels"):
+        recorded["labels"] = job["labels"]
+    Dataset.from_episodes(episodes, {"recorded": recorded}).save(tmp)
     tmp.rename(folder)
     return str(folder)
 
@@ -90,3 +92,40 @@ def record(run: dict[str, Any], output: Path, workers: int, progress: bool = Tru
     data = Dataset.from_episodes([e for d in parts for e in d.iter_episodes()], manifest)
     data.save(output)
     return data
+
+
+def add_record_arguments(r: argparse.ArgumentParser) -> None:
+    """The flags of ``mtd dataset record`` (and of the experiments' recorders, which add theirs)."""
+    r.add_argument("--policy", required=True, help="the driving policy spec, name[:key=value,...]")
+    r.add_argument("--teacher", help="a policy spec that labels every visited state (e.g. expert, oracle)")
+    r.add_argument("--beta", type=float, default=0.0,
+                   help="chance the teacher's action is executed instead of the driver's, per step (exploration "
+                        "around the teacher: --policy random --teacher expert --beta 0.85)")
+    r.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
+    r.add_argument("--episodes", type=int, required=True, help="episodes per task")
+    r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
+    r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
+    r.add_argument("--workers", type=int, default=2, help="processes")
+    r.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
+    r.add_argument("-o", "--output", required=True, help="dataset folder to write")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run_from_arguments(args: argparse.Namespace, scenario: Any, command: str,
+                       check: tuple[str | None, ...] = ()) -> dict[str, Any]:
+    """The recording the flags describe (``record``'s ``run``), checked before any worker starts: the policy
+    specs (those of the flags and ``check``) build, the counts and ``--beta`` make sense."""
+    from mtd_ros.policies.base import PolicySpec
+    from mtd_ros.sim.simulation import Simulation
+
+    sim = Simulation(scenario)
+    for spec in (args.policy, args.teacher, *check):
+        if spec:
+            PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails here, not in a worker
+    if args.episodes < 1 or args.chunk < 1:
+        raise ValueError("--episodes and --chunk must be at least 1")
+    if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
+        raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
+    return {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
+            "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": scenario.to_dict(),
+            "command": command}

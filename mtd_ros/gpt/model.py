@@ -102,6 +102,113 @@ class CausalSelfAttention(nn.Module):
         self.n_head = config.n_head
         self.dropout = config.dropout
 
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, T, C = x.size()
+        q, k, v = self.c_attn(x).view(B, T, 3, self.n_head, C // self.n_head).permute(2, 0, 3, 1, 4)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
+        y = y.transpose(1, 2).reshape(B, T, C)
+        return self.resid_dropout(self.c_proj(y))
+
+
+class MLP(nn.Module):
+    def __init__(self, config: GPTConfig) -> None:
+        super().__init__()
+        self.c_fc = nn.Linear(config.n_embd, 4 * config.n_embd, bias=config.bias)
+        self.c_proj = nn.Linear(4 * config.n_embd, config.n_embd, bias=config.bias)
+        self.dropout = nn.Dropout(config.dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.dropout(self.c_proj(F.gelu(self.c_fc(x))))
+
+
+class Block(nn.Module):
+    def __init__(self, config: GPTConfig) -> None:
+        super().__init__()
+        self.ln_1 = nn.LayerNorm(config.n_embd, bias=config.bias)
+        self.attn = CausalSelfAttention(config)
+        self.ln_2 = nn.LayerNorm(config.n_embd, bias=config.bias)
+        self.mlp = MLP(config)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x + self.attn(self.ln_1(x))
+        return x + self.mlp(self.ln_2(x))
+
+
+class GPT(nn.Module):
+    config_class = GPTConfig
+
+    def __init__(self, config: GPTConfig) -> None:
+        super().__init__()
+        self.config = config
+        d = config.n_embd
+        tasks = N_TASKS if config.task_input else 0
+        if config.layout == "step":
+            # one linear over [state, rtg, one-hot previous action (+ START), one-hot task]
+            self.embed_step = nn.Linear(config.state_dim + 1 + N_ACTIONS + 1 + tasks, d)
+        else:
+            self.embed_state = nn.Linear(config.state_dim, d)
+            self.embed_rtg = nn.Linear(1, d)
+            self.embed_action = nn.Embedding(N_ACTIONS, d)
+            if config.task_input:
+                self.embed_task = nn.Embedding(N_TASKS, d)
+        if config.time_input:
+            self.wte_time = nn.Embedding(config.max_timestep, d)
+        self.drop = nn.Dropout(config.dropout)
+        self.h = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
+        self.ln_f = nn.LayerNorm(d, bias=config.bias)
+        self.head = nn.Linear(d, N_ACTIONS, bias=False)
+        self.build_heads(config)
+        self.apply(self._init_weights)
+        for name, p in self.named_parameters():
+            if name.endswith("c_proj.weight"):
+                torch.nn.init.normal_(p, mean=0.0, std=0.02 / math.sqrt(2 * config.n_layer))
+
+    def _init_weights(self, module: nn.Module) -> None:
+        if isinstance(module, (nn.Linear, nn.Embedding)):
+            torch.nn.init.normal_(module.weight, mean=0.0, std=0.02)
+            if getattr(module, "bias", None) is not None:
+                torch.nn.init.zeros_(module.bias)
+
+    def build_heads(self, config: GPTConfig) -> None:
+        """Where a subclass adds output heads: built before the weights are initialised, in the order the
+        experiments' models were built, so that one seed still gives the weights it gave them."""
+
+    def output_heads(self) -> list[nn.Linear]:
+        """The linear maps from the last hidden state to the logits, in the order of the logits."""
+        return [self.head]
+
+    def num_params(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def embed(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor, timesteps: torch.Tensor,
+              tasks: torch.Tensor) -> torch.Tensor:
+        """(B, T) steps -> (B, T * tokens_per_step, n_embd) token embeddings, each a function of its own step only.
+
+        ``states`` (B, T, state_dim), ``rtg`` (B, T) unscaled, ``prev_actions`` (B, T) in 0..START,
+        ``timesteps`` (B, T), ``tasks`` (B,).
+        """
+        c = self.config
+        B, T = prev_actions.shape
+        g = (rtg / c.rtg_scale if c.rtg_input else torch.zeros_like(rtg)).unsqueeze(-1)
+        if not c.action_input:
+            prev_actions = torch.full_like(prev_actions, START)
+        if c.time_input:
+            time = self.wte_time(timesteps.clamp(max=c.max_timestep - 1))
+        else:
+            time = states.new_zeros(B, T, c.n_embd)
+        if c.layout == "step":
+            parts = [states, g, F.one_hot(prev_actions, N_ACTIONS + 1).to(states.dtype)]
+            if c.task_input:
+                parts.append(F.one_hot(tasks, N_TASKS).to(states.dtype)[:, None, :].expand(B, T, N_TASKS))
+            return self.embed_step(torch.cat(parts, dim=-1)) + time
+        # a_t is the next step's previous action; the last step's a_t is never seen by a prediction
+        actions = torch.cat([prev_actions[:, 1:], prev_actions.new_zeros(B, 1)], dim=1).clamp(max=N_ACTIONS - 1)
+        tokens = torch.stack([self.embed_rtg(g), self.embed_state(states), self.embed_action(actions)], dim=2)
+        tokens = tokens + time[:, :, None, :]
+        if c.task_input:
+            tokens = tokens + self.embed_task(tasks)[:, None, None, :]
+        return tokens.reshape(B, 3 * T, c.n_embd)
+
     def features(self, states: torch.Tensor, rtg: torch.Tensor, prev_actions: torch.Tensor,
                  timesteps: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
         """(B, T, n_embd): the last hidden state of every step's prediction (the s_t tokens when interleaved)."""

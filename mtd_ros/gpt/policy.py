@@ -24,8 +24,11 @@ policy answered, unless the host says otherwise through ``observe_executed``
     gpt:check=imagined,check_futures=12,check_accept=2
                                           ... any of ``imagined``'s settings as ``check_<name>`` (``IMAGINED`` in
                                           mtd_ros.planning.sampled: futures, horizon, frequency, accept,
-                                          patience, wait, rush, margin, styles, memory, motion, unseen,
-                                          stratify, workers); unset, ``imagined``'s default
+                                          workers); unset, ``imagined``'s default
+
+``check`` names a registered policy with a check (``SETTINGS`` and ``make_check``, as ``imagined`` has): the
+variants of the check tried and not shipped are ``check=imagined_variants`` (``mtd_ros.research.imagined_variants``,
+its settings as ``check_<name>`` too).
 
 The experiments' models with more heads drive as ``gpt_value`` (an outcome head: ``decode=value|product``,
 ``margin``) and ``gpt_shield`` (a shield head: ``threshold``, ``take_gaps``), from ``mtd_ros.research``; they
@@ -47,9 +50,6 @@ from mtd_ros.wire.messages import Observation
 
 SHIPPED = Path(__file__).resolve().parent / "shipped"
 SHIPPED_CHECKPOINT = SHIPPED / "gpt.json"
-
-
-CHECKS = ("none", "imagined")
 
 
 @register("gpt", takes_scenario=True)
@@ -94,21 +94,12 @@ class GPTPolicy(RealtimeHooks):
         given = {"left": target_left, "straight": target_straight, "right": target_right}
         self.targets = {t: self._target(t, given[t] if given[t] is not None else target) for t in TASKS}
         self.fast = bool(fast)
-        if check not in CHECKS:
-            raise PolicyError(f"gpt: check must be one of {', '.join(CHECKS)}, got {check!r}")
         self.check = None
-        if check_settings and check != "imagined":
+        if check_settings and check == "none":
             raise PolicyError(f"gpt: {', '.join(sorted(check_settings))}: settings of a check; give them with "
                               "check=imagined")
-        if check == "imagined":
-            from mtd_ros.planning.sampled import IMAGINED, imagined_check
-
-            wrong = sorted(k for k in check_settings if not k.startswith("check_") or k[6:] not in IMAGINED)
-            if wrong:
-                raise PolicyError(f"gpt: no parameter {', '.join(wrong)}; the check takes "
-                                  f"{', '.join('check_' + k for k in IMAGINED)} (imagined's settings)")
-            self.check = imagined_check(scenario=scenario, name="gpt:check=imagined",
-                                        **{k[6:]: v for k, v in check_settings.items()})
+        if check != "none":
+            self.check = self._make_check(check, scenario, check_settings)
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
@@ -128,6 +119,26 @@ class GPTPolicy(RealtimeHooks):
             raise PolicyError(f"gpt: target {value!r} for task {task}: give a number or one of the checkpoint's "
                               f"return statistics {sorted(stats) or '(none recorded)'}")
         return float(stats[value])
+
+    @staticmethod
+    def _make_check(check: str, scenario: Any, settings: dict[str, Any]) -> Any:
+        """The check of the registered policy ``check`` (one with ``SETTINGS`` and ``make_check``: ``imagined``, or
+        one built on it), ``settings`` given as ``check_<name>``."""
+        from mtd_ros.policies.base import policy_factory
+
+        try:
+            planner = policy_factory(check)
+        except PolicyError:
+            planner = None
+        if not hasattr(planner, "make_check"):
+            raise PolicyError(f"gpt: check must be one of none, imagined or another policy with a check "
+                              f"(imagined_variants), got {check!r}")
+        known = planner.SETTINGS
+        wrong = sorted(k for k in settings if not k.startswith("check_") or k[6:] not in known)
+        if wrong:
+            raise PolicyError(f"gpt: no parameter {', '.join(wrong)}; the check takes "
+                              f"{', '.join('check_' + k for k in known)} ({check}'s settings)")
+        return planner.make_check(scenario, f"gpt:check={check}", **{k[6:]: v for k, v in settings.items()})
 
     def _load(self, checkpoint: str, vehicles_count: int | None, device: str) -> Any:
         """The checkpoint (``mtd_ros.gpt.checkpoint.Checkpoint``); a subclass loads its own model class."""

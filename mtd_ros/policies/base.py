@@ -163,6 +163,12 @@ def _factory(name: str) -> Callable[..., Policy]:
     return _REGISTRY[name]
 
 
+def policy_factory(name: str) -> Callable[..., Policy]:
+    """What ``make_policy(name)`` calls (a policy class, mostly), for a host that reads its class attributes: the
+    GPT's ``check=NAME`` takes a check from a policy that has one (``make_check``)."""
+    return _factory(name)
+
+
 @dataclass(frozen=True)
 class PolicySpec:
     """A policy name with its parameters, as written on the command line: ``name:key=value,...``."""

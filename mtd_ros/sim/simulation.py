@@ -136,3 +136,13 @@ class Simulation:
             executed=executed,
             fallback=fallback,
         )
+def split_episodes(episodes: int, seed: int, pairs: int) -> list[tuple[int, int]]:
+    """(episodes per task, first seed) of each pair: contiguous seed ranges that together are ``seed..``."""
+    base, extra = divmod(episodes, pairs)
+    out, first = [], seed
+    for i in range(pairs):
+        n = base + (i < extra)
+        if n:
+            out.append((n, first))
+        first += n
+    return out

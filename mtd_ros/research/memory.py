@@ -27,7 +27,7 @@ whose cars move as the drivers do"): with it, ``imagined``'s futures find half t
 the real future crashes (without it a third; Brier score 0.123 against 0.146), at a few more false
 alarms. ``simulated`` holds more of the real cars and far fewer phantoms (on left 700-711, 86 % of
 its kept cars are real against 67 %), yet neither drove better on the tuning seeds, so the memory
-is off by default.
+is off by default (tried, not shipped: ``imagined_variants:memory=T``; docs/research/imagined_variants.md).
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ import numpy as np
 
 from mtd_ros.core.scenario import APPROACH_LENGTH, FEATURES, VEHICLE_LENGTH
 from mtd_ros.core.tasks import CRUISE
+from mtd_ros.planning.imagine import imagine
+from mtd_ros.planning.sampled import template
 from mtd_ros.wire.messages import Observation
 
 _F = {name: FEATURES.index(name) for name in FEATURES}
@@ -199,3 +201,13 @@ def _progress(track: Track) -> float:
 
 
 __all__ = ["Memory", "Track"]
+
+
+def tracker(config: Any, keep: float, motion: str = "constant") -> Memory:
+    """A ``Memory`` on ``config``'s maps that keeps a car for ``keep`` seconds after it leaves the observation, moved
+    on by ``motion`` (``MOTIONS``; ``simulated`` plays the previous scene on, rebuilt by ``imagine`` from a seed of
+    the episode and step)."""
+    def simulate(scene: Observation) -> Any:
+        return imagine(scene, [scene.seed, scene.step, 1 << 20], template(scene.task, config), config)
+
+    return Memory(lambda task: template(task, config).road.network, keep=keep, motion=motion, simulate=simulate)

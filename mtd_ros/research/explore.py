@@ -1,4 +1,5 @@
-"""``explore``: another policy, with now and then a few steps of a different action held.
+"""``explore``: another policy, with now and then a few steps of a different action held (tried, not shipped:
+the outcome head's ``explore`` / ``hold`` data, docs/research/outcome_head.md and datasets.md).
 
 Data for learning what each action leads to needs the actions a policy would not
 take, at the moments they matter: a single random step of ±1 m/s² rarely changes
@@ -8,7 +9,7 @@ two actions ``base`` did not choose and holds it for 1..``hold`` steps; otherwis
 it does what ``base`` does. Seeded from the episode seed, so a recording is
 reproducible.
 
-    explore:base=expert,epsilon=0.06,hold=4,seed=0
+    explore:base=expert,epsilon=0.06,hold=4,seed=0      (the same name and parameters as it ran)
 """
 
 from __future__ import annotations

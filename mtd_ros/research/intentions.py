@@ -18,8 +18,9 @@ it fits wrongly) weighs like an unlikely event, not an impossible one. The cars 
 between the steps by where the hypotheses put them (the nearest observed car within
 ``match`` metres). A car in the junction shows its turn; its belief's turns stop mattering.
 
-``imagine(..., beliefs=...)`` draws each car's style and turn from its belief, so that the
-futures the check plays are those the cars' behaviour so far makes likely. It is a function of
+``draw_believed`` (``mtd_ros.research.imagined_scene``) draws each car's style and turn from its belief (``imagine_variant(..., beliefs=...)``), so
+that the futures the check plays are those the cars' behaviour so far makes likely (tried, not shipped:
+``imagined_variants:intentions=true``; docs/research/imagined_variants.md). It is a function of
 the episode's observations only, so a decision node runs it.
 """
 
@@ -29,8 +30,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from mtd_ros.core.scenario import FEATURES, STYLES, VEHICLE_LENGTH
+from mtd_ros.core.scenario import FEATURES, STYLES, VEHICLE_LENGTH, ScenarioConfig
 from mtd_ros.core.tasks import CRUISE
+from mtd_ros.planning.sampled import template
+from mtd_ros.research.imagined_scene import imagine_variant
 from mtd_ros.wire.messages import Observation
 
 _F = {name: FEATURES.index(name) for name in FEATURES}
@@ -119,3 +122,14 @@ class Intentions:
 
 
 __all__ = ["HYPOTHESES", "Intentions", "TURNS", "prior"]
+
+
+def believer(config: ScenarioConfig, **settings: Any) -> Intentions:
+    """An ``Intentions`` on ``config``'s maps: each hypothesis is the previous scene rebuilt with every car's style
+    and turn set (``imagine_variant``), played on at the scenario's own frequency; ``settings`` as ``Intentions``
+    takes them (``speed_noise``, ``position_noise``, ...)."""
+    def simulate(scene: Observation, beliefs: np.ndarray) -> Any:
+        return imagine_variant(scene, [scene.seed, scene.step, 1 << 21], template(scene.task, config), config,
+                               beliefs=beliefs)
+
+    return Intentions(simulate, style_weights=config.style_weights, **settings)
