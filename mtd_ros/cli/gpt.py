@@ -1,4 +1,5 @@
-"""``mtd train-gpt``, ``mtd gpt params`` and ``mtd gpt shield-check`` (hooked into ``mtd`` by ``mtd_ros.cli``)."""
+"""``mtd train-gpt`` and ``mtd gpt params`` (hooked into ``mtd`` by ``mtd_ros.cli``; the shield's check moved to
+``mtd research shield-check``)."""
 
 from __future__ import annotations
 
@@ -30,18 +31,6 @@ def cmd_gpt_params(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_shield_check(args: argparse.Namespace) -> int:
-    from mtd_ros.data.dataset import Dataset
-    from mtd_ros.gpt.calibration import format_reliability, shield_predictions
-    from mtd_ros.policies import make_policy
-
-    policy = make_policy("gpt", checkpoint=args.checkpoint, threads=1)
-    for folder in args.datasets:
-        predicted, labels = shield_predictions(policy, Dataset.load(folder))
-        print(format_reliability(folder, predicted, labels))
-    return 0
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from mtd_ros.gpt.train import add_arguments
 
@@ -56,8 +45,3 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     params = gsub.add_parser("params", help="print every preset's parameter count next to the paper's size")
     params.add_argument("--layout", default="step", choices=("step", "interleaved"))
     params.set_defaults(func=cmd_gpt_params)
-    check = gsub.add_parser("shield-check", help="how well a shield head's chances match the true labels of "
-                            "recorded episodes (data it did not train on)")
-    check.add_argument("checkpoint", help="a GPT checkpoint with a shield head (gpt.json or its run folder)")
-    check.add_argument("datasets", nargs="+", help="dataset folders with shield labels (mtd dataset record --shield)")
-    check.set_defaults(func=cmd_shield_check)

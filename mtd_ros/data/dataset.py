@@ -47,11 +47,11 @@ OPTIONAL_STEP_ARRAYS: dict[str, tuple[str, float]] = {"action_outcomes": ("int8"
 OUTCOME_ARRAYS = ("action_outcomes", "go_outcomes", "stop_outcomes")
 """(dtype, the value of a row not computed) of each step array a dataset may lack, each (steps, 3):
 ``action_outcomes``, 1 / 0 whether taking each action at that step, then the continuation policy, arrives
-(``mtd dataset record --counterfactual``); ``teacher_probs``, the teacher's probability of each action
+(``mtd research record --counterfactual``, ``mtd_ros.research.counterfactual``); ``teacher_probs``, the teacher's probability of each action
 (``mtd dataset relabel``: what distillation learns from); ``go_outcomes`` / ``stop_outcomes``, 1 / 0 whether
 speeding up throughout arrives (the speed-up column; the others are not recorded), and whether taking each action,
-then slowing down, is not hit (``mtd dataset record --shield``, ``mtd_ros.data.shield``). Data recorded without
-one still loads and mixes."""
+then slowing down, is not hit (``mtd research record --shield``, ``mtd_ros.research.shield``). The format keeps
+them; the experiments read and write them. Data recorded without one still loads and mixes."""
 EPISODE_ARRAYS: dict[str, str] = {
     "episode_start": "int64", "episode_length": "int32", "episode_task": "int8", "episode_seed": "int64",
     "episode_outcome": "int8", "episode_policy": "int16", "episode_return": "float32", "episode_id": "int64",

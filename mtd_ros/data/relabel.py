@@ -1,5 +1,5 @@
 """``mtd dataset relabel``: a dataset labelled again after the fact by a memoryless teacher, with its action
-probabilities at every step (what distillation learns from: ``train-gpt --soft-labels``).
+probabilities at every step (what distillation learns from: ``mtd research train-soft-labels``).
 
 A teacher that decides from one observation at a time (the PPO experts, the rules) labels a recorded state exactly
 as it would have labelled it live, so no simulator is needed: one batched pass of its network per task, seconds
