@@ -82,9 +82,6 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
     bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "nope",
                           "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr and not (tmp_path / "x").exists()
-    bad = subprocess.run([sys.executable, "-m", "mtd_ros.cli", "dataset", "record", "--policy", "rule", "--shielded",
-                          "--episodes", "1", "--seed", "0", "-o", str(tmp_path / "y")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "--shielded" in bad.stderr and not (tmp_path / "y").exists()
 
 
 def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate():
@@ -136,47 +133,6 @@ def test_deviations_of_several_folders_end_with_their_steps_together(tmp_path, c
     together = capsys.readouterr().out.split("all 2 folders:")[1].splitlines()
     left = next(line.split() for line in together if line.startswith("left"))
     assert left[1:3] == ["6", "2"]  # 6 labelled steps, 2 that left the teacher, both in folder a
-
-
-def test_counterfactual_outcomes_branch_on_copies_and_agree_with_the_episode(tmp_path):
-    """The driver is also the continuation, so the executed action's counterfactual outcome is the episode's own;
-    branching never touches the live episode; the array round-trips and mixes with data that lacks it."""
-    from mtd_ros.data.dataset import NO_OUTCOME
-    from mtd_ros.data.inprocess import record_episodes
-
-    plain = record_episodes("rule", ["right"], 1, 7)[0]
-    got = record_episodes("rule", ["right"], 1, 7, counterfactual="rule")[0]
-    assert np.array_equal(got.obs, plain.obs) and np.array_equal(got.actions, plain.actions)
-    assert got.action_outcomes.shape == (got.length, 3)
-    assert (got.action_outcomes[np.arange(got.length), got.actions] == (got.outcome == "arrived")).all()
-    data = Dataset.from_episodes([got, _episode("left", 4)])
-    assert data.counts()["counterfactual_steps"] == got.length
-    data.save(tmp_path / "d")
-    back = Dataset.load(tmp_path / "d")
-    assert np.array_equal(back.episode(0).action_outcomes, got.action_outcomes)
-    assert back.episode(1).action_outcomes is None
-    assert (back.arrays["action_outcomes"][got.length:] == NO_OUTCOME).all()
-    assert "action_outcomes" not in Dataset.from_episodes([_episode("left", 4)]).arrays
-    back.arrays["action_outcomes"][0, 0] = 5
-    with pytest.raises(DatasetError, match="action_outcomes"):
-        back.check()
-
-
-def test_counterfactual_summary_counts_where_the_action_matters_and_who_chose_a_losing_one():
-    from mtd_ros.data.counterfactual import (
-        counterfactual_summary,
-        format_counterfactual,
-    )
-
-    e = _episode("left", 4)
-    e.actions = np.array([0, 0, 0, 2], np.int8)
-    e.teacher = np.array([1, 1, 0, 2], np.int8)
-    e.action_outcomes = np.array([[1, 1, 1], [0, 0, 0], [0, 1, 1], [1, 0, 0]], np.int8)
-    table = counterfactual_summary(Dataset.from_episodes([e, _episode("right", 3)]))
-    assert list(table) == ["left"]  # the right episode has no outcomes
-    assert table["left"] == {"steps": 4, "all_arrive": 0.25, "none_arrives": 0.25, "action_matters": 0.5,
-                             "executed_fails": 0.5, "teacher_fails": 0.5}
-    assert "left" in format_counterfactual("d", table)
 
 
 def test_relabel_gives_the_experts_labels_and_probabilities_of_recorded_states(tmp_path):
@@ -263,78 +219,3 @@ def test_standstill_labels_share_the_stopped_steps_and_their_labels():
     assert abs(got["cruise"] - 2 / 3) < 1e-9 and abs(got["speed_up"] - 1 / 3) < 1e-9 and got["slow_down"] == 0
 
 
-def test_shield_labels_are_what_the_live_episode_would_do_and_leave_it_untouched(tmp_path):
-    """The go outcome of speed up is the outcome of speeding up throughout from there, on the live episode
-    itself; every branch leaves the live episode as it was; the arrays round-trip and are checked."""
-    from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
-    from mtd_ros.data.inprocess import record_episodes
-    from mtd_ros.data.shield import shield_outcomes
-    from mtd_ros.sim.simulation import Simulation
-
-    sim = Simulation()
-    obs = sim.start(0, "left", 11)
-    for _ in range(3):
-        obs = sim.step(1)
-    before = (sim.step_index, sim.ret, obs.matrix.copy())
-    go, stop = shield_outcomes(sim)
-    assert (sim.step_index, sim.ret) == before[:2] and sim.outcome is None
-    assert stop[SLOW_DOWN] == 1  # slowing down from the approach stops before the line: never hit
-    while not (o := sim.step(SPEED_UP)).done:
-        pass
-    assert go[SPEED_UP] == (o.outcome == "arrived")
-
-    got = record_episodes("constant:action=1", ["right"], 1, 7, shield=4)[0]
-    plain = record_episodes("constant:action=1", ["right"], 1, 7)[0]
-    assert np.array_equal(got.actions, plain.actions)
-    assert got.go_outcomes.shape == got.stop_outcomes.shape == (got.length, 3)
-    data = Dataset.from_episodes([got, _episode("left", 4)])
-    assert data.counts()["shield_steps"] == got.length
-    back = Dataset.load(data.save(tmp_path / "d"))
-    assert np.array_equal(back.episode(0).go_outcomes, got.go_outcomes) and back.episode(1).stop_outcomes is None
-    back.arrays["stop_outcomes"][0, 1] = 3
-    with pytest.raises(DatasetError, match="stop_outcomes"):
-        back.check()
-
-
-def test_a_shielded_recording_executes_only_actions_that_keep_a_way_out():
-    from mtd_ros.data.inprocess import record_episodes
-
-    with pytest.raises(ValueError, match="stop horizon"):
-        record_episodes("constant:action=2", ["left"], 1, 0, shielded=True)
-    raw = record_episodes("constant:action=2", ["left"], 3, 20, shield=8)
-    shielded = record_episodes("constant:action=2", ["left"], 3, 20, shield=8, shielded=True)
-    for e in shielded:
-        idx = np.arange(e.length)
-        safe = (e.go_outcomes[idx, e.actions] == 1) | (e.stop_outcomes[idx, e.actions] == 1)
-        some = ((e.go_outcomes == 1) | (e.stop_outcomes == 1)).any(1)
-        assert (safe | ~some).all()
-    assert sum(e.outcome == "crashed" for e in shielded) <= sum(e.outcome == "crashed" for e in raw)
-
-
-def test_safe_action_takes_gaps_keeps_a_way_out_and_falls_back_to_the_best_chance():
-    from mtd_ros.data.shield import safe_action
-
-    g = np.array
-    assert safe_action(1, g([0, 0, 1]), g([1, 1, 0])) == 2  # a gap: taken
-    assert safe_action(1, g([0, 0, 1]), g([1, 1, 0]), take_gaps=False) == 1  # cruise can still stop
-    assert safe_action(2, g([0, 0, 0]), g([1, 1, 0])) == 0  # speeding up is unsafe: the slowest safe stop
-    assert safe_action(0, g([0, 1, 0]), g([0, 0, 0])) == 1  # committed: the one action that arrives
-    assert safe_action(0, g([0.2, 0.5, 0.4]), g([0.1, 0.3, 0.6]), threshold=0.9) == 2  # none clears: best chance
-    assert safe_action(1, g([0.95, 0.95, 0.8]), g([0, 0, 0]), threshold=0.9) == 1
-    assert safe_action(1, g([-1, -1, 0]), g([0, 0, 0])) == 2  # unknown go entries never count
-    assert safe_action(1, g([np.nan, np.nan, 0.2]), g([0.3, 0.1, 0.0]), threshold=0.9) == 0
-
-
-def test_shield_summary_counts_states_without_a_way_out_and_unsafe_choices():
-    from mtd_ros.data.shield import format_shield, shield_summary
-
-    e = _episode("left", 4)
-    e.actions = np.array([2, 2, 0, 2], np.int8)
-    e.teacher = np.array([2, 0, 0, 1], np.int8)
-    e.go_outcomes = np.array([[-1, -1, 1], [-1, -1, 0], [-1, -1, 0], [-1, -1, 1]], np.int8)
-    e.stop_outcomes = np.array([[1, 1, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]], np.int8)
-    table = shield_summary(Dataset.from_episodes([e, _episode("right", 3)]))
-    assert list(table) == ["left"]
-    assert table["left"] == {"steps": 4, "no_way_out": 0.25, "go_now_arrives": 0.5, "executed_unsafe": 0.25,
-                             "teacher_unsafe": 0.25}
-    assert "no way out" in format_shield("d", table)

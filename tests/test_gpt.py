@@ -124,12 +124,7 @@ def test_the_timestep_input_can_be_switched_off(tmp_path, layout):
         assert torch.allclose(fast.last_logits, slow.last_logits, atol=1e-5, rtol=0), o.step
 
 
-@pytest.mark.parametrize("layout, value_head, shield_head", [(layout, False, False) for layout in LAYOUTS]
-                         + [("step", True, False), ("step", True, True), ("interleaved", False, True)])
-def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, value_head, shield_head):
-    path = tiny_checkpoint(tmp_path / "gpt.json", layout, value_head=value_head, rtg_input=not value_head,
-                           shield_head=shield_head)
-    fast, slow = GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False)
+def fast_equals_full(fast: GPTPolicy, slow: GPTPolicy) -> None:
     for episode in range(2):
         obs = observations(13, episode=episode, task=TASKS[episode], seed=episode)
         fast.reset(obs[0].task, 0), slow.reset(obs[0].task, 0)
@@ -140,6 +135,12 @@ def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout, valu
                 fast.prepare()
                 if o.step % 3 == 0:  # and a fallback action executed now and then
                     fast.observe_executed(0), slow.observe_executed(0)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_fast_path_equals_full_recompute_across_the_slide(tmp_path, layout):
+    path = tiny_checkpoint(tmp_path / "gpt.json", layout)
+    fast_equals_full(GPTPolicy(checkpoint=str(path)), GPTPolicy(checkpoint=str(path), fast=False))
 
 
 def test_a_model_that_sees_rule_maps_assessment_decides_from_it_exactly_on_the_fast_path(tmp_path):
@@ -309,145 +310,6 @@ def test_a_short_training_run_lowers_the_loss_and_writes_a_loadable_checkpoint(d
     assert policy.config.n_embd == 32
 
 
-def test_the_outcome_head_learns_which_action_arrives_and_decides_by_it(tmp_path):
-    """Episodes that speed up arrive and episodes that slow down time out: the head must learn to tell them."""
-    episodes = record_episodes("constant:action=2", tasks=["right"], episodes=4, seed=2)
-    episodes += record_episodes("constant:action=0", tasks=["right"], episodes=4, seed=2)
-    assert {e.outcome for e in episodes[:4]} == {"arrived"} and "arrived" not in {e.outcome for e in episodes[4:]}
-    data = Dataset.from_episodes(episodes).save(tmp_path / "d")
-    with pytest.raises(ValueError, match="--no-rtg-input"):
-        _config(data, tmp_path / "bad", value_head=True)
-    train(_config(data, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
-                  margin=0.1, snapshot_every=30), progress=False)
-    assert sorted(p.name for p in (tmp_path / "v" / "steps").iterdir()) == ["30", "60"]
-    assert checkpoint.load(tmp_path / "v" / "steps" / "30").meta["step"] == 30
-    meta = json.loads((tmp_path / "v" / "gpt.json").read_text())
-    assert meta["decode"] == {"rule": "value", "margin": 0.1} and meta["config"]["value_head"]
-    policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))
-    assert (policy.decode, policy.margin) == ("value", 0.1)
-    obs = record_episodes("constant:action=1", tasks=["right"], episodes=1, seed=50)[0]
-    o = Observation(0, 0, "right", 50, FEATURES, obs.obs[0].astype(np.float64), reward=0.0, done=False)
-    policy.act(o)
-    arrive = torch.sigmoid(policy.last_logits[3:])
-    assert arrive[2] > arrive[0] + 0.3  # speeding up arrives, slowing down does not
-    assert make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="policy").decode == "policy"
-    product = make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="product")
-    chosen, logits = product.act(o), product.last_logits
-    assert chosen == int((torch.softmax(logits[:3], 0) * torch.sigmoid(logits[3:])).argmax())
-    # the action head alone picks 0, the outcome head alone 1, their product 2
-    assert product._choose(np.array([2.0, 0.0, 1.5, -3.0, 3.0, 2.0], np.float32)) == 2
-    with pytest.raises(PolicyError, match="outcome head"):
-        make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="value")
-    with pytest.raises(PolicyError, match="decode"):
-        make_policy("gpt", checkpoint=str(tmp_path / "v"), decode="greedy")
-
-
-def test_the_outcome_head_learns_counterfactual_outcomes_the_episodes_never_showed(tmp_path):
-    """Every episode speeds up and arrives; only the counterfactual rows say that slowing down would not have (and
-    that cruising would have): the head trained on them must tell the actions apart."""
-    from mtd_ros.gpt.model import IGNORE
-    from mtd_ros.gpt.train import Windows, value_targets
-
-    episodes = record_episodes("constant:action=2", tasks=["right"], episodes=4, seed=2)
-    assert {e.outcome for e in episodes} == {"arrived"}
-    for e in episodes:
-        e.action_outcomes = np.tile(np.array([0, 1, 1], np.int8), (e.length, 1))
-    data = Dataset.from_episodes(episodes + [replace(episodes[0], action_outcomes=None)])
-    targets = value_targets(data, "both")
-    n = episodes[0].length
-    assert targets[:n].tolist() == [[0, 1, 1]] * n
-    assert targets[-n:].tolist() == [[-1, -1, 1]] * n  # the last episode has no rows: its own outcome only
-    assert (value_targets(data, "counterfactual")[-n:] == -1).all()
-    assert (value_targets(data, "outcome")[:n] == [-1, -1, 1]).all()
-    with pytest.raises(ValueError, match="no action_outcomes"):
-        value_targets(Dataset.from_episodes([replace(episodes[0], action_outcomes=None)]), "counterfactual")
-    folder = data.save(tmp_path / "d")
-    windows = Windows(data, _config(folder, tmp_path / "w", value_head=True, rtg_input=False, holdout=0.0,
-                                    counterfactual_share=1.0))
-    batch = windows.sample(np.random.default_rng(0), 16)
-    assert ((batch["value_targets"] >= 0).all(-1) | (batch["targets"] == IGNORE)).all()  # every window from a row
-    o = Observation(0, 0, "right", 2, FEATURES, episodes[0].obs[0].astype(np.float64), reward=0.0, done=False)
-    train(_config(folder, tmp_path / "v", steps=60, lr=3e-3, holdout=0.0, value_head=True, rtg_input=False,
-                  value_targets="counterfactual", counterfactual_share=0.5), progress=False)
-    policy = make_policy("gpt", checkpoint=str(tmp_path / "v"))
-    policy.act(o)
-    arrive = torch.sigmoid(policy.last_logits[3:])
-    assert arrive[1] > arrive[0] + 0.3 and arrive[2] > arrive[0] + 0.3
-
-
-def test_the_shield_head_learns_go_and_stop_chances_and_decodes_by_them(tmp_path):
-    """Labels that depend on the state: in the first half of each episode going arrives and stopping is hit, in
-    the second half the reverse. The head must learn it from the labels alone (every episode executes cruise),
-    and decode=shield must act on it."""
-    from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
-
-    episodes = record_episodes("constant:action=1", tasks=["right"], episodes=4, seed=2)
-    for e in episodes:
-        early = (np.arange(e.length) < e.length // 2)[:, None].astype(np.int8)
-        e.go_outcomes = np.concatenate([np.full((e.length, 2), -1, np.int8), early], axis=1)
-        e.stop_outcomes = np.tile(1 - early, (1, 3))
-    data = Dataset.from_episodes(episodes).save(tmp_path / "d")
-    plain = Dataset.from_episodes([replace(e, go_outcomes=None, stop_outcomes=None) for e in episodes])
-    with pytest.raises(ValueError, match="no shield labels"):
-        train(_config(plain.save(tmp_path / "plain"), tmp_path / "bad", shield_head=True), progress=False)
-    train(_config(data, tmp_path / "s", steps=80, lr=3e-3, holdout=0.0, shield_head=True, threshold=0.8),
-          progress=False)
-    meta = json.loads((tmp_path / "s" / "gpt.json").read_text())
-    assert meta["decode"] == {"rule": "shield", "threshold": 0.8} and meta["config"]["shield_head"]
-    policy = make_policy("gpt", checkpoint=str(tmp_path / "s"))
-    assert (policy.decode, policy.threshold, policy.take_gaps) == ("shield", 0.8, True)
-    e = episodes[0]
-    probs = []
-    for t in range(e.length):
-        o = Observation(0, t, "right", 2, FEATURES, e.obs[t].astype(np.float64),
-                        reward=0.0 if t == 0 else float(e.rewards[t - 1]), done=False)
-        chosen = policy.act(o)
-        policy.observe_executed(int(e.actions[t]))  # the recorded drive stays in the context
-        p = torch.sigmoid(policy.last_logits[3:7]).numpy()  # go, then the three stops
-        probs.append(p)
-        if p[0] >= 0.8:
-            assert chosen == SPEED_UP  # a gap the shield trusts is taken
-        elif p[1 + int(policy.last_logits[:3].argmax())] < 0.8 and (p[1:] >= 0.8).any():
-            assert chosen == SLOW_DOWN or p[1 + chosen] >= 0.8
-    probs = np.array(probs)
-    half = e.length // 2
-    assert probs[:half - 1, 0].mean() > probs[half + 1:, 0].mean() + 0.3
-    assert probs[half + 1:, 1:].mean() > probs[:half - 1, 1:].mean() + 0.3
-    from mtd_ros.gpt.calibration import (
-        format_reliability,
-        reliability,
-        shield_predictions,
-    )
-
-    half = e.length // 2
-
-    predicted, labels = shield_predictions(policy, Dataset.load(data))
-    n = sum(x.length for x in episodes)
-    assert predicted.shape == labels.shape == (n, 4)
-    assert labels[: e.length, 0].tolist() == (np.arange(e.length) < half).tolist()
-    assert np.allclose(predicted[: e.length], probs, atol=1e-5)  # the replay is the policy, step by step
-    assert sum(r["count"] for r in reliability(predicted[:, 0], labels[:, 0])) == n
-    assert "stop after cruise" in format_reliability("d", predicted, labels)
-    assert "Brier score" in format_reliability("d", predicted, labels)
-    with pytest.raises(ValueError, match="no shield head"):
-        shield_predictions(make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "p.json"))),
-                           Dataset.load(data))
-    veto = make_policy("gpt", checkpoint=str(tmp_path / "s"), take_gaps=False)
-    logits = np.array([0, 5, 0, 5, 5, 5, 5], np.float32)  # the head says cruise; going and every stop are safe
-    assert veto.take_gaps is False and veto._choose(logits) == CRUISE
-    assert policy._choose(logits) == SPEED_UP
-    assert policy._choose(np.array([0, 0, 5, -5, 5, -5, -5], np.float32)) == SLOW_DOWN  # speeding up: no way out
-    with pytest.raises(PolicyError, match="shield head"):
-        make_policy("gpt", checkpoint=str(tiny_checkpoint(tmp_path / "plain.json")), decode="shield")
-    with pytest.raises(PolicyError, match="threshold"):
-        make_policy("gpt", checkpoint=str(tmp_path / "s"), threshold=1.5)
-    from mtd_ros.gpt.ship import ship
-
-    shipped = ship(tmp_path / "s", dest=tmp_path / "shipped", threshold=0.95)
-    assert make_policy("gpt", checkpoint=str(shipped)).threshold == 0.95
-    assert "the shield (threshold 0.95)" in (tmp_path / "shipped" / "PROVENANCE.md").read_text()
-
-
 def test_training_with_rule_maps_assessment_records_the_inputs_in_the_checkpoint(dataset_dir, tmp_path):
     train(_config(dataset_dir, tmp_path / "run", inputs="observation+rule_map", steps=10), progress=False)
     loaded = checkpoint.load(tmp_path / "run")
@@ -471,22 +333,6 @@ def test_one_model_per_task_trains_on_its_task_only_and_refuses_the_others(datas
         policy.act(observations(1, episode=1, task="left")[0])
     with pytest.raises(ValueError, match="--tasks: give one or more of left, straight, right, got north"):
         _config(dataset_dir, tmp_path / "x", tasks=["north"])
-
-
-def test_soft_labels_learn_the_teachers_probabilities(dataset_dir, tmp_path):
-    probs = np.array([0.7, 0.2, 0.1], np.float32)
-    episodes = [replace(e, teacher=np.zeros(e.length, np.int8), teacher_probs=np.tile(probs, (e.length, 1)))
-                for e in Dataset.load(dataset_dir).iter_episodes()]
-    Dataset.from_episodes(episodes).save(tmp_path / "d")
-    train(_config(tmp_path / "d", tmp_path / "run", steps=80, log_every=40, lr=3e-3, labels="teacher",
-                  soft_labels=True), progress=False)
-    policy = GPTPolicy(checkpoint=str(tmp_path / "run"))
-    policy.act(observations(1)[0])
-    assert np.allclose(torch.softmax(policy.last_logits[:3], 0).numpy(), probs, atol=0.08)
-    with pytest.raises(ValueError, match="no teacher action probabilities"):
-        train(_config(dataset_dir, tmp_path / "x", labels="teacher", soft_labels=True), progress=False)
-    with pytest.raises(ValueError, match="--labels teacher"):
-        train(_config(tmp_path / "d", tmp_path / "y", soft_labels=True), progress=False)
 
 
 def test_teacher_labels_and_success_only(dataset_dir, tmp_path):
@@ -518,9 +364,12 @@ def test_resume_accepts_a_moved_run_a_linked_data_folder_and_settings_it_predate
     now = {k: v for k, v in asdict(_config(dataset_dir, tmp_path / "a")).items() if k != "resume"}
     (tmp_path / "link").symlink_to(dataset_dir)
     saved = {**now, "output": str(tmp_path / "b"), "data": [str(tmp_path / "link")]}
-    del saved["counterfactual_share"]  # a run saved before the setting existed: its default
+    del saved["snapshot_every"]  # a run saved before the setting existed: its default
     assert resume_changes(saved, now) == []
-    assert resume_changes({**saved, "counterfactual_share": 0.5, "steps": 3}, now) == ["counterfactual_share", "steps"]
+    assert resume_changes({**saved, "snapshot_every": 5, "steps": 3}, now) == ["snapshot_every", "steps"]
+    retired = {**saved, "value_head": False, "threshold": 0.9}  # an experiment's settings, off: a plain run
+    assert resume_changes(retired, now) == []
+    assert resume_changes({**retired, "value_head": True}, now) == ["value_head"]
 
 
 def test_init_starts_from_a_checkpoint_and_refuses_one_of_another_shape(dataset_dir, tmp_path):
@@ -573,8 +422,6 @@ def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
     assert "`mtd train-gpt x`" in text and "manifest sha256" in text and "seed 0" in text
     assert make_policy("gpt", checkpoint=str(shipped)).config.n_embd == 32
     assert "the action head (argmax)" in text
-    with pytest.raises(ValueError, match="shield head"):
-        ship(tmp_path / "run", dest=tmp_path / "shipped2", threshold=0.9)
 
 
 def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and_the_context_holds_it():

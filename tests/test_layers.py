@@ -64,6 +64,36 @@ def test_every_layer_says_what_it_holds_and_what_it_may_import():
         assert "May import" in doc or "Imports no other layer" in doc, f"mtd_ros/{name}: say which layers it may import"
 
 
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_no_import_circle():
+    """Imports between library modules, at the top or inside a function, form no circle."""
+    graph: dict[str, set[str]] = {}
+    for path in PACKAGE.rglob("*.py"):
+        top = list(ast.walk(ast.parse(path.read_text())))
+        found = {n.module for n in top if isinstance(n, ast.ImportFrom) and n.module and not n.level}
+        found |= {a.name for n in top if isinstance(n, ast.Import) for a in n.names}
+        graph[module_name(path)] = {m for m in found if m.split(".")[0] == "mtd_ros"}
+    graph = {m: {d for d in deps if d in graph and d != m} for m, deps in graph.items()}
+    state: dict[str, int] = {}
+
+    def visit(module: str, trail: list[str]) -> None:
+        state[module] = 1
+        for dep in sorted(graph[module]):
+            if state.get(dep) == 1:
+                raise AssertionError("import circle: " + " -> ".join(trail[trail.index(dep):] + [dep]))
+            if dep not in state:
+                visit(dep, trail + [dep])
+        state[module] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+
+
 def layer_table() -> str:
     rows = ["| layer | holds | modules |", "|---|---|---|"]
     for names in mtd_ros.LAYERS:

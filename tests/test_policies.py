@@ -44,21 +44,3 @@ def test_random_policy_is_seeded_per_episode():
     assert [a.act(obs) for _ in range(30)] != runs[0]
 
 
-def test_explore_holds_another_action_now_and_then_and_is_seeded_per_episode():
-    sim = Simulation()
-    runs = []
-    for _ in range(2):
-        policy = make_policy("explore", base="constant", epsilon=0.3, hold=3, seed=1)
-        policy.reset("left", 7)
-        obs = sim.start(0, "left", 7)
-        actions = []
-        for _ in range(30):
-            actions.append(policy.act(obs))
-            assert 0 <= policy.left <= 2  # a deviation holds 1..3 steps
-        runs.append(actions)
-    assert runs[0] == runs[1]
-    assert 2 in runs[0] and set(runs[0]) - {2}  # the base's speed up, and deviations from it
-    never = make_policy("explore", base="constant", epsilon=0.0)
-    assert all(never.act(obs) == 2 for _ in range(10))
-    with pytest.raises(PolicyError, match="deployable"):
-        make_policy("explore", base="oracle")

@@ -231,6 +231,7 @@ def test_stall_counts_a_future_whose_ego_stands_in_the_junction_as_failed():
     assert not make_policy("imagined_variants").check.stall
 
 
+@pytest.mark.slow
 def test_patience_holds_accept_back_until_its_second():
     with pytest.raises(PolicyError, match="patience is the episode time"):
         make_policy("imagined_variants", patience=-1)
@@ -328,6 +329,7 @@ def test_rush_weighs_speeding_up_throughout_beside_each_action():
     assert make_policy("imagined_variants", rush=True).check.rush and not make_policy("imagined_variants").check.rush
 
 
+@pytest.mark.slow
 def test_waiting_throughout_counts_the_same_in_processes():
     from mtd_ros.planning.sampled import IMAGINED, FuturePool
 
@@ -666,6 +668,7 @@ def test_intentions_and_imagined_check_their_settings():
     assert policy.check.beliefs is not None and policy.check.beliefs.shape == (10, len(STYLES), TURNS)
 
 
+@pytest.mark.slow
 def test_futures_drawn_from_the_beliefs_count_the_same_in_processes():
     from mtd_ros.planning.sampled import IMAGINED, FuturePool
 

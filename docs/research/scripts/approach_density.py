@@ -1,5 +1,5 @@
 """How many cars the approach lanes of the other three arms hold, and how fast they drive: the density that
-``imagined:unseen`` draws its unseen cars at (``mtd_ros.imagine.UNSEEN_DENSITY``, ``UNSEEN_SPEED``).
+``imagined_variants:unseen`` draws its unseen cars at (``mtd_ros.research.unseen.UNSEEN_DENSITY``, ``UNSEEN_SPEED``).
 
     .venv/bin/python docs/research/scripts/approach_density.py --task left --episodes 12 --seed 900
 
@@ -14,8 +14,9 @@ import argparse
 
 import numpy as np
 
+from mtd_ros.planning.sampled import TEACHER
 from mtd_ros.policies import make_policy
-from mtd_ros.planning.sampled import TEACHER, observed_cars
+from mtd_ros.research.sampled_switches import observed_cars
 from mtd_ros.sim.simulation import Simulation
 
 FROM, TO = 5.0, 80.0

@@ -2,7 +2,7 @@
 
     .venv/bin/python docs/research/scripts/check_trace.py left 563 [--policy imagined:horizon=10]
 
-For one episode of ``--policy`` (``imagined`` with any of its parameters), prints at every step where
+For one episode of ``--policy`` (``imagined`` with any of its parameters, or ``imagined_variants`` with the variants'), prints at every step where
 the check runs: the ego's position against its stop line and its speed, the rule's proposal, the
 action taken, and in how many of the step's futures (the ones the check plays) each action crashes
 with the rule driving on (slow / cruise / speed up), and each of slow down and speed up held
@@ -21,7 +21,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("task")
     parser.add_argument("seed", type=int)
-    parser.add_argument("--policy", default="imagined", help="a checked policy spec: imagined[:key=value,...]")
+    parser.add_argument("--policy", default="imagined", help="a checked policy spec: imagined[:key=value,...] or imagined_variants[:...]")
     args = parser.parse_args()
     sim = Simulation()
     policy = PolicySpec.parse(args.policy).build(sim)

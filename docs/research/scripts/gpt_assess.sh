@@ -43,11 +43,12 @@ report p0 table_assess_seeds5000.json
 [ -f $D/ds_rule_map_hold/manifest.json ] || $M dataset record --policy explore:base=rule_map,epsilon=0.06,hold=4 \
   --teacher rule_map --episodes "$HOLD" --seed 73000 --chunk 50 --workers 1 -o $D/ds_rule_map_hold
 # 5. the outcome head on the same inputs (tried, not shipped: docs/research/assessment.md)
-[ -f $O/v0/gpt.json ] || $M train-gpt -o $O/v0 --preset 1.2M --threads 1 --eval-every 0 --inputs observation+rule_map \
-  --labels teacher-else-executed --value-head --no-rtg-input --data $D/ds_rule_map $D/ds_rule_map_r1 \
+# as it ran: mtd train-gpt ... --value-head --no-rtg-input, gpt:checkpoint=...,margin=M (mtd_ros/research/outcome_head.py)
+[ -f $O/v0/gpt.json ] || $M research train-outcome-head -o $O/v0 --preset 1.2M --threads 1 --eval-every 0 --inputs observation+rule_map \
+  --labels teacher-else-executed --no-rtg-input --data $D/ds_rule_map $D/ds_rule_map_r1 \
   $D/ds_rule_map_hold --steps 1500 --quiet $([ -d $O/v0/last ] && echo --resume)
-[ -f docs/results/gpt/tuning/assess_v0.json ] || $M evaluate --policy "gpt:checkpoint=$O/v0/gpt.json,margin=0" \
-  "gpt:checkpoint=$O/v0/gpt.json,margin=0.1" --episodes 50 --seed 500 --workers 2 --quiet \
+[ -f docs/results/gpt/tuning/assess_v0.json ] || $M evaluate --policy "gpt_value:checkpoint=$O/v0/gpt.json,margin=0" \
+  "gpt_value:checkpoint=$O/v0/gpt.json,margin=0.1" --episodes 50 --seed 500 --workers 2 --quiet \
   --json docs/results/gpt/tuning/assess_v0.json
 # 6-7. $RULE relabels the same drives (one decision per step, no simulator); p1 is p0's recipe on them, assessed by it;
 # tuning and reported seeds; ship: .venv/bin/python -m mtd_ros.gpt.ship --source runs/assess/p1 --evaluation docs/results/gpt/tuning/assess_p1.json

@@ -8,8 +8,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../../.."  # the repository root
 M=.venv/bin/mtd; D=runs/data; O=runs/clone; ROUNDS=${1:-1}; EPISODES=${EPISODES:-200}
 mkdir -p $O docs/results/gpt/tuning
-train() {  # train OUT FLAGS...: resumable
-  [ -f $1/gpt.json ] || $M train-gpt -o "$1" --preset 1.2M --threads 1 --eval-every 0 --quiet \
+train() {  # train OUT FLAGS...: resumable ($TRAIN: the command, train-gpt unless set)
+  # shellcheck disable=SC2086
+  [ -f $1/gpt.json ] || $M ${TRAIN:-train-gpt} -o "$1" --preset 1.2M --threads 1 --eval-every 0 --quiet \
     $([ -d $1/last ] && echo --resume) "${@:2}"
 }
 tune() {  # tune NAME CHECKPOINT: success on the tuning seeds 500-549, 50 per task
@@ -38,7 +39,8 @@ done
 for d in ds_expert ds_expert_more; do
   [ -f $D/${d}_soft/manifest.json ] || $M dataset relabel $D/$d --teacher expert -o $D/${d}_soft
 done
-train $O/soft_r0 --data $D/ds_expert_soft $D/ds_expert_more_soft --steps 3000 --labels teacher --soft-labels
+# as it ran: train-gpt ... --labels teacher --soft-labels; today the experiment's trainer (mtd_ros/research/soft_labels.py)
+TRAIN="research train-soft-labels" train $O/soft_r0 --data $D/ds_expert_soft $D/ds_expert_more_soft --steps 3000 --labels teacher
 tune soft_r0 $O/soft_r0/gpt.json
 # 5. the 3x model fine-tuned on the arrived episodes only (filtered cloning)
 train $O/r0_success --data $D/ds_expert $D/ds_expert_more --steps 1000 --lr 3e-4 --min-lr 3e-5 --warmup-steps 50 \

@@ -37,7 +37,7 @@ for k in 00000 00001 00002 00003; do
 done
 for pair in "00000 00001" "00002 00003"; do
   for k in $pair; do
-    [ -f $D/sampled_f5_draw1/$k/manifest.json ] || $M dataset relabel --teacher sampled:frequency=5,draw=1 $C/$k \
+    [ -f $D/sampled_f5_draw1/$k/manifest.json ] || $M dataset relabel --teacher sampled_switches:frequency=5,draw=1 $C/$k \
       -o $D/sampled_f5_draw1/$k &
   done
   wait

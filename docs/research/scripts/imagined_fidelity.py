@@ -12,15 +12,15 @@ check plays them:
 - ``turns_redrawn``: the same, every car on its approach lane given a new destination,
   also those whose turn highway-env has already set;
 - ``both``: both changes;
-- ``imagined``: the scene rebuilt from the observation (`mtd_ros.imagine`);
+- ``imagined``: the scene rebuilt from the observation (`mtd_ros.planning.imagine`);
 - ``remembered``: the same, with the cars that left the observation kept for ``--memory``
-  seconds (`mtd_ros.memory`; its memory follows every step of the drive);
+  seconds (`mtd_ros.research.memory`; its memory follows every step of the drive);
 - ``styled``: ``imagined``'s scene, each car's style drawn among those its seen speed fits
   (``imagined:styles=true``);
 - ``unseen``: ``imagined``'s scene with cars drawn where a full observation cannot vouch for the road, at
-  ``--unseen`` cars per metre (``imagined:unseen=...``, ``mtd_ros.imagine.add_unseen``);
+  ``--unseen`` cars per metre (``imagined_variants:unseen=...``, ``mtd_ros.research.unseen.add_unseen``);
 - ``stratified``: ``imagined``'s scene, the approaching cars' turns stratified over the futures
-  (``imagined:stratify=true``, ``mtd_ros.imagine.stratified_turns``).
+  (``imagined_variants:stratify=true``, ``mtd_ros.research.stratify.stratified_turns``).
 
 Beside them, once per state, the proposal is played on a copy of the simulator as it is
 (``truth``: what would happen, every hidden part as it is, at the live 15 Hz).
@@ -39,10 +39,13 @@ import argparse
 
 import numpy as np
 
-from mtd_ros.planning.imagine import UNSEEN_DENSITY, draw_turn, empty_template, imagine
+from mtd_ros.planning.imagine import draw_turn, empty_template
+from mtd_ros.planning.sampled import redraw_hidden
 from mtd_ros.policies.base import PolicySpec
-from mtd_ros.planning.memory import MOTIONS
-from mtd_ros.planning.sampled import observed_branch, redraw_hidden, tracker
+from mtd_ros.research.imagined_scene import imagine_variant
+from mtd_ros.research.memory import MOTIONS, tracker
+from mtd_ros.research.sampled_switches import observed_branch
+from mtd_ros.research.unseen import UNSEEN_DENSITY
 from mtd_ros.sim.simulation import Simulation
 
 KINDS = ("sampled", "unseen_removed", "turns_redrawn", "both", "imagined", "remembered", "styled", "unseen", "stratified")
@@ -61,8 +64,9 @@ def drive_parser(doc: str, seed: int = 700) -> argparse.ArgumentParser:
 
 
 def drive_policy(drive: str, sim: Simulation):
-    """``imagined`` with the ``--drive`` parameters (``key=value,...``), the policy that drives the episodes."""
-    return PolicySpec.parse(f"imagined:{drive}").build(sim)
+    """``imagined`` with the ``--drive`` parameters (``key=value,...``, its variants' too: ``imagined_variants``, which
+    with none set decides as ``imagined``), the policy that drives the episodes."""
+    return PolicySpec.parse(f"imagined_variants:{drive}").build(sim)
 
 
 def future(sim: Simulation, seed: list[int], kind: str, matrix: np.ndarray) -> Simulation:
@@ -110,9 +114,9 @@ def main() -> None:
                 added.append(len(scene.matrix) - len(obs.matrix))
                 truth.append(check._crashes([sim.branch()], proposal) > 0)
                 for kind in args.kinds:
-                    futures = [imagine(scene if kind == "remembered" else obs, s, template, sim.config,
-                                       fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0,
-                                       stratum=(s[2], [s[0], s[1], s[3]]) if kind == "stratified" else None)
+                    futures = [imagine_variant(scene if kind == "remembered" else obs, s, template, sim.config,
+                                               fit_styles=kind == "styled", unseen=args.unseen if kind == "unseen" else 0.0,
+                                               stratum=(s[2], [s[0], s[1], s[3]]) if kind == "stratified" else None)
                                if kind in IMAGINED else future(sim, s, kind, obs.matrix)
                                for s in ([seed, obs.step, m, 7] for m in range(args.futures))]
                     for f in futures:

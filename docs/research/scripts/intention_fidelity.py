@@ -1,4 +1,4 @@
-"""How well ``mtd_ros.intentions`` tells each car's style and turn, against the real ones.
+"""How well ``mtd_ros.research.intentions`` tells each car's style and turn, against the real ones.
 
     .venv/bin/python docs/research/scripts/intention_fidelity.py --task left --episodes 12 --seed 700
 
@@ -14,11 +14,10 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
-
 from imagined_fidelity import drive_parser, drive_policy
-from mtd_ros.planning.intentions import prior
-from mtd_ros.planning.sampled import believer
+
 from mtd_ros.core.scenario import FEATURES, STYLES
+from mtd_ros.research.intentions import believer, prior
 from mtd_ros.sim.simulation import Simulation
 
 X, Y = FEATURES.index("x"), FEATURES.index("y")

@@ -1,6 +1,6 @@
 """Where rule_map's failed episodes could have been saved: a counterfactual replay on copies of the simulator.
 
-    .venv/bin/python docs/research/scripts/rule_crashes.py straight 550 600 [--steps 8] [--policy rule_map:commit_pet=1] [--cars 3]
+    .venv/bin/python docs/research/scripts/rule_crashes.py straight 550 600 [--steps 8] [--policy rule_map_commit:commit_pet=1] [--cars 3]
 
 For each seed whose episode does not arrive, prints the last ``--steps`` decisions: the action taken,
 the rule's assessment (room to the line, speed, whether it can still stop, each profile's time to the

@@ -30,8 +30,11 @@ sweep() {  # sweep NAME SPEC TASKS N
 }
 mkdir -p $T/merge
 sweep right_rule_map rule_map right 400  # seeds 600-999; the table compares its first 300
-for p in merge_pet=1,lead_angle=60 commit_horizon=6 commit_pet=1 accel_below=4; do
+for p in merge_pet=1,lead_angle=60 accel_below=4; do
   sweep "right_${p//[=,]/_}" "rule_map:$p" right 300
+done
+for p in commit_horizon=6 commit_pet=1; do  # the check at the commitment (as it ran: rule_map:$p)
+  sweep "right_${p//[=,]/_}" "rule_map_commit:$p" right 300
 done
 sweep left_straight_rule_map rule_map "left straight" 200
 sweep left_straight_merge_pet_1_lead_angle_60 rule_map:merge_pet=1,lead_angle=60 "left straight" 200

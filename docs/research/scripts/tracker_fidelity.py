@@ -1,4 +1,4 @@
-"""How well a tracker (``mtd_ros.memory``) holds the cars that left the observation, against the real ones.
+"""How well a tracker (``mtd_ros.research.memory``) holds the cars that left the observation, against the real ones.
 
     .venv/bin/python docs/research/scripts/tracker_fidelity.py --task left --episodes 12 --seed 700
 
@@ -16,11 +16,11 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
-
 from imagined_fidelity import drive_parser, drive_policy
-from mtd_ros.planning.memory import MOTIONS
-from mtd_ros.planning.sampled import observed_cars, tracker
+
 from mtd_ros.core.scenario import FEATURES
+from mtd_ros.research.memory import MOTIONS, tracker
+from mtd_ros.research.sampled_switches import observed_cars
 from mtd_ros.sim.simulation import Simulation
 
 X, Y, VX, VY = (FEATURES.index(name) for name in ("x", "y", "vx", "vy"))

@@ -15,9 +15,9 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
-
 from imagined_fidelity import drive_parser, drive_policy
-from mtd_ros.planning.sampled import observed_branch, observed_cars
+
+from mtd_ros.research.sampled_switches import observed_branch, observed_cars
 from mtd_ros.sim.simulation import Simulation
 
 

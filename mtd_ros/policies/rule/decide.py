@@ -1,0 +1,160 @@
+"""The rule's decision: gap acceptance on the predicted conflicts and a following cap; ``RulePolicy`` and
+``MapRulePolicy`` (the package docstring says how they decide)."""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
+from mtd_ros.policies.base import register
+from mtd_ros.policies.paths import lane_map
+from mtd_ros.policies.rule.assess import assess
+from mtd_ros.policies.rule.ego import _X, _Y, ACC, EGO_LENGTH, EgoModel, braking_distance
+from mtd_ros.policies.rule.predict import Predictor
+from mtd_ros.sim.env import FEATURES, ScenarioConfig, ego_route
+from mtd_ros.wire.messages import Observation
+
+
+@register("rule", takes_scenario=True)
+class RulePolicy(EgoModel, Predictor):
+    """Gap acceptance with constant-velocity prediction; see the package docstring."""
+
+    name = "rule"
+
+    def __init__(self, pet: float = 0.7, reach: float = 4.5, corridor: float = 2.5, horizon: float = 7.0,
+                 stop_margin: float = 1.0, dt: float = 0.1, jam_gap: float = 2.0,
+                 approach_speed: float = 5.0, commit_time: float = 3.0, predict: str = "line",
+                 accel: float = 2.0, fast_speed: float = 11.0, accel_below: float = float("inf"),
+                 merge_pet: float = 0.0,
+                 lead_angle: float = 30.0, waiting_gap: float = 0.0, scenario: ScenarioConfig | None = None) -> None:
+        if predict not in ("line", "map"):
+            raise ValueError(f"predict must be 'line' or 'map', got {predict!r}")
+        if waiting_gap < 0:
+            raise ValueError(f"waiting_gap must be >= 0 (0: off), got {waiting_gap}")
+        if merge_pet < 0:
+            raise ValueError(f"merge_pet must be >= 0 (0: a car predicted along the route is one to follow), "
+                             f"got {merge_pet}")
+        scenario = scenario or ScenarioConfig()
+        self.vmax = float(scenario.max_speed)
+        self.frame = 1.0 / scenario.simulation_frequency
+        self.period = 1.0 / scenario.policy_frequency
+        self.approach_speed, self.commit_time = float(approach_speed), float(commit_time)
+        self.jam_gap = float(jam_gap)
+        self.pet, self.reach, self.corridor = float(pet), float(reach), float(corridor)
+        self.horizon, self.stop_margin, self.dt = float(horizon), float(stop_margin), float(dt)
+        self.predict, self.accel, self.fast_speed = predict, float(accel), float(fast_speed)
+        self.accel_below, self.merge_pet = float(accel_below), float(merge_pet)
+        self.lead_angle, self.waiting_gap = float(lead_angle), float(waiting_gap)
+        self._standing_ego: np.ndarray | None = None
+        self.lanes = lane_map() if predict == "map" else None
+        self.route = None
+
+    def reset(self, task: str, seed: int) -> None:
+        self.route = ego_route(task)
+
+    def act(self, obs: Observation) -> int:
+        if tuple(obs.features) != FEATURES:
+            raise ValueError(f"the rule reads features {list(FEATURES)}, the observation has {list(obs.features)}")
+        return self.decide(obs.matrix, obs.task)
+
+    def decide(self, matrix: np.ndarray, task: str) -> int:
+        """The action for one observation matrix (``FEATURES`` columns) on ``task``."""
+        s0, v0, far, lead = self._view(matrix, task)
+        cap = self._following_cap(s0, v0, lead)
+        return min(cap, self._gap_acceptance(s0, v0, self._within_horizon(far), far))
+
+    def action_probs(self, task: str, matrices: np.ndarray) -> np.ndarray:
+        """One-hot decisions for a batch of recorded observations (the rule is memoryless), so that
+        ``mtd dataset relabel`` can label a dataset with it after the fact."""
+        out = np.zeros((len(matrices), 3), np.float32)
+        for i, matrix in enumerate(tqdm(matrices, desc=f"{self.name} labels ({task})", unit="step", leave=False)):
+            out[i, self.decide(matrix, task)] = 1.0
+        return out
+
+    def assess(self, matrix: np.ndarray, task: str) -> np.ndarray:
+        """The rule's view of one observation, as ``ASSESSMENT`` (``mtd_ros.policies.rule.assess``)."""
+        return assess(self, matrix, task)
+
+    def _view(self, matrix: np.ndarray, task: str) -> tuple[float, float, np.ndarray, tuple[float, float] | None]:
+        """The ego's position on ``task``'s route and its speed, the predicted conflict points (up to
+        ``_lookahead()``) and the lead car."""
+        m = np.asarray(matrix, dtype=float)
+        s0, v0 = self._ego_state(m, task)
+        self._standing_ego = m[0, [_X, _Y]] if self.waiting_gap > 0 and v0 < 0.5 else None
+        points, lead = self._conflict_points(m[1:], s0)
+        return s0, v0, points, lead
+
+    def _following_cap(self, s0: float, v0: float, lead: tuple[float, float] | None) -> int:
+        """The fastest action that keeps a stopping gap to the lead car on the route.
+
+        The ego brakes at only 1 m/s^2 while a human driver brakes at up to 6 (a yielding
+        IDM car: highway-env clips its acceleration to ACC_MAX), so the
+        gap covers the ego's braking distance less the lead's, plus a jam gap and a
+        short reaction time; the lead is predicted at constant speed for one period.
+        """
+        if lead is None:
+            return SPEED_UP
+        s_lead, v_lead = lead
+        period = self.period
+        for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
+            v1 = self._speed_after(v0, acc)
+            gap = (s_lead + v_lead * period) - (s0 + (v0 + v1) / 2 * period) - EGO_LENGTH
+            if gap >= self.jam_gap + 0.5 * v1 + max(0.0, v1 * v1 / 2 - v_lead * v_lead / 12):
+                return action
+        return SLOW_DOWN
+
+    def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray, far: np.ndarray) -> int:
+        room = self._room(s0)
+
+        def free(first: float, then: float) -> bool:
+            t, s = self._profile(s0, v0, first, then)
+            return not self._conflicts(t, s, points)
+
+        go_free = free(ACC, ACC)
+        if room >= braking_distance(v0, self.frame):  # it can still stop before the line
+            if go_free:
+                soon = self._reaches_line_soon(s0, v0)
+                if self._stops_after(room, v0, ACC) or (soon and self._clear_to_commit(s0, v0, far)):
+                    return SPEED_UP  # accept the gap: close enough to trust the prediction
+            # approach as fast as keeps it able to stop, to be near the line when a gap comes
+            cap = np.inf if go_free else self.approach_speed
+            for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
+                if min(v0 + acc * self.period, self.vmax) <= cap and self._stops_after(room, v0, acc):
+                    return action
+            return SLOW_DOWN
+        if go_free:
+            return SPEED_UP
+        for action, first in ((SPEED_UP, ACC), (CRUISE, 0.0), (SLOW_DOWN, -ACC)):
+            if free(first, ACC):
+                return action
+        return SPEED_UP
+
+    def _clear_to_commit(self, s0: float, v0: float, far: np.ndarray) -> bool:
+        """Whether the ego may commit by speeding up now, where it could no longer stop after it: a hook that
+        always allows it here (``mtd_ros.research.commit_check`` checks it on ``far``, the points up to
+        ``_lookahead()``)."""
+        return True
+
+
+MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}
+
+
+@register("rule_map", takes_scenario=True)
+class MapRulePolicy(RulePolicy):
+    """The rule with map-aware prediction and the parameters chosen for it on the tuning seeds (``MAP_DEFAULTS``,
+    docs/scenario.md "The rule with the map"). A car predicted along its lane is predicted better than along a
+    straight line, so the horizon and the post-encroachment gap are shorter; only cars slower than 2 m/s are also
+    predicted speeding up: those are the ones that stand in the junction and then move off."""
+
+    name = "rule_map"
+
+    def __init__(self, **params: Any) -> None:
+        super().__init__(**{**MAP_DEFAULTS, **params})
+
+
+MapRulePolicy.__signature__ = inspect.signature(RulePolicy).replace(parameters=[  # type: ignore[attr-defined]
+    p.replace(default=MAP_DEFAULTS.get(p.name, p.default)) for p in inspect.signature(RulePolicy).parameters.values()])
