@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.gpt import checkpoint
 from mtd_ros.gpt.inputs import StateEncoder
 from mtd_ros.gpt.model import GPT, preset
 from mtd_ros.gpt.policy import GPTPolicy
-from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.sim.simulation import Simulation, episode_plan
 
 

@@ -43,10 +43,10 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
 from mtd_ros import bag
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.core.throttle import counted
 from mtd_ros.eval.evaluation import evaluate
-from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.wire.fuzz import SEMANTIC, Fuzzer
 from mtd_ros.wire.messages import ACTION, EPISODE_EVENT, OBSERVATION, decode
 from mtd_ros_nodes.launch_params import node_command

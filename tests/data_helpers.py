@@ -12,9 +12,9 @@ import json
 from pathlib import Path
 
 from mtd_ros.bag import BagWriter, WriterOptions, cdr_string
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.policies.base import PolicySpec
 from mtd_ros.policies.teacher import Teacher
-from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.sim.simulation import Simulation, episode_plan, start_event
 from mtd_ros.wire.messages import action_doc, episode_event_doc, teacher_doc
 

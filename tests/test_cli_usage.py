@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from mtd_ros.core.params import UsageError
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.policies import known_policies, needs_simulator
-from mtd_ros.sim.env import ScenarioConfig
 
 BIN = Path(sys.executable).parent
 
@@ -140,6 +140,7 @@ def test_mtd_scenario_errors_are_one_line_exit_2(tmp_path):
         assert out.returncode == 2 and out.stderr.strip() == message, out.stderr
 
 
+@pytest.mark.slow
 def test_bag_commands_name_the_reason_and_exit_2(tmp_path):
     empty, text = tmp_path / "empty.mcap", tmp_path / "notes.mcap"
     empty.write_bytes(b"")

@@ -8,11 +8,11 @@ import pytest
 from data_helpers import EPI, OBS, run_documents, write_bag
 
 from mtd_ros.cli.data import add_parser  # noqa: F401 - the CLI module imports cleanly
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.data.build import BuildOptions, build
 from mtd_ros.data.dataset import Dataset, DatasetError, returns_to_go
 from mtd_ros.data.episodes import read_bag
 from mtd_ros.eval.evaluation import evaluate
-from mtd_ros.sim.env import ScenarioConfig
 
 TASKS = ["left", "straight", "right"]
 

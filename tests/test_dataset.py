@@ -51,13 +51,14 @@ def test_load_refuses_changed_or_foreign_files(tmp_path):
         Dataset.load(tmp_path / "nowhere")
 
 
+@pytest.mark.slow
 def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, capsys):
     import subprocess
     import sys
 
+    from mtd_ros.core.scenario import ScenarioConfig
     from mtd_ros.data.inprocess import record_episodes
     from mtd_ros.data.record import record
-    from mtd_ros.sim.env import ScenarioConfig
 
     run = {"policy": "random:seed=3", "teacher": "rule", "beta": 0.5, "tasks": ["left", "right"], "episodes": 3,
            "seed": 40, "chunk": 2, "scenario": ScenarioConfig().to_dict(), "command": "test"}
@@ -85,8 +86,8 @@ def test_record_in_chunks_resumes_and_equals_the_in_process_episodes(tmp_path, c
 
 
 def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate():
+    from mtd_ros.core.scenario import FEATURES
     from mtd_ros.data.deviations import arrival_base_rate, deviation_outcomes
-    from mtd_ros.sim.env import FEATURES
 
     def ep(i: int, executed: list[int], teacher: list[int], outcome: str) -> Episode:
         n = len(executed)
@@ -105,8 +106,8 @@ def test_deviations_count_the_episodes_that_left_the_teacher_and_the_base_rate()
 
 
 def test_deviating_steps_count_which_action_became_which_and_the_speed_there():
+    from mtd_ros.core.scenario import FEATURES
     from mtd_ros.data.deviations import deviating_steps, format_deviating
-    from mtd_ros.sim.env import FEATURES
 
     e = _episode("straight", 4, teacher=True)
     e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 3.0, 4.0, 8.0], [0.0, 4.0, 0.0, 0.0]
@@ -207,8 +208,8 @@ def test_teacher_confidence_counts_the_unsure_steps_per_task():
 
 
 def test_standstill_labels_share_the_stopped_steps_and_their_labels():
+    from mtd_ros.core.scenario import FEATURES
     from mtd_ros.data.deviations import standstill_labels
-    from mtd_ros.sim.env import FEATURES
 
     e = _episode("straight", 4, teacher=True)
     e.obs[:, 0, FEATURES.index("vx")], e.obs[:, 0, FEATURES.index("vy")] = [0.0, 0.5, 3.0, 0.2], 0.0

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from mtd_ros.core.features import NORM_FEATURES, normalise, normalised_space
+from mtd_ros.core.scenario import FEATURES, ScenarioConfig
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.experts.attention import EgoAttentionExtractor
 from mtd_ros.experts.model import ALGOS, ExpertLoadError, build_network, export, load
 from mtd_ros.policies import PolicyError, make_policy
-from mtd_ros.sim.env import FEATURES, ScenarioConfig
 from mtd_ros.wire.messages import Observation
 
 N = ScenarioConfig().vehicles_count

@@ -12,6 +12,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset
 from mtd_ros.data.inprocess import record_episodes
@@ -21,7 +22,6 @@ from mtd_ros.gpt.model import GPT, LAYOUTS, PAPER_PARAMS, PRESETS, START, preset
 from mtd_ros.gpt.policy import GPTPolicy
 from mtd_ros.gpt.train import TrainConfig, train
 from mtd_ros.policies import PolicyError, known_policies, make_policy
-from mtd_ros.sim.env import FEATURES
 from mtd_ros.sim.simulation import Simulation
 from mtd_ros.wire.messages import Observation
 
@@ -424,6 +424,7 @@ def test_ship_copies_a_checkpoint_with_its_provenance(dataset_dir, tmp_path):
     assert "the action head (argmax)" in text
 
 
+@pytest.mark.slow
 def test_check_imagined_overrules_the_model_where_an_imagined_future_crashes_and_the_context_holds_it():
     from mtd_ros.sim.simulation import Simulation
 

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from mtd_ros.core.scenario import FEATURES, ScenarioConfig
 from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.experts.imitation import Demonstrations, clone, collect, concatenate
 from mtd_ros.experts.model import build_network
-from mtd_ros.sim.env import FEATURES, ScenarioConfig
 
 N = ScenarioConfig().vehicles_count
 

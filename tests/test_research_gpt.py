@@ -15,6 +15,7 @@ import pytest
 import torch
 from test_gpt import V, fast_equals_full, observations, tiny_checkpoint
 
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset, DatasetError, Episode
 from mtd_ros.data.inprocess import record_episodes
@@ -26,7 +27,6 @@ from mtd_ros.policies import PolicyError, known_policies, make_policy
 from mtd_ros.research.heads import HeadsConfig, HeadsGPT, load
 from mtd_ros.research.outcome_head import OutcomeHeadConfig, train_outcome_head
 from mtd_ros.research.soft_labels import SoftLabelsConfig, train_soft_labels
-from mtd_ros.sim.env import FEATURES
 from mtd_ros.sim.simulation import Simulation
 from mtd_ros.wire.messages import Observation
 

@@ -1,6 +1,7 @@
 """The rule baseline beats the naive policies where it matters most: left turns."""
 
 import numpy as np
+import pytest
 
 from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.policies import make_policy
@@ -15,6 +16,7 @@ def _successes(policy: str) -> int:
     return sum(r.outcome == "arrived" for r in results)
 
 
+@pytest.mark.slow
 def test_rule_beats_speed_up_slow_down_and_random_on_left_turns():
     rule = _successes("rule")
     assert rule > _successes("constant:action=2")
@@ -32,9 +34,9 @@ def test_rule_sees_only_the_observation():
 
 
 def test_the_rule_takes_speed_limit_frame_time_and_period_from_the_scenario():
+    from mtd_ros.core.scenario import ScenarioConfig
     from mtd_ros.policies.base import PolicySpec
     from mtd_ros.policies.rule import ego_profile
-    from mtd_ros.sim.env import ScenarioConfig
 
     config = ScenarioConfig(max_speed=15.0, policy_frequency=3, initial_speed=8.0)
     rule = PolicySpec.parse("rule").build(Simulation(config))
@@ -141,9 +143,9 @@ def test_the_rule_refuses_an_unknown_prediction():
 
 
 def test_rule_map_is_the_rule_with_the_map_and_its_own_defaults_each_overridable():
+    from mtd_ros.core.scenario import ScenarioConfig
     from mtd_ros.policies import PolicyError, check_params
     from mtd_ros.policies.base import PolicySpec
-    from mtd_ros.sim.env import ScenarioConfig
 
     policy = PolicySpec.parse("rule_map:pet=0.5").build(Simulation(ScenarioConfig(max_speed=14.0)))
     assert (policy.predict, policy.pet, policy.horizon, policy.accel_below, policy.vmax) == ("map", 0.5, 4.0, 2.0, 14.0)

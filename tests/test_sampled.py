@@ -131,6 +131,7 @@ def test_imagined_is_deployable_checks_its_parameters_and_refuses_a_matrix_witho
         imagine(obs, 0, empty_template("right", sim.config), sim.config)
 
 
+@pytest.mark.slow
 def test_imagined_drives_the_rule_except_where_an_imagined_future_overrules_it():
     sim = Simulation()
     policy = make_policy("imagined")

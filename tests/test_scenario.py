@@ -14,6 +14,7 @@ from mtd_ros.sim.env import ScenarioConfig, Vehicle, ego_route, make_env
 WAIT_SEEDS = range(5)
 
 
+@pytest.mark.slow
 def test_braking_from_step_0_stops_before_the_line_and_is_never_hit():
     env = make_env("left")
     stop_line = ego_route("left").stop_line
@@ -51,7 +52,7 @@ def test_route_geometry_matches_the_road(task):
 
 
 def test_human_jam_gap_is_bumper_to_bumper_positive():
-    from mtd_ros.sim.env import STYLES
+    from mtd_ros.core.scenario import STYLES
 
     assert all(style["DISTANCE_WANTED"] > Vehicle.LENGTH for style in STYLES.values())
 

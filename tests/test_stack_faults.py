@@ -11,8 +11,8 @@ import pytest
 from stack_helpers import NodeRun, Probe
 
 from mtd_ros import bag
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.throttle import counted
-from mtd_ros.sim.env import FEATURES
 from mtd_ros.wire.messages import Observation, action_doc, encode
 
 

@@ -77,6 +77,7 @@ def test_the_wheel_holds_every_source_file(wheel_venv, tmp_path):
     assert where.stdout.startswith(str(wheel_venv)), where.stdout + where.stderr
 
 
+@pytest.mark.slow
 def test_evaluate_and_a_one_episode_drive_from_the_wheel(wheel_venv, tmp_path):
     run = run_in(wheel_venv, tmp_path, "mtd", "evaluate", "--policy", "rule", "--tasks", "right", "--episodes", "1",
                  "--quiet")

@@ -24,8 +24,8 @@ from typing import Any, Iterator
 import numpy as np
 
 from mtd_ros.core.provenance import file_sha256
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import OUTCOMES, TASKS
-from mtd_ros.sim.env import FEATURES
 
 FORMAT = "mtd_ros/Dataset/1"
 NO_LABEL = -1

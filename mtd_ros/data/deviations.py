@@ -44,7 +44,7 @@ def deviation_outcomes(data: Dataset) -> dict[str, dict[str, Any]]:
 
 
 def _ego_speed(a: dict[str, np.ndarray]) -> np.ndarray:
-    from mtd_ros.sim.env import FEATURES
+    from mtd_ros.core.scenario import FEATURES
 
     ego = a["obs"][:, 0]
     return np.hypot(ego[:, FEATURES.index("vx")], ego[:, FEATURES.index("vy")])

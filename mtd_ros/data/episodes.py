@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from mtd_ros.bag import BagError, BagMessage, bag_files, read_messages, recover
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.data.dataset import NO_LABEL, Episode
-from mtd_ros.sim.env import FEATURES
 from mtd_ros.wire.messages import (
     ACTION,
     EPISODE_EVENT,

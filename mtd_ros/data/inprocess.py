@@ -19,11 +19,11 @@ from typing import Any, Callable, Iterable, Protocol, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Episode
 from mtd_ros.policies.base import PolicySpec
 from mtd_ros.policies.teacher import Teacher
-from mtd_ros.sim.env import ScenarioConfig
 from mtd_ros.sim.simulation import Simulation, episode_plan
 
 

@@ -31,9 +31,9 @@ RUN_FILE = "record.json"
 
 
 def _record_chunk(job: dict[str, Any]) -> str:
+    from mtd_ros.core.scenario import ScenarioConfig
     from mtd_ros.data.inprocess import labels_from_spec, record_episodes
     from mtd_ros.policies.base import set_torch_threads
-    from mtd_ros.sim.env import ScenarioConfig
 
     set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],

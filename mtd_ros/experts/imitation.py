@@ -27,9 +27,9 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from tqdm import tqdm
 
 from mtd_ros.core.features import normalise
+from mtd_ros.core.scenario import FEATURES, ScenarioConfig
 from mtd_ros.core.tasks import ACTIONS, check_task
 from mtd_ros.policies.base import PolicySpec
-from mtd_ros.sim.env import FEATURES, ScenarioConfig
 from mtd_ros.wire.untrusted import UntrustedFileError, check_npz
 
 if TYPE_CHECKING:

@@ -31,9 +31,9 @@ from mtd_ros.core.features import (
     normalise,
     normalised_space,
 )
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import ACTIONS
 from mtd_ros.experts.attention import EgoAttentionExtractor
-from mtd_ros.sim.env import FEATURES
 from mtd_ros.wire.untrusted import UntrustedFileError, check_safetensors, read_json
 
 FORMAT = "mtd_ros/Expert/1"

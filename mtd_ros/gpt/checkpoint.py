@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from mtd_ros.core.features import NORM_FEATURES, NORMALISATION
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import ACTIONS, TASKS
 from mtd_ros.gpt.inputs import state_dim
 from mtd_ros.gpt.model import GPT, PRESETS
-from mtd_ros.sim.env import FEATURES
 
 FORMAT = "mtd_ros/GPT/1"
 RETRAIN = "train a new one with `mtd train-gpt --data DIR -o OUT`"

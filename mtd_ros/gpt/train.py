@@ -122,7 +122,7 @@ def closed_loop_success(path: Path, config: TrainConfig, scenario: Any, policy: 
 
 
 def _scenario(data: Dataset, vehicles: int) -> Any:
-    from mtd_ros.sim.env import ScenarioConfig
+    from mtd_ros.core.scenario import ScenarioConfig
 
     try:
         scenario = ScenarioConfig().replace(**data.manifest["scenario"])

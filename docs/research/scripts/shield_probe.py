@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from mtd_ros.data.dataset import Dataset
 from mtd_ros.core.features import normalise
+from mtd_ros.data.dataset import Dataset
 
 
 def labelled(folders: list[str], history: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
