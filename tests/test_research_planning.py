@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sim_helpers import others, started
 
 from mtd_ros.core.scenario import FEATURES, STYLES, ScenarioConfig
 from mtd_ros.core.tasks import CRUISE
@@ -68,19 +69,6 @@ def test_a_commit_check_refuses_the_commitment_that_a_longer_look_shows_unsafe()
 
 # ---- sampled's measurement switches (mtd_ros.research.sampled_switches) ----
 
-def started(task: str, seed: int, steps: int = 3) -> Simulation:
-    sim = Simulation()
-    obs = sim.start(0, task, seed)
-    rule = MapRulePolicy(**TEACHER)
-    rule.reset(task, seed)
-    for _ in range(steps):
-        obs = sim.step(rule.act(obs))
-    return sim
-
-
-def others(sim: Simulation) -> list:
-    env = sim.env.unwrapped
-    return [v for v in env.road.vehicles if v is not env.vehicle]
 
 
 def test_sampled_observed_copies_hold_only_the_cars_the_ego_observes():

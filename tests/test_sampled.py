@@ -4,27 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from sim_helpers import others, started
 
 from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.planning.sampled import TEACHER, redraw_hidden
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.policies.rule import MapRulePolicy
 from mtd_ros.sim.simulation import Simulation
-
-
-def started(task: str, seed: int, steps: int = 3) -> Simulation:
-    sim = Simulation()
-    obs = sim.start(0, task, seed)
-    rule = MapRulePolicy(**TEACHER)
-    rule.reset(task, seed)
-    for _ in range(steps):
-        obs = sim.step(rule.act(obs))
-    return sim
-
-
-def others(sim: Simulation) -> list:
-    env = sim.env.unwrapped
-    return [v for v in env.road.vehicles if v is not env.vehicle]
 
 
 def test_a_redrawn_future_keeps_what_the_ego_sees_and_draws_the_rest_again():
