@@ -55,3 +55,27 @@ def test_every_research_command_has_its_help(capsys):
                 parser.parse_args([ep.name, "--help"])
             assert exit_.value.code == 0
     assert all(name in capsys.readouterr().out for name in commands)
+
+
+FIGURES = [  # a research policy as docs/research/ gives its command today -> the committed results it made then
+    ("sampled_switches:futures=1,redraw=false", "docs/results/sampled/tuning/sampled_truth_500.json"),
+    ("imagined_variants:memory=10,motion=simulated", "docs/results/sampled/tuning/imagined_memory_simulated_500.json"),
+    ("rule_map_commit:commit_pet=1", "docs/results/rule/tuning/commit_pet_1.json"),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec,results", FIGURES, ids=[spec for spec, _ in FIGURES])
+def test_a_research_figure_reproduces_episode_by_episode(spec, results):
+    """The first episode of each task in the committed results, driven again by the research plugin."""
+    import json
+    from pathlib import Path
+
+    from mtd_ros.eval.evaluation import evaluate
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / results).read_text())
+    (episodes,) = doc["episodes_detail"].values()
+    first = [e for e in episodes if e["seed"] == doc["seed"]]
+    got = evaluate(spec, [e["task"] for e in first], episodes=1, seed=doc["seed"], progress=False)
+    assert [(r.task, r.outcome, list(r.actions)) for r in got] == [(e["task"], e["outcome"], e["actions"])
+                                                                  for e in first]
