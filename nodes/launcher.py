@@ -30,6 +30,16 @@ names repeat) on the same observations: the recorder records its actions, the
 simulator executes only the driver's, and ``mtd swap <name>`` hands the car to it
 while the run goes. A shadow takes its spec and the scenario, not the params file
 (whose ``decision`` entry is the driver's). A shadow that exits does not end the run.
+
+``--live`` serves the drive as it happens on a Foxglove WebSocket,
+``ws://localhost:8765`` (``--live-port``; ``--live-address`` to open it to other
+hosts): connect Foxglove or Lichtblick with "Open connection". The recorder serves
+it (``live:=true``, the view of ``mtd-viz``), so the view sees every step and adds no
+process; nothing waits for a viewer, unless ``--live-wait`` asks to start the first
+episode only once one watches.
+
+Each finished episode prints a line: its task, outcome and steps, and the running
+success per task.
 """
 
 from __future__ import annotations
@@ -53,6 +63,7 @@ from mtd_ros.core.params import UsageError
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.eval.bag_outcomes import outcome_table, render_hint
 from mtd_ros.sim.simulation import split_episodes
+from mtd_ros.views.live import DEFAULT_HOST, DEFAULT_PORT
 from mtd_ros_nodes.launch_params import (  # noqa: F401
     PROFILES,
     check,
@@ -91,6 +102,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--bag-dir", help="bag folder to create (default: runs/<profile>_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="drive only: leave no bag")
     parser.add_argument("--scene", action="store_true", help="add a Foxglove 3D scene topic to the bag (/mtd/scene)")
+    parser.add_argument("--live", action="store_true", help="watch it live: a Foxglove WebSocket server for Foxglove "
+                                                             "or Lichtblick, 'Open connection'")
+    parser.add_argument("--live-port", type=int, default=DEFAULT_PORT, help="--live: port (default %(default)s)")
+    parser.add_argument("--live-address", default=DEFAULT_HOST,
+                        help="--live: address to bind (default %(default)s, this machine only; e.g. 0.0.0.0 opens it "
+                             "to other hosts)")
+    parser.add_argument("--live-wait", action="store_true", help="--live: start the first episode only once a viewer "
+                                                                  "watches the scene")
     parser.add_argument("--namespace", default="", help="ROS namespace for every node, e.g. /car1")
     parser.add_argument("--pairs", type=int, default=1,
                         help="simulator/decision(/recorder) sets side by side, one per core: set i runs in namespace "
@@ -108,10 +127,53 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--pairs must be at least 1, got {args.pairs}")
     if args.shadow and args.profile != "drive":
         parser.error("--shadow is for drive: collect records the data of one policy")
+    if args.live and args.pairs > 1:
+        parser.error("--live serves one simulator: use --pairs 1")
+    if (args.live_wait or args.live_port != DEFAULT_PORT or args.live_address != DEFAULT_HOST) and not args.live:
+        parser.error("--live-port, --live-address and --live-wait go with --live")
+    if not 0 <= args.live_port <= 65535:
+        parser.error(f"--live-port must be a port number, got {args.live_port}")
     return args
 
 
-EPISODE_LINE = re.compile(r"\]: episode \d+ \(\w+, seed \d+\): (arrived|crashed|timeout|decision_timeout)")
+EPISODE_LINE = re.compile(r"\]: episode (\d+) \((\w+), seed (\d+)\): (arrived|crashed|timeout|decision_timeout), "
+                          r"return [-\d.]+, (\d+) steps")
+
+
+class Tally:
+    """Finished episodes per task as the simulator reports them, for a line per episode."""
+
+    def __init__(self, tasks: list[str], total: int) -> None:
+        self.total = total
+        self.runs = {t: [0, 0] for t in tasks}
+        """task -> [arrived, finished]"""
+
+    def add(self, line: str) -> str | None:
+        """The launcher's line for a simulator line that ends an episode (None for any other line)."""
+        match = EPISODE_LINE.search(line)
+        if not match:
+            return None
+        episode, task, seed, outcome, steps = match.groups()
+        counts = self.runs.setdefault(task, [0, 0])
+        counts[0] += outcome == "arrived"
+        counts[1] += 1
+        done = sum(n for _, n in self.runs.values())
+        success = ", ".join(f"{t} {a}/{n}" for t, (a, n) in self.runs.items())
+        return (f"[launch] episode {done}/{self.total}: {task} (seed {seed}) {outcome} in {steps} steps | "
+                f"success so far: {success}")
+
+
+def port_free(address: str, port: int) -> bool:
+    """Whether a server could listen on ``address:port`` now (port 0: always)."""
+    import socket
+
+    family = socket.AF_INET6 if ":" in address else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((address, port))
+        except OSError:
+            return False
+    return True
 
 
 def node_parameters(args: argparse.Namespace, run_id: str) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -152,6 +214,9 @@ def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id:
         work.mkdir()
         pair_bag = bag if one else bag / f"pair{i}"
         recorder_params = {"output": str(pair_bag), "run_id": run_id, **({"scene": True} if args.scene else {})}
+        if args.live:
+            recorder_params.update(live=True, live_address=args.live_address, live_port=args.live_port,
+                                   **({"live_wait": True} if args.live_wait else {}))
         if shadows:
             recorder_params["topics"] = shadow_topics(shadows)
         pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
@@ -232,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
         params_file, file_values = (read_params_file(args.params_file, names, temp) if args.params_file
                                     else (None, {role: {} for role in ROLES}))
         sim, shadows = check(args, sim_params, decision_params, file_values)
+        if args.live and not port_free(args.live_address, args.live_port):
+            raise UsageError(f"--live: cannot listen on {args.live_address}:{args.live_port} (taken, or not an "
+                             "address of this machine): choose another --live-port")
     except ValueError as exc:  # UsageError, PolicyError and the scenario's own checks
         shutil.rmtree(temp, ignore_errors=True)
         print(f"mtd-launch: {exc}", file=sys.stderr)
@@ -242,13 +310,21 @@ def main(argv: list[str] | None = None) -> int:
     bar = (tqdm(total=total, unit="ep", desc=f"{args.profile}, {len(shares)} pair(s)", smoothing=0.1)
            if args.profile == "collect" or len(shares) > 1 else None)
 
+    tally = Tally(sim["tasks"], total)
+
     def simulator_line(line: str) -> bool:
-        """Count finished episodes on the bar (instead of printing each one)."""
-        if bar is not None and EPISODE_LINE.search(line):
+        """Count finished episodes on the bar (instead of printing each one), or add the running success."""
+        summary = tally.add(line)
+        if summary is None:
+            return True
+        if bar is not None:
             with NodeProcess.lock:
                 bar.update()
             return False
-        return True
+        with NodeProcess.lock:
+            tqdm.write(f"[simulator] {line.rstrip()}")
+            tqdm.write(summary)
+        return False
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -12,6 +12,14 @@ With ``scene:=true`` the bag also gets a Foxglove 3D scene topic (``scene_topic`
 default ``mtd/scene``): one ``foxglove.SceneUpdate`` per observation, made by
 ``mtd_ros.views.foxglove.SceneRecorder``.
 
+With ``live:=true`` it also serves what it records, live, to Foxglove or Lichtblick
+(``mtd_ros.views.live.LiveView``: a Foxglove WebSocket on ``live_address:live_port``,
+127.0.0.1:8765 by default): the launcher's ``--live``. Riding on the recorder, which
+takes every message anyway, the view adds no process and no DDS reader to the run
+(``mtd-viz`` is the same view as a node of its own). With ``live_wait:=true`` the
+recorder subscribes only once a viewer watches the scene, so a simulator waiting
+for its recorder starts in front of the viewer.
+
 Messages over ``max_message_size`` bytes are not recorded (logged and counted): a
 peer cannot fill the disk with a few huge documents. A failed write (a full disk)
 stops the recorder with an error and exit status 1, its bag finished at the last
@@ -39,6 +47,7 @@ from mtd_ros.bag import (
 )
 from mtd_ros.core.throttle import ThrottledLog
 from mtd_ros.views.foxglove import SceneRecorder
+from mtd_ros.views.live import DEFAULT_HOST, DEFAULT_PORT, LiveView
 from mtd_ros.wire.messages import run_id_of
 from mtd_ros_nodes.ros_common import (
     ACTION_TOPIC,
@@ -80,6 +89,10 @@ PARAMETERS = [
     Param("scene_topic", "mtd/scene", "topic of the Foxglove scene in the bag (relative names follow the namespace)"),
     Param("run_id", "", RUN_ID_HELP + "; the bag keeps only this run's messages and counts the others "
                                      f"in its '{RUN_METADATA}' metadata record"),
+    Param("live", False, "also serve the recorded topics live: a Foxglove WebSocket (Foxglove, Lichtblick)"),
+    Param("live_address", DEFAULT_HOST, "live: address to bind; another than 127.0.0.1 opens it to other hosts"),
+    Param("live_port", DEFAULT_PORT, "live: WebSocket port (0: any free one, logged)"),
+    Param("live_wait", False, "live: subscribe to the topics only once a viewer watches the scene"),
 ]
 
 
@@ -121,18 +134,44 @@ class RecorderNode(StackNode):
         self.last_message = time.monotonic()
         self.subs = []
         self.sub_of: dict[str, object] = {}
-        for topic in topics:
-            name = self.resolve_topic_name(topic)
+        names = [self.resolve_topic_name(topic) for topic in topics]
+        for name in names:
             self.writer.add_topic(name)
-            qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
-            self.sub_of[name] = self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True)
-            self.subs.append(self.sub_of[name])
+        self.live_errors = ThrottledLog(self.get_logger().warning)
+        """messages the live view failed on (the bag is not touched by it); at most one log line a second"""
         self.scene, self.scene_source = None, self.resolve_topic_name(OBSERVATION_TOPIC)
         if p["scene"]:
             self.scene = SceneRecorder(self.writer, self.resolve_topic_name(p["scene_topic"]))
+        self.live = None
+        if p["live"]:
+            try:
+                self.live = LiveView(names, host=p["live_address"], port=p["live_port"])
+            except RuntimeError as exc:  # the port is taken, the address is not this machine's
+                self.writer.close()
+                raise StartupError(f"cannot serve live on {p['live_address']}:{p['live_port']}: {exc}") from None
+            self.get_logger().info(f"live: Foxglove WebSocket on {self.live.url} (Open connection in Foxglove or "
+                                   "Lichtblick)")
         self.create_timer(0.1, self.tick)
-        self.finish_without_publishers(self.subs, float(peer_timeout), ", ".join(s.topic_name for s in self.subs))
-        self.get_logger().info(f"recording {', '.join(s.topic_name for s in self.subs)} to {folder}")
+        self.finish_without_publishers(self.subs, float(peer_timeout), ", ".join(names))
+        self.get_logger().info(f"recording {', '.join(names)} to {folder}")
+        if self.live is not None and p["live_wait"]:
+            self.get_logger().info("live: waiting for a viewer to watch the scene")
+
+            def subscribe_when_watched() -> None:
+                if self.live.watched() and not self.subs:
+                    self.get_logger().info("live: a viewer watches the scene, subscribing")
+                    self.subscribe(topics, depth)
+
+            self.create_timer(0.1, subscribe_when_watched)
+        else:
+            self.subscribe(topics, depth)
+
+    def subscribe(self, topics: list[str], depth: int) -> None:
+        for topic in topics:
+            name = self.resolve_topic_name(topic)
+            qos = latched_qos() if topic.rsplit("/", 1)[-1] == "policy" else reliable_qos(depth)
+            self.sub_of[name] = self.create_subscription(String, topic, partial(self.on_message, name), qos, raw=True)
+            self.subs.append(self.sub_of[name])
 
     def on_message(self, topic: str, data: bytes, info: dict) -> None:
         """Record the message, then what else is queued on its topic (up to BURST)."""
@@ -164,6 +203,11 @@ class RecorderNode(StackNode):
             self.fail(exc)
             return
         self.count += 1
+        if self.live is not None:
+            try:
+                self.live.handle(topic, string_from_cdr(data), log_time)
+            except Exception as exc:  # whatever the view trips on, the recording goes on
+                self.live_errors("live", f"live view: {type(exc).__name__}: {exc}")
 
     def tick(self) -> None:
         if not self.exit_code:
@@ -191,10 +235,13 @@ class RecorderNode(StackNode):
         files = ", ".join(f.path.name for f in self.writer.files)
         recorded = sum(f.message_count for f in self.writer.files)
         self.oversized.flush()
+        self.live_errors.flush()
         oversized = sum(self.oversized.counts.values())
         skipped = f"; {oversized} over max_message_size not recorded" if oversized else ""
         foreign = f"; left out {self.foreign} of other runs" if self.foreign else ""
         self.get_logger().info(f"wrote {recorded} messages to {self.folder} ({files}){skipped}{foreign}")
+        if self.live is not None:
+            self.live.close()
 
 
 def main(args: list[str] | None = None) -> int:

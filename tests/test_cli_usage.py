@@ -22,6 +22,7 @@ NODE_PARAMETERS = {
     "mtd-decide": ["policy", "policy_params", "wait_action_subscribers", "run_id"],
     "mtd-record": ["topics", "output", "chunk_size", "max_chunk_duration", "split_size", "split_duration",
                    "compression", "run_id"],
+    "mtd-viz": ["topics", "address", "port", "backlog", "wait_viewer", "run_id"],
 }
 
 
@@ -52,7 +53,8 @@ def test_decision_help_lists_the_deployable_policies_of_the_registry(tmp_path):
 @pytest.mark.parametrize("cmd,expected", [
     (["mtd-play", "--help"], ["--rate", "(default: 1.0)", "--loops"]),
     (["mtd-play", "--ros-args", "--help"], ["--rate", "--wait-subscribers"]),
-    (["mtd-launch", "--help"], ["--policy", "--scenario", "run_id", "--shadow SPEC", "mtd swap <name>"]),
+    (["mtd-launch", "--help"], ["--policy", "--scenario", "run_id", "--shadow SPEC", "mtd swap <name>", "--live",
+                                "--live-port LIVE_PORT", "(default 8765)", "(default 127.0.0.1, this machine only"]),
     (["mtd", "swap", "--help"], ["usage: mtd swap", "SetParameters", "(default: /)", "(default: 15.0)"]),
     (["mtd", "bag", "compare", "--help"], ["--plot", "--json", "(default: 10)"]),
     (["mtd", "--help"], ["evaluate", "bag", "case"]),
@@ -86,6 +88,10 @@ BAD_LAUNCHES = {
     "not an int": (["--episodes", "many"], "argument --episodes: invalid int value: 'many'"),
     "unknown shadow policy": (["--shadow", "nosuch"], "unknown policy 'nosuch'"),
     "oracle in shadow": (["--shadow", "oracle"], "not deployable"),
+    "live port without live": (["--live-port", "9000"], "--live-port, --live-address and --live-wait go with --live"),
+    "live with pairs": (["--live", "--pairs", "2"], "--live serves one simulator: use --pairs 1"),
+    "live port out of range": (["--live", "--live-port", "70000"], "--live-port must be a port number, got 70000"),
+    "live address not here": (["--live", "--live-address", "192.0.2.1"], "cannot listen on 192.0.2.1:8765"),
 }
 
 
@@ -101,6 +107,21 @@ def test_bad_launch_input_fails_before_any_node_starts(case, tmp_path):
     assert len(lines) == 1 and lines[0].startswith("mtd-launch: ") and message in lines[0], out.stderr
     assert list(tmp_path.iterdir()) == []  # no bag folder, no runs/
     assert elapsed < 15, elapsed  # loose: importing the scenario (highway-env) dominates on a loaded machine
+
+
+def test_a_taken_live_port_fails_before_any_node_starts(tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = run("mtd-launch", "drive", "--live", "--live-port", str(port), "--bag-dir", str(tmp_path / "bag"),
+                  cwd=tmp_path)
+    assert out.returncode == 2 and out.stdout == "", out.stdout + out.stderr
+    assert out.stderr == f"mtd-launch: --live: cannot listen on 127.0.0.1:{port} (taken, or not an address of this " \
+                         "machine): choose another --live-port\n"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_params_file_values_fail_before_any_node_starts(tmp_path):

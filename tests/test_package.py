@@ -10,7 +10,7 @@ from mtd_ros.wire import messages
 def test_every_entry_point_resolves():
     scripts = [ep for ep in distribution("mtd-ros").entry_points if ep.group == "console_scripts"]
     names = {ep.name for ep in scripts}
-    assert {"mtd", "mtd-sim", "mtd-decide", "mtd-record", "mtd-play", "mtd-launch"} <= names
+    assert {"mtd", "mtd-sim", "mtd-decide", "mtd-record", "mtd-play", "mtd-launch", "mtd-viz"} <= names
     for ep in scripts:
         assert callable(ep.load()), ep.name
 

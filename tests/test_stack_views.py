@@ -8,15 +8,15 @@ import shlex
 import subprocess
 import sys
 
-import jsonschema
+from foxglove_helpers import protobuf_decoder, vehicle_entities
 from PIL import Image
 from stack_helpers import TIMEOUT
 
 from mtd_ros import bag
 from mtd_ros.bag.recorded import load_episode
-from mtd_ros.views.foxglove import SCENE_TOPIC
-from mtd_ros.views.foxglove_schema import scene_update_schema
+from mtd_ros.views.foxglove import SCENE_SCHEMA, SCENE_TOPIC
 from mtd_ros.views.render import EpisodeRenderer
+from mtd_ros.views.scene import vehicles
 
 
 def test_drive_records_a_scene_and_prints_a_render_command_that_works(tmp_path):
@@ -30,11 +30,11 @@ def test_drive_records_a_scene_and_prints_a_render_command_that_works(tmp_path):
     assert args[:2] == ["mtd", "render"] and args[2] == str(folder) and "--episode" in args
 
     observations = [m for m in bag.read_messages(folder, ["/mtd/observation"])]
-    scenes = [json.loads(m.text()) for m in bag.read_messages(folder, [SCENE_TOPIC])]
+    decode = protobuf_decoder(SCENE_SCHEMA.name, SCENE_SCHEMA.data)
+    scenes = [decode(m.data) for m in bag.read_messages(folder, [SCENE_TOPIC])]
     assert len(scenes) == len(observations) > 5
-    validator = jsonschema.Draft202012Validator(scene_update_schema())
-    for doc in scenes:
-        validator.validate(doc)
+    for update, obs in zip(scenes, observations):
+        assert len(vehicle_entities(update)) == len(vehicles(json.loads(obs.text())))
 
     render = subprocess.run([sys.executable, "-m", "mtd_ros.cli", *args[1:]], cwd=tmp_path, capture_output=True,
                             text=True, timeout=TIMEOUT)

@@ -6,8 +6,8 @@ Every function that reads also takes a single ``.mcap`` file.
 
 Each file uses the ``ros2`` profile, one ``ros2msg`` schema per message type and
 ``cdr`` channels, so ROS 2 bag tools read it. A topic may instead be declared with
-another encoding (``BagWriter.add_topic``), e.g. the Foxglove scene: ``json``
-messages with a ``jsonschema`` schema, which ROS tools list and skip. Messages go into chunks that are
+another encoding (``BagWriter.add_topic``), e.g. the Foxglove scene: ``protobuf``
+messages with foxglove-sdk's ``protobuf`` schema, which ROS tools list and skip. Messages go into chunks that are
 closed (written and flushed to the OS) when they reach ``chunk_size`` bytes or
 have been open ``max_chunk_duration`` seconds, so a killed writer loses at most
 the open chunk. Such a file has no summary or footer; ``recover`` rewrites every

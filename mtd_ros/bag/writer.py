@@ -107,7 +107,7 @@ class WriterOptions:
 
 @dataclass(frozen=True)
 class TopicType:
-    """How a topic's messages are stored: the ROS default, or e.g. Foxglove JSON."""
+    """How a topic's messages are stored: the ROS default, or e.g. the Foxglove scene (protobuf)."""
 
     name: str = STRING_TYPE
     qos: str = RELIABLE_QOS

@@ -1,39 +1,64 @@
-"""A Foxglove 3D scene of the intersection, written into the bag beside the ROS topics.
+"""A Foxglove 3D scene of the intersection, in the bag beside the ROS topics and on the live view.
 
-Each observation becomes one ``foxglove.SceneUpdate`` message on the scene topic
-(default ``/mtd/scene``): MCAP message encoding ``json``, schema encoding
-``jsonschema`` with Foxglove's SceneUpdate schema (``mtd_ros.views.foxglove_schema``).
-Foxglove opens the bag and its 3D panel draws, in frame ``map``:
+The messages are foxglove-sdk's own types (``foxglove.messages``): each observation
+becomes one ``foxglove.SceneUpdate``, protobuf-encoded, its schema the SDK's
+(``SceneUpdate.get_schema()``: name ``foxglove.SceneUpdate``, encoding ``protobuf``).
+Foxglove (or Lichtblick) draws, in frame ``map``:
 
 - entity ``map``: the road surface (grey triangles) and the lane borders;
 - entity ``route``: the ego's route for the episode's task (orange);
-- entity ``vehicles``: every present vehicle as a 5 x 2 x 1.5 m cube (the ego red),
-  and a label over the ego with the task, step and speed.
+- entity ``ego`` and one entity ``vehicle/<row>`` per other present vehicle: a
+  5 x 2 x 1.5 m cube (the ego red) with a label (the row, the speed; over the ego
+  also the task, the step and the outcome); metadata ``episode``, ``step``, ``row``.
 
-Every message carries all three entities, so a seek in Foxglove (which shows the
-latest message of each topic) always has the whole picture; zstd chunks store
-the repeated map almost for free.
+Each update first deletes every entity older than itself, then carries the whole
+picture, so a vehicle that left the observation leaves the scene and a seek in
+Foxglove (which shows the latest message of each topic) needs nothing earlier.
+zstd chunks store the repeated map almost for free. ``ego_transform`` gives the
+frame ``ego`` (the ego's pose in ``map``), so the 3D panel can follow the car.
 
 highway-env's y axis points south, Foxglove's (right-handed, z up) north: y and the
 heading are mirrored, so a left turn is a left turn in both.
+
+Bags written before foxglove-sdk carry the scene as JSON (``jsonschema``); they still
+open and render (the scene is not read back), and ``mtd bag scene`` rewrites one
+with the current scene (``tests/data/json_scene_bag``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from functools import lru_cache
 
 import numpy as np
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    FrameTransform,
+    KeyValuePair,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
+    SceneUpdate,
+    TextPrimitive,
+    Timestamp,
+    TriangleListPrimitive,
+    Vector3,
+)
 
 from mtd_ros.bag import BagWriter, TopicType, info, read_messages, string_from_cdr
-from mtd_ros.views.foxglove_schema import SCHEMA_NAME, scene_update_schema
 from mtd_ros.views.scene import (
     CONTINUOUS,
     STRIPED,
     VEHICLE_LENGTH,
     VEHICLE_WIDTH,
+    Vehicle,
     lanes,
     vehicles,
 )
@@ -41,10 +66,13 @@ from mtd_ros.wire.messages import OBSERVATION, MessageError, decode
 
 SCENE_TOPIC = "/mtd/scene"
 FRAME = "map"
+EGO_FRAME = "ego"
 VEHICLE_HEIGHT = 1.5
-SCENE_KIND = TopicType(name=SCHEMA_NAME, message_encoding="json", schema_encoding="jsonschema",
-                       schema_text=json.dumps(scene_update_schema()).encode())
-"""how the scene topic is stored in the MCAP file"""
+SCENE_SCHEMA = SceneUpdate.get_schema()
+SCHEMA_NAME = SCENE_SCHEMA.name
+SCENE_KIND = TopicType(name=SCENE_SCHEMA.name, message_encoding=SCENE_SCHEMA.encoding,
+                       schema_encoding=SCENE_SCHEMA.encoding, schema_text=SCENE_SCHEMA.data)
+"""how the scene topic is stored in the MCAP file: the SDK's protobuf schema and encoding"""
 
 EGO_RGBA = (0.84, 0.16, 0.16, 1.0)
 OTHER_RGBA = (0.24, 0.35, 0.50, 1.0)
@@ -52,31 +80,35 @@ ROUTE_RGBA = (0.96, 0.64, 0.38, 0.9)
 ROAD_RGBA = (0.74, 0.74, 0.74, 1.0)
 LINE_RGBA = (0.25, 0.25, 0.25, 1.0)
 STRIPE_RGBA = (1.0, 1.0, 1.0, 1.0)
+TEXT_RGBA = (0.1, 0.1, 0.1, 1.0)
 
 
-def _color(rgba: tuple[float, float, float, float]) -> dict:
-    return dict(zip("rgba", rgba))
+def _color(rgba: tuple[float, float, float, float]) -> Color:
+    return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
-def _point(x: float, y: float, z: float = 0.0) -> dict:
-    # highway-env y (south) -> Foxglove y (north); centimetres are plenty and keep the JSON small
-    return {"x": round(float(x), 2), "y": round(-float(y), 2), "z": round(float(z), 2)}
+def _point(x: float, y: float, z: float = 0.0) -> Point3:
+    return Point3(x=float(x), y=-float(y), z=float(z))  # highway-env y (south) -> Foxglove y (north)
 
 
-def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, heading: float = 0.0) -> dict:
+def _yaw(heading: float) -> Quaternion:
     yaw = -heading
-    return {"position": _point(x, y, z), "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
-                                                         "w": math.cos(yaw / 2)}}
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
 
-def _stamp(ns: int) -> dict:
+def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, heading: float = 0.0) -> Pose:
+    return Pose(position=Vector3(x=float(x), y=-float(y), z=float(z)), orientation=_yaw(heading))
+
+
+def stamp(ns: int) -> Timestamp:
     sec, nsec = divmod(int(ns), 10**9)
-    return {"sec": sec, "nsec": nsec}
+    return Timestamp(sec, nsec)
 
 
-def _line(points: np.ndarray, rgba: tuple, thickness: float, kind: int = 0, z: float = 0.02) -> dict:
-    return {"type": kind, "pose": _pose(), "thickness": thickness, "scale_invariant": False,
-            "points": [_point(x, y, z) for x, y in points], "color": _color(rgba), "colors": [], "indices": []}
+def _line(points: np.ndarray, rgba: tuple, thickness: float,
+          kind: LinePrimitiveLineType = LinePrimitiveLineType.LineStrip, z: float = 0.02) -> LinePrimitive:
+    return LinePrimitive(type=kind, pose=_pose(), thickness=thickness, points=[_point(x, y, z) for x, y in points],
+                         color=_color(rgba))
 
 
 def _dashes(border: np.ndarray, dash: float = 3.0) -> np.ndarray:
@@ -89,17 +121,9 @@ def _dashes(border: np.ndarray, dash: float = 3.0) -> np.ndarray:
     return np.stack([starts, ends], axis=1).reshape(-1, 2)
 
 
-def entity(entity_id: str, stamp_ns: int, **primitives: list) -> dict:
-    """A ``foxglove.SceneEntity`` in frame ``map`` that lives until replaced; unnamed primitive lists stay empty."""
-    doc = {"timestamp": _stamp(stamp_ns), "frame_id": FRAME, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
-           "frame_locked": False, "metadata": []}
-    for name in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
-        doc[name] = primitives.get(name, [])
-    return doc
-
-
-def map_entity(stamp_ns: int = 0) -> dict:
-    """The intersection: road surface and lane borders."""
+@lru_cache(maxsize=1)
+def _map_primitives() -> tuple[list[TriangleListPrimitive], list[LinePrimitive]]:
+    """The intersection (built once): road surface triangles and lane borders."""
     surface, borders, stripes = [], [], []
     for lane in lanes(spacing=2.0):
         left, right = lane.borders
@@ -111,46 +135,74 @@ def map_entity(stamp_ns: int = 0) -> dict:
                 borders.append(_line(border, LINE_RGBA, 0.15))
             elif kind == STRIPED:
                 stripes.append(border)
-    lines = borders + [_line(np.vstack([_dashes(b) for b in stripes]), STRIPE_RGBA, 0.15, kind=2)]
-    road = {"pose": _pose(), "points": surface, "color": _color(ROAD_RGBA), "colors": [], "indices": []}
-    return entity("map", stamp_ns, triangles=[road], lines=lines)
-
-
-@lru_cache(maxsize=1)
-def _map() -> dict:
-    return map_entity(0)
+    lines = borders + [_line(np.vstack([_dashes(b) for b in stripes]), STRIPE_RGBA, 0.15,
+                             kind=LinePrimitiveLineType.LineList)]
+    return [TriangleListPrimitive(pose=_pose(), points=surface, color=_color(ROAD_RGBA))], lines
 
 
 @lru_cache(maxsize=3)
-def _route_line(task: str) -> dict:
+def _route_line(task: str) -> LinePrimitive:
     from mtd_ros.sim.env import ego_route
 
     return _line(ego_route(task, spacing=2.0).xy, ROUTE_RGBA, 0.6, z=0.05)
 
 
-def scene_update(doc: dict, stamp_ns: int) -> dict:
-    """The ``foxglove.SceneUpdate`` of one observation document (map, route and vehicles)."""
-    cubes, texts = [], []
-    for v in vehicles(doc):
-        cubes.append({"pose": _pose(v.x, v.y, VEHICLE_HEIGHT / 2, v.heading),
-                      "size": {"x": VEHICLE_LENGTH, "y": VEHICLE_WIDTH, "z": VEHICLE_HEIGHT},
-                      "color": _color(EGO_RGBA if v.ego else OTHER_RGBA)})
-        if v.ego:
-            label = f"{doc['task']} | step {doc['step']} | {v.speed:.1f} m/s"
-            if doc.get("outcome"):
-                label += f" | {doc['outcome']}"
-            texts.append({"pose": _pose(v.x, v.y, VEHICLE_HEIGHT + 2.0), "billboard": True, "font_size": 14.0,
-                          "scale_invariant": True, "color": _color((0.1, 0.1, 0.1, 1.0)), "text": label})
-    return {"deletions": [], "entities": [
-        {**_map(), "timestamp": _stamp(stamp_ns)},
-        entity("route", stamp_ns, lines=[_route_line(doc["task"])]),
-        entity("vehicles", stamp_ns, cubes=cubes, texts=texts),
-    ]}
+def prepare() -> None:
+    """Build the map and the routes now (highway-env's road network: about a second), not at the first scene."""
+    from mtd_ros.core.tasks import TASKS
+
+    _map_primitives()
+    for task in TASKS:
+        _route_line(task)
 
 
-def scene_json(doc: dict, stamp_ns: int) -> str:
-    """``scene_update`` as compact JSON text."""
-    return json.dumps(scene_update(doc, stamp_ns), separators=(",", ":"), allow_nan=False)
+def vehicle_id(v: Vehicle) -> str:
+    """The scene entity id of a vehicle: ``ego`` for row 0, else ``vehicle/<row>`` (its observation row)."""
+    return "ego" if v.ego else f"vehicle/{v.row}"
+
+
+def vehicle_label(doc: dict, v: Vehicle) -> str:
+    if not v.ego:
+        return f"{v.row} | {v.speed:.1f} m/s"
+    label = f"ego | {doc['task']} | step {doc['step']} | {v.speed:.1f} m/s"
+    return label + (f" | {doc['outcome']}" if doc.get("outcome") else "")
+
+
+def scene_update(doc: dict, stamp_ns: int, present: list[Vehicle] | None = None) -> SceneUpdate:
+    """The ``foxglove.SceneUpdate`` of one observation document: map, route and one entity per vehicle.
+
+    ``present``: ``vehicles(doc)``, where the caller has it already.
+    """
+    t = stamp(stamp_ns)
+    triangles, lines = _map_primitives()
+    entities = [SceneEntity(timestamp=t, frame_id=FRAME, id="map", triangles=triangles, lines=lines),
+                SceneEntity(timestamp=t, frame_id=FRAME, id="route", lines=[_route_line(doc["task"])])]
+    for v in vehicles(doc) if present is None else present:
+        cube = CubePrimitive(pose=_pose(v.x, v.y, VEHICLE_HEIGHT / 2, v.heading),
+                             size=Vector3(x=VEHICLE_LENGTH, y=VEHICLE_WIDTH, z=VEHICLE_HEIGHT),
+                             color=_color(EGO_RGBA if v.ego else OTHER_RGBA))
+        text = TextPrimitive(pose=_pose(v.x, v.y, VEHICLE_HEIGHT + 1.5), billboard=True, font_size=14.0,
+                             scale_invariant=True, color=_color(TEXT_RGBA), text=vehicle_label(doc, v))
+        metadata = [KeyValuePair(key="episode", value=str(doc["episode"])),
+                    KeyValuePair(key="step", value=str(doc["step"])), KeyValuePair(key="row", value=str(v.row))]
+        entities.append(SceneEntity(timestamp=t, frame_id=FRAME, id=vehicle_id(v), metadata=metadata,
+                                    cubes=[cube], texts=[text]))
+    deletion = SceneEntityDeletion(timestamp=t, type=SceneEntityDeletionType.All)
+    return SceneUpdate(deletions=[deletion], entities=entities)
+
+
+def scene_bytes(doc: dict, stamp_ns: int) -> bytes:
+    """``scene_update`` encoded (protobuf), as the bag stores it."""
+    return scene_update(doc, stamp_ns).encode()
+
+
+def ego_transform(doc: dict, stamp_ns: int, present: list[Vehicle] | None = None) -> FrameTransform | None:
+    """Frame ``ego`` in ``map``: the ego's pose (None when the ego is not in the observation)."""
+    ego = next((v for v in (vehicles(doc) if present is None else present) if v.ego), None)
+    if ego is None:
+        return None
+    return FrameTransform(timestamp=stamp(stamp_ns), parent_frame_id=FRAME, child_frame_id=EGO_FRAME,
+                          translation=Vector3(x=ego.x, y=-ego.y, z=0.0), rotation=_yaw(ego.heading))
 
 
 class SceneRecorder:
@@ -167,11 +219,11 @@ class SceneRecorder:
         """Write the scene of one observation (its CDR ``std_msgs/String`` bytes or its JSON text)."""
         try:
             doc = decode(data if isinstance(data, str) else string_from_cdr(data), OBSERVATION)
-            text = scene_json(doc, log_time)
+            payload = scene_bytes(doc, log_time)
         except (MessageError, ValueError):
             self.skipped += 1
             return False
-        self.writer.write(self.topic, text.encode("utf-8"), log_time)
+        self.writer.write(self.topic, payload, log_time)
         self.written += 1
         return True
 
@@ -180,7 +232,8 @@ def add_scene(source: str | os.PathLike, output: str | os.PathLike, observation_
     """Copy the ROS topics of bag ``source`` into a new bag ``output`` with a scene topic; returns scenes written.
 
     The scene topic sits beside the observation topic (``/car1/mtd/observation`` ->
-    ``/car1/mtd/scene``); a scene already in ``source`` is not copied.
+    ``/car1/mtd/scene``); a scene already in ``source`` (of any encoding, e.g. the
+    JSON of older bags) is not copied: the new one replaces it.
     """
     from mtd_ros.bag.recorded import choose_observation_topic
 
