@@ -10,7 +10,7 @@ runs alone, ``--help``), one after the other, so that none measures beside
 another; the table gets one row per figure with the 1-minute load average taken
 when it was measured. ``--docs FILE`` writes the table into FILE between the
 markers ``<!-- bench:table -->`` and ``<!-- /bench:table -->``. The GPT row comes
-from ``bench/gpt_latency.py`` when torch and transformers are installed.
+from ``bench/gpt_latency.py`` (HF's side when transformers, the ``bench`` extra, is installed).
 """
 
 from __future__ import annotations
@@ -36,8 +36,9 @@ BENCHES: dict[str, tuple[str, list[str]]] = {
     "startup": ("startup.py", []),
     "gpt": ("gpt_latency.py", ["--episodes", "3"]),
     "check": ("check_latency.py", ["--episodes", "3"]),
+    "live": ("live_overhead.py", ["--repeats", "3"]),
 }
-GPT_P99_MS, GPT_RATIO = 1.0, 0.25
+GPT_P99_MS, GPT_RATIO, CHECK_MS = 1.0, 0.25, 1000.0
 START, END = "<!-- bench:table -->", "<!-- /bench:table -->"
 
 
@@ -58,17 +59,39 @@ def run_bench(name: str, quick: bool, work: Path) -> list[Row]:
 
 
 def gpt_rows(figures: dict) -> list[Row]:
-    """The [gpt] figures as rows: the ``gpt`` policy's act against HF's DecisionTransformerModel."""
-    ours = figures["gpt"]
-    hf = figures.get("hf")
-    ratio = ours["p50"] / hf["p50"] if hf else None
-    return [Row("gpt policy act, p50 (1.2M, K = 30, batch 1, 1 thread)", ours["p50"], hf["p50"] if hf else None, "ms",
-                ratio, f"≤ {GPT_RATIO:g}x HF (≥ 4x faster)", None if ratio is None else ratio <= GPT_RATIO,
-                note=(f"baseline: HF DecisionTransformerModel of the same size; thread CPU time p50 / p99 "
-                      f"{figures['gpt (thread cpu time)']['p50']:.2f} / {figures['gpt (thread cpu time)']['p99']:.2f} ms"
-                      if hf else "transformers not installed")),
-            Row("gpt policy act, p99", ours["p99"], hf["p99"] if hf else None, "ms",
-                ours["p99"] / hf["p99"] if hf else None, f"≤ {GPT_P99_MS:g} ms", ours["p99"] <= GPT_P99_MS)]
+    """The [gpt] figures as rows: the shipped ``gpt`` policy's whole decision and its model alone, each against HF's
+    DecisionTransformerModel (the ``transformers`` version named), and its check's cost."""
+    about = figures.get("about", {})
+    version = about.get("transformers")
+    hf_name = f"HF DecisionTransformerModel (transformers {version})" if version else "HF"
+    rows = []
+    for side, ref, what in (("gpt", "hf", "whole decision (state with the assessment, model, cache)"),
+                            ("gpt model alone", "hf model alone", "model alone (the state given)")):
+        if side not in figures:  # a --alone run has the whole decision only
+            continue
+        ours, hf = figures[side], figures.get(ref)
+        cpu = figures[f"{side} (thread cpu time)"]
+        ratio = ours["p50"] / hf["p50"] if hf else None
+        note = (f"baseline: {hf_name}, same size, same state; thread CPU time p50 / p99 "
+                f"{cpu['p50']:.2f} / {cpu['p99']:.2f} ms" if hf else "transformers not installed: no HF side")
+        if side == "gpt" and "assessment alone" in figures:
+            note += (f"; the assessment alone p50 / p99 {figures['assessment alone']['p50']:.3f} / "
+                     f"{figures['assessment alone']['p99']:.3f} ms; inputs {about.get('inputs', '?')}")
+        rows += [Row(f"gpt act, {what}, p50 (batch 1, 1 thread)", ours["p50"], hf["p50"] if hf else None, "ms",
+                     ratio, f"≤ {GPT_RATIO:g}x HF (≥ 4x faster)", None if ratio is None else ratio <= GPT_RATIO,
+                     note=note),
+                 Row(f"gpt act, {what}, p99", ours["p99"], hf["p99"] if hf else None, "ms",
+                     ours["p99"] / hf["p99"] if hf else None, f"≤ {GPT_P99_MS:g} ms", ours["p99"] <= GPT_P99_MS)]
+    whole = figures["gpt"]
+    for key, label in (("gpt:check=imagined, per decision", "per decision"),
+                       ("gpt:check=imagined, per checked decision", "per checked decision")):
+        if key in figures:
+            check = figures[key]
+            for q in ("p50", "p99"):
+                rows.append(Row(f"gpt:check=imagined {q}, {label} (against gpt without it)", check[q], whole[q],
+                                "ms", check[q] / whole[q], f"≤ {CHECK_MS:g} ms (the decision period)",
+                                check[q] <= CHECK_MS, note=f"{check['n']} decisions"))
+    return rows
 
 
 def cell(value: float | None) -> str:

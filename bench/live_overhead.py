@@ -151,7 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=2, help="runs of each mode, interleaved (default %(default)s)")
     parser.add_argument("--json", help="write the rows as JSON (for python -m bench)")
+    parser.add_argument("--quick", action="store_true", help="one episode of each task, one run of each mode (a "
+                        "smoke test, not figures)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.episodes, args.repeats = 1, 1
 
     totals = {mode: Run() for mode in MODES}
     for repeat in range(args.repeats):

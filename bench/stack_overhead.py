@@ -19,6 +19,11 @@ decision node's median and p99 ``latency_ms`` from the bag next to the
 in-process ``policy.act`` time. CPU time is shown beside wall time: this
 process's for in-process, every launched process's (start-up included) for a
 launch. Runs on loopback in a DDS domain of its own.
+
+Then the shipped ``gpt`` (``--gpt-episodes`` per task, 0: not), launched with a bag and run
+in-process on the same plan: the decision node's own part, from taking the observation to
+publishing the action (its ``latency_ms``: decode, checks, the policy's ``act``, encode), p50 /
+p99, next to the in-process ``act`` alone.
 """
 
 from __future__ import annotations
@@ -174,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, help="launches with a bag, each followed by an in-process run "
                                                      "(default 2, quick 1)")
     parser.add_argument("--keep", action="store_true", help="keep the bags (they are removed by default)")
+    parser.add_argument("--gpt-episodes", type=int, default=None,
+                        help="episodes per task of the shipped gpt, launched and in-process, for the decision node's own "
+                             "part (default 1; 0: not)")
     parser.add_argument("--json", help="write the table rows to this file")
     args = parser.parse_args(argv)
     tasks = args.tasks or (["left"] if args.quick else list(TASKS))
@@ -192,10 +200,6 @@ def main(argv: list[str] | None = None) -> int:
     node, own = runs["launch + bag"].latency_ms, runs["in-process"].latency_ms
     print(f"decision node latency_ms (bag): {percentiles(node)}; in-process policy.act: {percentiles(own)}; "
           f"median ratio {np.median(node) / np.median(own):.1f}")
-    if args.keep:
-        print(f"bags: {work}")
-    else:
-        shutil.rmtree(work)
     base, ours = runs["in-process"], runs["launch + bag"]
     ratio = (ours.steps / ours.seconds) / (base.steps / base.seconds)
     same = bool(base.episodes) and all(r.episodes == base.episodes for r in runs.values())
@@ -205,9 +209,32 @@ def main(argv: list[str] | None = None) -> int:
                      f"{(ours.seconds / ours.steps - base.seconds / base.steps) * 1e3:.1f} ms; decision node latency_ms "
                      f"{percentiles(node)}; CPU s/step stack {ours.cpu / ours.steps * 1e3:.1f} ms (all processes, "
                      f"start-up included) vs in-process {base.cpu / base.steps * 1e3:.1f} ms")]
+    gpt_episodes = 1 if args.gpt_episodes is None else args.gpt_episodes
+    if gpt_episodes > 0:
+        rows += gpt_node_rows(tasks, gpt_episodes, args.seed, work)
     write_rows(args.json, rows, {"runs": {k: {"seconds": r.seconds, "steps": r.steps, "wall": r.wall, "cpu": r.cpu}
                                           for k, r in runs.items()}})
+    if args.keep:
+        print(f"bags: {work}")
+    else:
+        shutil.rmtree(work)
     return 0 if same else 1
+
+
+def gpt_node_rows(tasks: list[str], episodes: int, seed: int, work: Path) -> list[Row]:
+    """The shipped gpt's decision in the node (observation taken -> action published, the bag's ``latency_ms``)
+    against its in-process ``act`` on the same plan."""
+    node = launch("gpt", tasks, episodes, seed, work / "gpt").latency_ms
+    own = in_process("gpt", tasks, episodes, seed).latency_ms
+    print(f"shipped gpt: decision node latency_ms {percentiles(node)}; in-process act {percentiles(own)}")
+    rows = []
+    for q in (50, 99):
+        ours, base = float(np.percentile(node, q)), float(np.percentile(own, q))
+        rows.append(Row(f"decision node's own part p{q}, observation -> action published (shipped gpt)", ours, base,
+                        "ms", ours / base, "≤ 1 ms (the whole decision's goal)", ours <= 1.0,
+                        note=f"{len(node)} decisions in the node, {len(own)} in-process; baseline: the in-process "
+                             "act of the same plan"))
+    return rows
 
 
 if __name__ == "__main__":

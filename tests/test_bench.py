@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ["codec.py", "roundtrip.py", "stack_overhead.py", "collect_throughput.py", "recorder_throughput.py",
-           "startup.py", "fast_road.py", "dataset_build.py", "soak.py", "check_latency.py"]
+           "startup.py", "fast_road.py", "dataset_build.py", "soak.py", "check_latency.py", "gpt_latency.py",
+           "live_overhead.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -38,3 +39,29 @@ def test_the_bench_command_writes_its_table(tmp_path):
                             str(tmp_path / "t.md")], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "t.md").read_text() in text  # the same table, rendered from the saved rows
+
+
+def test_the_gpt_rows_are_the_whole_decision_the_model_alone_and_the_check_with_the_hf_version_named(monkeypatch):
+    import os
+
+    monkeypatch.syspath_prepend(str(ROOT))
+    for name in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):  # bench.common sets them: undone after the test
+        monkeypatch.setenv(name, os.environ.get(name, ""))
+    from bench.__main__ import gpt_rows
+
+    def figure(p50: float, p99: float, n: int = 10) -> dict:
+        return {"n": n, "p50": p50, "p99": p99, "mean": p50}
+
+    figures = {"gpt": figure(0.5, 0.9), "gpt (thread cpu time)": figure(0.5, 0.9),
+               "gpt model alone": figure(0.4, 0.6), "gpt model alone (thread cpu time)": figure(0.4, 0.6),
+               "assessment alone": figure(0.1, 0.2), "hf": figure(4.0, 5.0), "hf model alone": figure(3.9, 4.8),
+               "gpt:check=imagined, per decision": figure(1.0, 900.0),
+               "gpt:check=imagined, per checked decision": figure(500.0, 950.0, 3),
+               "about": {"transformers": "4.57.6", "inputs": "observation+rule_map"}}
+    rows = gpt_rows(figures)
+    assert [r.ours for r in rows] == [0.5, 0.9, 0.4, 0.6, 1.0, 900.0, 500.0, 950.0]
+    assert [r.baseline for r in rows[:4]] == [4.0, 5.0, 3.9, 4.8]
+    assert "transformers 4.57.6" in rows[0].note and [r.met for r in rows[:2]] == [True, True]
+    assert all("check=imagined" in r.what for r in rows[4:]) and rows[6].note == "3 decisions"
+    without_hf = gpt_rows({k: v for k, v in figures.items() if not k.startswith("hf")})
+    assert without_hf[0].baseline is None and "not installed" in without_hf[0].note

@@ -30,8 +30,9 @@ def assess(rule: Any, matrix: np.ndarray, task: str) -> np.ndarray:
     points = rule._within_horizon(far)
     room = rule._room(s0)
     stops = [rule._stops_after(room, v0, acc) for acc in (ACC, 0.0)]
-    soon = rule._reaches_line_soon(s0, v0)
-    margins = [rule._margin(*rule._profile(s0, v0, first, ACC), points) for first in (ACC, 0.0, -ACC)]
+    t, profiles = rule._profiles(s0, v0)  # speed up; cruise, then speed up; slow down, then speed up
+    soon = rule._reaches_line_soon(s0, v0, t, profiles[0])
+    margins = rule._margins(t, profiles, points).tolist()
     cap = rule._following_cap(s0, v0, lead)
     gap, v_lead = (1.0, 1.0) if lead is None else ((lead[0] - s0 - EGO_LENGTH) / 50.0, lead[1] / rule.vmax)
     out = [room / 50.0, v0 / rule.vmax, float(room >= braking_distance(v0, rule.frame)), *map(float, stops),

@@ -52,6 +52,7 @@ class RulePolicy(EgoModel, Predictor):
         self._standing_ego: np.ndarray | None = None
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
+        self._prepare_tables()
 
     def reset(self, task: str, seed: int) -> None:
         self.route = ego_route(task)
@@ -109,15 +110,12 @@ class RulePolicy(EgoModel, Predictor):
 
     def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray, far: np.ndarray) -> int:
         room = self._room(s0)
-
-        def free(first: float, then: float) -> bool:
-            t, s = self._profile(s0, v0, first, then)
-            return not self._conflicts(t, s, points)
-
-        go_free = free(ACC, ACC)
+        t, profiles = self._profiles(s0, v0)  # speed up; cruise, then speed up; slow down, then speed up
+        free = self._margins(t, profiles, points) >= self.pet
+        go_free = bool(free[0])
         if room >= braking_distance(v0, self.frame):  # it can still stop before the line
             if go_free:
-                soon = self._reaches_line_soon(s0, v0)
+                soon = self._reaches_line_soon(s0, v0, t, profiles[0])
                 if self._stops_after(room, v0, ACC) or (soon and self._clear_to_commit(s0, v0, far)):
                     return SPEED_UP  # accept the gap: close enough to trust the prediction
             # approach as fast as keeps it able to stop, to be near the line when a gap comes
@@ -126,10 +124,8 @@ class RulePolicy(EgoModel, Predictor):
                 if min(v0 + acc * self.period, self.vmax) <= cap and self._stops_after(room, v0, acc):
                     return action
             return SLOW_DOWN
-        if go_free:
-            return SPEED_UP
-        for action, first in ((SPEED_UP, ACC), (CRUISE, 0.0), (SLOW_DOWN, -ACC)):
-            if free(first, ACC):
+        for action, is_free in zip((SPEED_UP, CRUISE, SLOW_DOWN), free):
+            if is_free:
                 return action
         return SPEED_UP
 

@@ -3,6 +3,8 @@ stop before its line) from the ego's row of the observation and the scenario."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
@@ -15,18 +17,52 @@ ACC = ACCELERATIONS["FASTER"]
 _P, _X, _Y, _VX, _VY, _H = (FEATURES.index(f) for f in ("presence", "x", "y", "vx", "vy", "heading"))
 
 
+PROFILES = (ACC, 0.0, -ACC)
+"""the first period's accelerations of the speed profiles the rule weighs, each followed by speeding up: speed up;
+cruise, then speed up; slow down, then speed up"""
+
+
+@functools.lru_cache(maxsize=16)
+def _times(horizon: float, dt: float, period: float) -> tuple[np.ndarray, int]:
+    """A profile's sample times, and how many of them fall in the first period."""
+    t = np.arange(0.0, horizon + 1e-9, dt)
+    t.flags.writeable = False
+    return t, int(np.count_nonzero(t < period))
+
+
+def ego_profiles(s0: float, v0: float, firsts: tuple[float, ...] | np.ndarray, then: float, horizon: float,
+                 dt: float, vmax: float, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times ``(n,)`` and route positions ``(len(firsts), n)`` of the ego holding each of ``firsts`` for one period,
+    then ``then``, on the env's integration: ``s += v dt``, then ``v = min(max(v + acc dt, 0), vmax)``.
+
+    Array code that gives the step-by-step integration's numbers bit for bit: within a period of one acceleration
+    the speeds are a running sum (``np.cumsum`` adds in order), clipped where they pass a bound, which they then
+    keep (they start inside the bounds and move one way); the positions are the running sum of ``v dt``."""
+    t, n1 = _times(horizon, dt, period)
+    n = len(t)
+    incs = np.asarray(firsts, dtype=float) * dt
+    steps = np.empty((len(incs), n))
+    steps[:, 0] = s0
+    if n > 1:
+        v = np.empty((len(incs), n - 1))  # the speeds at t[0] .. t[n - 2], the ones that move the ego
+        v[:, 0] = v0
+        first = min(n1, n - 2)  # speeds after a step of the first period
+        for lo, count, inc, start in ((1, first, incs, v0), (1 + first, n - 2 - first, then * dt, None)):
+            if count <= 0:
+                continue
+            run = v[:, lo:lo + count]
+            run[:, 0] = np.minimum(np.maximum((v[:, lo - 1] if start is None else start) + inc, 0.0), vmax)
+            run[:, 1:] = np.reshape(inc, (-1, 1))
+            np.minimum(np.maximum(np.cumsum(run, axis=1), 0.0), vmax, out=run)
+        np.multiply(v, dt, out=steps[:, 1:])
+    return t, np.cumsum(steps, axis=1)
+
+
 def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float, dt: float,
                 vmax: float, period: float) -> tuple[np.ndarray, np.ndarray]:
-    """Times and route positions of the ego holding ``first`` for one period, then ``then``."""
-    t = np.arange(0.0, horizon + 1e-9, dt)
-    s = np.empty_like(t)
-    pos, v = s0, v0
-    for i, ti in enumerate(t):
-        s[i] = pos
-        acc = first if ti < period else then
-        pos += v * dt
-        v = min(max(v + acc * dt, 0.0), vmax)
-    return t, s
+    """Times and route positions of the ego holding ``first`` for one period, then ``then`` (``ego_profiles``)."""
+    t, s = ego_profiles(s0, v0, (first,), then, horizon, dt, vmax, period)
+    return t, s[0]
 
 
 def braking_distance(v: float, dt: float, acc: float = ACC) -> float:
@@ -44,8 +80,11 @@ class EgoModel:
         """The ego's position on ``task``'s route and its speed."""
         if self.route is None or self.route.task != task:
             self.route = ego_route(task)
-        ego = m[0]
-        return self.route.locate(ego[[_X, _Y]]), float(np.hypot(ego[_VX], ego[_VY]))
+        ego, xy = m[0], self.route.xy
+        # Route.locate's argmin, its squared distances summed as np.sum sums them (bit for bit), without the
+        # reduction's overhead
+        d2 = (xy[:, 0] - ego[_X]) ** 2 + (xy[:, 1] - ego[_Y]) ** 2
+        return float(self.route.s[int(np.argmin(d2))]), float(np.hypot(ego[_VX], ego[_VY]))
 
     def on_exit(self, matrix: np.ndarray, task: str) -> bool:
         """Whether the ego is past the junction, on its exit lane."""
@@ -73,6 +112,10 @@ class EgoModel:
     def _profile(self, s0: float, v0: float, first: float, then: float) -> tuple[np.ndarray, np.ndarray]:
         return ego_profile(s0, v0, first, then, self.horizon, self.dt, self.vmax, self.period)
 
+    def _profiles(self, s0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
+        """The times and the three ``PROFILES`` (rows), each followed by speeding up."""
+        return ego_profiles(s0, v0, PROFILES, ACC, self.horizon, self.dt, self.vmax, self.period)
+
     def _room(self, s0: float) -> float:
         """Distance from the ego's front to where it must stop before the line (negative past it)."""
         return self.route.stop_line - self.stop_margin - (s0 + EGO_LENGTH / 2)
@@ -82,8 +125,11 @@ class EgoModel:
         v1 = self._speed_after(v0, acc)
         return room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
 
-    def _reaches_line_soon(self, s0: float, v0: float) -> bool:
-        """Whether speeding up throughout brings the ego's front to the line within ``commit_time``."""
-        t, s = self._profile(s0, v0, ACC, ACC)
+    def _reaches_line_soon(self, s0: float, v0: float, t: np.ndarray | None = None,
+                           s: np.ndarray | None = None) -> bool:
+        """Whether speeding up throughout (``t``, ``s``: that profile, if already computed) brings the ego's front
+        to the line within ``commit_time``."""
+        if t is None or s is None:
+            t, s = self._profile(s0, v0, ACC, ACC)
         reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
         return len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time

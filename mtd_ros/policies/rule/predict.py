@@ -1,12 +1,24 @@
 """The rule's predictor: every other car of the observation predicted over a short horizon, as the points (time,
 route position, gap asked) where it will be on the ego's route, and the lead car; a straight line at constant
-velocity (``predict=line``) or along every path the map leaves it (``predict=map``, ``mtd_ros.policies.paths``)."""
+velocity (``predict=line``) or along every path the map leaves it (``predict=map``, ``mtd_ros.policies.paths``).
+
+Array code over all cars, paths and speed profiles at once: one step's prediction is a few dozen NumPy operations
+whatever the traffic. What does not change between steps is made once: the lanes' paths packed into flat arrays
+(``paths.PathTable``) and, for each route, a grid of the route samples that can lie within ``corridor`` of a point
+(``RouteGrid``), so that each predicted point is measured against a handful of samples, not the whole route.
+"""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
+from mtd_ros.policies.paths import PathTable
 from mtd_ros.policies.rule.ego import _H, _P, _VX, _VY, _X, _Y, EGO_LENGTH
+
+OFFSETS = np.array([0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2])
+"""a predicted car's centre and both ends, along its direction"""
 
 
 def sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -15,102 +27,254 @@ def sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[:, None, 0] - b[None, :, 0]) ** 2 + (a[:, None, 1] - b[None, :, 1]) ** 2
 
 
+class RouteGrid:
+    """The route samples ``xy`` near each cell of a square grid: for any point, its nearest sample and the squared
+    distance to it, exact wherever that distance is under ``corridor`` (elsewhere only known to be at least that).
+
+    A sample within ``corridor`` of a point lies within ``corridor`` plus half the cell's diagonal of the cell's
+    centre, so each cell keeps those samples (in order, so that ties go to the first, as ``np.argmin``); cells at
+    the border keep none, and a point outside the grid is measured against the border."""
+
+    CELL = 1.0
+
+    def __init__(self, xy: np.ndarray, corridor: float) -> None:
+        cell = self.CELL
+        pad = corridor + 3 * cell
+        self.lo = xy.min(axis=0) - pad
+        self.shape = tuple(int(n) for n in np.ceil((xy.max(axis=0) + pad - self.lo) / cell))
+        radius2 = (corridor + cell * np.sqrt(0.5) + 1e-6) ** 2
+        cx = self.lo[0] + (np.arange(self.shape[0]) + 0.5) * cell
+        cy = self.lo[1] + (np.arange(self.shape[1]) + 0.5) * cell
+        near = [np.flatnonzero(row) for x in cx
+                for row in sq_dist(np.stack([np.full_like(cy, x), cy], axis=1), xy) <= radius2]
+        width = max(1, max(len(n) for n in near))
+        self.dummy = len(xy)
+        self.table = np.full((len(near), width), self.dummy)
+        for i, n in enumerate(near):
+            self.table[i, :len(n)] = n
+        self.top = np.array(self.shape) - 1
+        self.x = np.append(xy[:, 0], 1e9)
+        self.y = np.append(xy[:, 1], 1e9)
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The squared distance from each point ``(N, 2)`` to its nearest sample, and that sample's index."""
+        cells = ((points - self.lo) / self.CELL).astype(np.intp)
+        cells = np.minimum(np.maximum(cells, 0), self.top)
+        candidates = self.table[cells[:, 0] * self.shape[1] + cells[:, 1]]
+        d2 = (points[:, 0, None] - self.x[candidates]) ** 2 + (points[:, 1, None] - self.y[candidates]) ** 2
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(len(points))
+        return d2[rows, best], np.minimum(candidates[rows, best], self.dummy - 1)
+
+
+@functools.lru_cache(maxsize=32)
+def _route_grid(task: str, corridor: float) -> RouteGrid:
+    from mtd_ros.sim.env import ego_route
+
+    return RouteGrid(ego_route(task).xy[::4], corridor)
+
+
+@functools.lru_cache(maxsize=8)
+def _route_s(task: str) -> np.ndarray:
+    """The route positions of the samples a ``RouteGrid`` holds (every 4th of the route)."""
+    from mtd_ros.sim.env import ego_route
+
+    return np.ascontiguousarray(ego_route(task).s[::4])
+
+
+@functools.lru_cache(maxsize=8)
+def _route_directions(task: str) -> np.ndarray:
+    """The unit heading vectors of the samples a ``RouteGrid`` holds (every 4th of the route)."""
+    from mtd_ros.sim.env import ego_route
+
+    heading = ego_route(task).heading[::4]
+    return np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+
+
+@functools.lru_cache(maxsize=32)
+def _path_reach(task: str, corridor: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each path of the lane map, the range of its ``s`` where a car's centre or ends can be within
+    ``corridor`` of ``task``'s route (``PathTable.reach``)."""
+    from mtd_ros.policies.paths import lane_map
+    from mtd_ros.sim.env import ego_route
+
+    return lane_map().table().reach(ego_route(task).xy[::4], corridor + EGO_LENGTH / 2)
+
+
+@functools.lru_cache(maxsize=8)
+def _taus(lookahead: float) -> np.ndarray:
+    taus = np.arange(0.0, lookahead + 1e-9, 0.25)
+    taus.flags.writeable = False
+    return taus
+
+
 class Predictor:
     """The part of ``RulePolicy`` that predicts the other cars (``pet``, ``reach``, ``corridor``, ``horizon``,
     ``predict``, ``accel``, ``fast_speed``, ``accel_below``, ``merge_pet``, ``lead_angle``, ``waiting_gap``,
     ``lanes``, ``route``) and measures a speed profile against the prediction."""
 
+    def _prepare_tables(self) -> None:
+        """Make the per-process constants every task's prediction reads (the route grids, the packed paths and
+        where they come near each route: ~0.5 s, once per process), so that the first decision does not."""
+        from mtd_ros.core.tasks import TASKS
+
+        for task in TASKS:
+            _route_grid(task, self.corridor)
+            if self.predict == "map":
+                _path_reach(task, self.corridor)
+
     def _within_horizon(self, points: np.ndarray) -> np.ndarray:
         return points[points[:, 0] <= self.horizon + 1e-9]
 
     def _conflict_points(self, others: np.ndarray, s0: float) -> tuple[np.ndarray, tuple[float, float] | None]:
-        """Rows (time, route position) where a crossing vehicle is predicted on the ego's path,
-        and the lead car (route position, speed along the route) if one drives ahead on it."""
+        """Rows (time, route position, gap asked) where a crossing vehicle is predicted on the ego's path,
+        and the lead car (route position, speed along the route) if one drives ahead on it.
+
+        Each car is either on the route, driving along it (ahead of the ego: a car to follow, the nearest one
+        the lead; behind: it follows the ego), or predicted (``_predict``), its centre and both ends at every tau
+        measured against the route; a car standing across the route ahead is an obstacle to stop behind."""
         route = self.route
-        taus = np.arange(0.0, self._lookahead() + 1e-9, 0.25)
-        rows = []
-        xy, s_route, heading = route.xy[::4], route.s[::4], route.heading[::4]
-        heading_vectors = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-        offsets = (0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2)  # the car's centre and both ends
-        lead: tuple[float, float] | None = None
-        for row in others:
-            if row[_P] < 0.5:
-                continue
-            p0 = row[[_X, _Y]]
-            vel = row[[_VX, _VY]]
-            d2 = sq_dist(p0[None, :], route.xy)[0]
-            i0 = int(np.argmin(d2))
-            on_path = d2[i0] < self.corridor ** 2
-            along = np.cos(row[_H] - route.heading[i0]) > np.cos(np.radians(self.lead_angle))
-            speed = float(np.hypot(*vel))
-            if speed < 1.0 and not along:
-                # a car standing across the route ahead is an obstacle to stop behind
-                ends = p0[None, :] + np.outer(offsets, [np.cos(row[_H]), np.sin(row[_H])])
-                e2 = sq_dist(ends, route.xy)
-                k = np.unravel_index(int(np.argmin(e2)), e2.shape)[1]
-                if e2.min() < self.corridor ** 2 and route.s[k] > s0 and (lead is None or route.s[k] < lead[0]):
-                    lead = (float(route.s[k]), 0.0)
-            if on_path and along:
-                if route.s[i0] < s0:
-                    continue  # behind the ego on its path: it follows the ego
-                if lead is None or route.s[i0] < lead[0]:
-                    lead = (float(route.s[i0]), float(max(0.0, vel @ [np.cos(route.heading[i0]), np.sin(route.heading[i0])])))
-                continue
-            # every prediction, its centre and both ends, at every tau, against the route at once
-            predictions = self._predictions(row, taus)
-            pts = np.concatenate([pred + end * direction for pred, direction, _ in predictions for end in offsets])
-            directions = np.concatenate([direction for _, direction, _ in predictions for _ in offsets])
-            dist2 = sq_dist(pts, xy)
-            nearest = np.argmin(dist2, axis=1)
-            hit = dist2[np.arange(len(pts)), nearest] < self.corridor ** 2
-            gap = np.full(len(pts), self.pet)
-            if self.predict == "map" and self.merge_pet > 0:  # a path that ends on the ego's exit lane merges in
-                gap[np.repeat([merge for _, _, merge in predictions], len(offsets) * len(taus))] = self.merge_pet
-            elif self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
-                hit &= np.sum(directions * heading_vectors[nearest], axis=1) < np.cos(np.radians(30))
-            times = np.tile(taus, len(predictions) * len(offsets))
-            rows.append(np.stack([times[hit], s_route[nearest[hit]], gap[hit]], axis=1))
-        return np.concatenate(rows).reshape(-1, 3) if rows else np.zeros((0, 3)), lead
+        rows = others[others[:, _P] >= 0.5]
+        n = len(rows)
+        if n == 0:
+            return np.zeros((0, 3)), None
+        corridor2 = self.corridor ** 2
+        p0, vel, h = rows[:, [_X, _Y]], rows[:, [_VX, _VY]], rows[:, _H]
+        d2 = sq_dist(p0, route.xy)
+        i0 = np.argmin(d2, axis=1)
+        cars = np.arange(n)
+        on_path = d2[cars, i0] < corridor2
+        along = np.cos(h - route.heading[i0]) > np.cos(np.radians(self.lead_angle))
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        # lead candidates in the order a loop over the cars meets them (each car's obstacle, then itself ahead):
+        # the first nearest one leads
+        lead_s, lead_v = np.full(2 * n, np.inf), np.zeros(2 * n)
+        standing = np.flatnonzero((speed < 1.0) & ~along)
+        if len(standing):
+            direction = np.stack([np.cos(h[standing]), np.sin(h[standing])], axis=-1)
+            ends = p0[standing, None, :] + OFFSETS[None, :, None] * direction[:, None, :]
+            e2 = sq_dist(ends.reshape(-1, 2), route.xy).reshape(len(standing), -1)
+            flat = np.argmin(e2, axis=1)
+            k = flat % len(route.xy)
+            blocks = (e2[np.arange(len(standing)), flat] < corridor2) & (route.s[k] > s0)
+            lead_s[2 * standing[blocks]] = route.s[k[blocks]]
+        follows = on_path & along
+        ahead = np.flatnonzero(follows & ~(route.s[i0] < s0))
+        if len(ahead):
+            hr = route.heading[i0[ahead]]
+            lead_s[2 * ahead + 1] = route.s[i0[ahead]]
+            lead_v[2 * ahead + 1] = np.maximum(0.0, vel[ahead, 0] * np.cos(hr) + vel[ahead, 1] * np.sin(hr))
+        first = int(np.argmin(lead_s))
+        lead = None if lead_s[first] == np.inf else (float(lead_s[first]), float(lead_v[first]))
+        predicted = np.flatnonzero(~follows)
+        if len(predicted) == 0:
+            return np.zeros((0, 3)), lead
+        taus = _taus(self._lookahead())
+        if self.predict == "map":
+            # only where a path comes near the route can a prediction along it hit the route (``PathTable.reach``)
+            table = self.lanes.table()
+            path, profiles = self._along_paths(rows[predicted], speed[predicted], taus)
+            lo, hi = _path_reach(route.task, self.corridor)
+            combo, tau = np.nonzero((profiles >= lo[path][:, None]) & (profiles <= hi[path][:, None]))
+            placed = table.place(path[combo], profiles[combo, tau])
+            pos, direction = placed[:, :2], np.empty((len(placed), 2))
+            np.cos(placed[:, 2], out=direction[:, 0])
+            np.sin(placed[:, 2], out=direction[:, 1])
+            merge, times = self._merges(table)[path[combo]], taus[tau]
+        else:
+            pos, direction, merge = self._predict(rows[predicted], speed[predicted], taus)
+            pos, direction = pos.reshape(-1, 2), direction.reshape(-1, 2)
+            merge, times = np.repeat(merge, len(taus)), np.tile(taus, len(predicted))
+        # every predicted point, the car's centre and both ends, against the route at once
+        points = (pos[:, None] + OFFSETS[None, :, None] * direction[:, None]).reshape(-1, 2)
+        near2, nearest = _route_grid(route.task, self.corridor).nearest(points)
+        hit = near2 < corridor2
+        if self.predict == "map" and self.merge_pet > 0:  # a path that ends on the ego's exit lane merges in
+            gap = np.where(np.repeat(merge, len(OFFSETS)), self.merge_pet, self.pet)
+        else:
+            gap = np.full(len(points), self.pet)
+            if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
+                along_route = _route_directions(route.task)[nearest]
+                directions = np.repeat(direction, len(OFFSETS), axis=0)
+                hit &= (directions[:, 0] * along_route[:, 0] + directions[:, 1] * along_route[:, 1]
+                        < np.cos(np.radians(30)))
+        out = np.empty((np.count_nonzero(hit), 3))
+        out[:, 0] = np.repeat(times, len(OFFSETS))[hit]
+        out[:, 1] = _route_s(route.task)[nearest[hit]]
+        out[:, 2] = gap[hit]
+        return out, lead
+    def _predict(self, rows: np.ndarray, speed: np.ndarray,
+                 taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted positions ``(k, len(taus), 2)`` of the cars ``rows`` (speeds ``speed``), their unit
+        directions there, and whether each prediction's path ends on the ego's exit lane (a merge), ``(k,)``.
+
+        ``line``: one prediction a car, constant velocity in a straight line. ``map``: along every path the map
+        leaves the car (``mtd_ros.policies.paths``), at its speed and, if slower than ``accel_below``, also speeding
+        up at ``accel`` to ``fast_speed``; a car's predictions are path by path, each path at its speeds.
+        """
+        p0, vel, h = rows[:, [_X, _Y]], rows[:, [_VX, _VY]], rows[:, _H]
+        if self.predict == "line":
+            pred = p0[:, None, :] + taus[None, :, None] * vel[:, None, :]
+            last = pred[:, -1:] + (pred[:, -1:] - pred[:, -2:-1] if len(taus) > 1 else 0)
+            step = np.diff(pred, axis=1, append=last)
+            norm = np.linalg.norm(step, axis=2, keepdims=True)
+            fallback = np.stack([np.cos(h), np.sin(h)], axis=-1)[:, None, :]
+            direction = np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback)
+            return pred, direction, np.zeros(len(rows), bool)
+        path, profiles = self._along_paths(rows, speed, taus)
+        x, y, heading = self.lanes.table().at(path[:, None], profiles)
+        return (np.stack([x, y], axis=-1), np.stack([np.cos(heading), np.sin(heading)], axis=-1),
+                self._merges(self.lanes.table())[path])
+
+    def _along_paths(self, rows: np.ndarray, speed: np.ndarray, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``map``'s predictions of the cars ``rows``: the path (its number in ``lanes.table()``) and the distances
+        along it at ``taus``, ``(k,)`` and ``(k, len(taus))``, car by car, path by path, each path at its speeds."""
+        p0, h = rows[:, [_X, _Y]], rows[:, _H]
+        lane, s0 = self.lanes.locate_many(p0, h)
+        table = self.lanes.table()
+        profiles = np.empty((len(rows), 2, len(taus)))
+        profiles[:, 0] = s0[:, None] + speed[:, None] * taus
+        fast = speed < self.accel_below if self.accel > 0 else np.zeros(len(rows), bool)
+        fast &= ~self._waits_for_ego(p0, speed)
+        if fast.any():
+            accel = self.accel
+            v = speed[:, None]
+            top = np.maximum(v, self.fast_speed)
+            t_top = (top - v) / accel
+            profiles[:, 1] = s0[:, None] + np.where(
+                taus < t_top, v * taus + 0.5 * accel * taus ** 2,
+                v * t_top + 0.5 * accel * t_top ** 2 + top * (taus - t_top))
+        count = table.count[lane] * (1 + fast)
+        car = np.repeat(np.arange(len(rows)), count)
+        k = np.arange(len(car)) - np.repeat(np.cumsum(count) - count, count)
+        speeds = 1 + fast[car]
+        return table.first[lane[car]] + k // speeds, profiles[car, k % speeds]
+
+    def _merges(self, table: PathTable) -> np.ndarray:
+        """For each path of ``table``, whether it ends on the ego's exit lane (none without a route)."""
+        if self.route is None:
+            return np.zeros(len(table.paths), bool)
+        key = (id(table), self.route.lanes[-1])
+        if getattr(self, "_merges_key", None) != key:
+            self._merges_key = key
+            self._merges_of = np.array([last == self.route.lanes[-1] for last in table.last_lane])
+        return self._merges_of
 
     def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]]:
-        """Predicted positions of a car at ``taus``, its unit direction there and whether its path ends on the ego's
-        exit lane (a merge), one triple per prediction.
+        """One car's predictions as (positions, directions, merge) triples (``_predict`` for one row)."""
+        row = np.asarray(row, dtype=float)
+        pos, direction, merge = self._predict(row[None, :], np.hypot(row[[_VX]], row[[_VY]]), taus)
+        return [(p, d, bool(m)) for p, d, m in zip(pos, direction, merge)]
 
-        ``line``: constant velocity in a straight line. ``map``: along every path the map leaves the car
-        (``mtd_ros.policies.paths``), at its speed and, if slower than ``accel_below``, also speeding up at
-        ``accel`` to ``fast_speed``.
-        """
-        p0, vel = row[[_X, _Y]], row[[_VX, _VY]]
-        if self.predict == "line":
-            pred = p0[None, :] + taus[:, None] * vel[None, :]
-            step = np.diff(pred, axis=0, append=pred[-1:] + (pred[-1:] - pred[-2:-1] if len(pred) > 1 else 0))
-            norm = np.linalg.norm(step, axis=1, keepdims=True)
-            fallback = np.array([[np.cos(row[_H]), np.sin(row[_H])]])
-            return [(pred, np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback), False)]
-        speed = float(np.hypot(*vel))
-        index, s0 = self.lanes.locate(p0, float(row[_H]))
-        profiles = [s0 + speed * taus]
-        if self.accel > 0 and speed < self.accel_below and not self._waits_for_ego(p0, speed):
-            top = max(speed, self.fast_speed)
-            t_top = (top - speed) / self.accel
-            fast = np.where(taus < t_top, speed * taus + 0.5 * self.accel * taus ** 2,
-                            speed * t_top + 0.5 * self.accel * t_top ** 2 + top * (taus - t_top))
-            profiles.append(s0 + fast)
-        out = []
-        for path in self.lanes.paths(index):
-            merge = self.route is not None and path.lanes[-1] == self.route.lanes[-1]
-            for s in profiles:
-                pos, heading = path.at(s)
-                out.append((pos, np.stack([np.cos(heading), np.sin(heading)], axis=-1), merge))
-        return out
-
-    def _waits_for_ego(self, p0: np.ndarray, speed: float) -> bool:
-        """Whether a car standing at ``p0`` is one that waits for the standing ego: both stand, within
-        ``waiting_gap`` (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a
-        car they predict a conflict with or see ahead on a connected lane, so such a car moves off only after the
-        ego does; predicting it speeding up would have them wait for each other until the episode times out."""
-        return (self._standing_ego is not None and speed < 0.5
-                and float(np.hypot(*(p0 - self._standing_ego))) < self.waiting_gap)
+    def _waits_for_ego(self, p0: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """Which cars standing at ``p0`` ``(n, 2)`` wait for the standing ego: both stand, within ``waiting_gap``
+        (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a car they
+        predict a conflict with or see ahead on a connected lane, so such a car moves off only after the ego does;
+        predicting it speeding up would have them wait for each other until the episode times out."""
+        ego = self._standing_ego
+        if ego is None:
+            return np.zeros(len(p0), bool)
+        return (speed < 0.5) & (np.hypot(p0[:, 0] - ego[0], p0[:, 1] - ego[1]) < self.waiting_gap)
 
     def _lookahead(self) -> float:
         """How far ahead [s] the other cars are predicted: the horizon (a subclass may look further at the
@@ -121,11 +285,22 @@ class Predictor:
         return self._margin(t, s, points) < self.pet
 
     def _margin(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> float:
-        """The smallest time between the ego and a predicted car within ``reach`` of the same route position
-        (``horizon`` where there is none), less what that point's gap asks beyond ``pet`` (``merge_pet`` where the
-        car merges along the route): the profile conflicts where it is under ``pet``."""
-        near_space = np.abs(s[None, :] - points[:, 1:2]) < self.reach
-        if not near_space.any():
-            return self.horizon
+        """``_margins`` of one profile."""
+        return float(self._margins(t, s[None, :], points)[0])
+
+    def _margins(self, t: np.ndarray, profiles: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """For each profile (rows of ``profiles``, at times ``t``): the smallest time between the ego and a
+        predicted car within ``reach`` of the same route position (``horizon`` where there is none), less what
+        that point's gap asks beyond ``pet`` (``merge_pet`` where the car merges along the route): a profile
+        conflicts where it is under ``pet``."""
+        out = np.full(len(profiles), self.horizon)
+        if len(points):  # points out of every profile's reach, with a margin for rounding, cannot be near
+            keep = ((points[:, 1] > profiles.min() - self.reach - 1e-6)
+                    & (points[:, 1] < profiles.max() + self.reach + 1e-6))
+            points = points[keep]
+        if not len(points):
+            return out
+        near_space = np.abs(profiles[:, None, :] - points[None, :, 1:2]) < self.reach
         slack = np.abs(t[None, :] - points[:, :1]) - points[:, 2:3] + self.pet
-        return float(min(self.horizon, slack[near_space].min()))
+        least = np.where(near_space, slack[None], np.inf).min(axis=(1, 2))
+        return np.where(least == np.inf, out, np.minimum(self.horizon, least))
