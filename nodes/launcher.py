@@ -336,10 +336,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[launch] shadows: {', '.join(f'{n} ({s})' for n, s in shadows.items())}, each in "
               f"{shadow_namespace(args.namespace, '<name>')}; hand the car to one while it drives: "
               f"mtd swap {next(iter(shadows))}", flush=True)
-    pairs = start_pairs(args, shares, run_id, names, sim_params, decision_params, shadows, params_file, bag, temp,
-                        simulator_line)
-    failed_early = supervise(pairs, stop)
-    codes = stop_in_order(pairs)
+    try:
+        pairs = start_pairs(args, shares, run_id, names, sim_params, decision_params, shadows, params_file, bag,
+                            temp, simulator_line)
+        failed_early = supervise(pairs, stop)
+        codes = stop_in_order(pairs)
+    finally:  # a launcher that fails leaves no node running
+        for node in NodeProcess.started:
+            if node.poll() is None:
+                node.stop(5.0)
     if bar is not None:
         bar.close()
     failed = {name: code for name, code in codes.items() if code != 0}

@@ -20,6 +20,8 @@ class NodeProcess:
     """One node as a child process in its own session, its output forwarded with a prefix."""
 
     lock = threading.Lock()
+    started: list["NodeProcess"] = []
+    """every node this launcher started, so that none outlives a launcher that fails"""
 
     def __init__(self, name: str, module: str, params: dict[str, object], namespace: str = "",
                  params_file: str | None = None, defaults: dict[str, object] | None = None,
@@ -33,6 +35,7 @@ class NodeProcess:
                                      start_new_session=True, text=True, bufsize=1)
         self.thread = threading.Thread(target=self._forward, daemon=True)
         self.thread.start()
+        NodeProcess.started.append(self)
 
     def _forward(self) -> None:
         assert self.proc.stdout is not None
