@@ -87,6 +87,7 @@ def test_report_json_and_png(swapped, tmp_path):
     assert plot_agreement(result, tmp_path / "again.png").exists()
 
 
+@pytest.mark.slow
 def test_a_bag_without_shadows_is_refused_with_one_line(tmp_path):
     folder = record(tmp_path / "plain", tasks=("right",), episodes=1, seed=0, policy="constant:action=2")
     for args, message in (([str(folder)], "holds no shadow decision node's actions"),

@@ -224,6 +224,7 @@ def test_shipped_experts_load_route_and_carry_provenance():
     assert policy.act(obs) in (0, 1, 2)
 
 
+@pytest.mark.slow
 def test_shipped_experts_yield_where_speeding_up_crashes():
     """On report seeds where always-speed-up crashes on left and straight, the shipped experts get through.
 
