@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import resource
 import statistics
 import sys
@@ -80,3 +81,37 @@ def write_rows(path: str | None, rows: list[Row], details: dict[str, Any] | None
 
 def python() -> str:
     return sys.executable
+
+
+SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
+EPISODE_LINE = re.compile(r"^episode (\d+) \((\w+), seed (\d+)\): (\w+), return [-\d.]+, (\d+) steps")
+
+
+class SimulatorLog:
+    """What a launch's output says of its simulator: when its peers connected and when it was done (its own
+    clock), and every ended episode as (episode, task, seed, outcome, length)."""
+
+    def __init__(self) -> None:
+        self.stamps: dict[str, float] = {}
+        self.episodes: list[tuple[int, str, int, str, int]] = []
+
+    def feed(self, line: str) -> None:
+        match = SIM_LINE.match(line)
+        if not match:
+            return
+        stamp, message = float(match.group(1)), match.group(2)
+        if message.startswith("peers connected"):
+            self.stamps["start"] = stamp
+        elif message.startswith("done:"):
+            self.stamps["done"] = stamp
+        elif episode := EPISODE_LINE.match(message):
+            e, task, s, outcome, length = episode.groups()
+            self.episodes.append((int(e), task, int(s), outcome, int(length)))
+
+    @property
+    def complete(self) -> bool:
+        return set(self.stamps) == {"start", "done"}
+
+    @property
+    def seconds(self) -> float:
+        return self.stamps["done"] - self.stamps["start"]

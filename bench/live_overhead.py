@@ -39,12 +39,10 @@ import threading  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 
-from bench.common import Row, child_env, children_cpu, write_rows  # noqa: E402
+from bench.common import Row, SimulatorLog, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros.core.tasks import TASKS  # noqa: E402
 
 GOAL = 0.90
-SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
-EPISODE_LINE = re.compile(r"^episode (\d+) \((\w+), seed (\d+)\): (\w+), return [-\d.]+, (\d+) steps")
 URL_LINE = re.compile(r"Foxglove WebSocket on (ws://localhost:\d+)")
 MODES = ("off", "live", "live + viewer")
 
@@ -115,30 +113,19 @@ def launch(mode: str, policy: str, tasks: list[str], episodes: int, seed: int) -
     cpu, own = children_cpu(), time.process_time()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
                             env=child_env())
-    run, stamps, viewer, lines = Run(), {}, None, []
+    run, log, viewer, lines = Run(), SimulatorLog(), None, []
     assert proc.stdout is not None
     for line in proc.stdout:
         lines.append(line)
         if mode == "live + viewer" and viewer is None and (url := URL_LINE.search(line)):
             viewer = Viewer(url.group(1))
-        match = SIM_LINE.match(line)
-        if not match:
-            continue
-        stamp, message = float(match.group(1)), match.group(2)
-        if message.startswith("peers connected"):
-            stamps["start"] = stamp
-        elif message.startswith("done:"):
-            stamps["done"] = stamp
-        elif episode := EPISODE_LINE.match(message):
-            e, task, s, outcome, length = episode.groups()
-            run.episodes.append((int(e), task, int(s), outcome, int(length)))
-            run.steps += int(length)
+        log.feed(line)
     code = proc.wait()
     if viewer is not None:
         run.received = viewer.close()
-    if code != 0 or set(stamps) != {"start", "done"}:
+    if code != 0 or not log.complete:
         raise RuntimeError(f"{' '.join(cmd)} exited with {code}:\n{''.join(lines)}")
-    run.seconds = stamps["done"] - stamps["start"]
+    run.episodes, run.steps, run.seconds = log.episodes, sum(e[-1] for e in log.episodes), log.seconds
     run.cpu, run.viewer_cpu = children_cpu() - cpu, time.process_time() - own
     return run
 

@@ -36,7 +36,6 @@ if __package__ in (None, ""):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import re  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
@@ -46,7 +45,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bench.common import Row, child_env, children_cpu, write_rows  # noqa: E402
+from bench.common import Row, SimulatorLog, child_env, children_cpu, write_rows  # noqa: E402
 from mtd_ros import bag  # noqa: E402
 from mtd_ros.core.scenario import ScenarioConfig  # noqa: E402
 from mtd_ros.core.tasks import TASKS  # noqa: E402
@@ -55,8 +54,6 @@ from mtd_ros.policies.base import PolicySpec
 from mtd_ros.sim.simulation import Simulation, episode_plan  # noqa: E402
 
 GOAL = 0.90
-SIM_LINE = re.compile(r"^\[simulator\] \[INFO\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
-EPISODE_LINE = re.compile(r"^episode (\d+) \((\w+), seed (\d+)\): (\w+), return [-\d.]+, (\d+) steps")
 
 
 @dataclass
@@ -114,22 +111,12 @@ def launch(policy: str, tasks: list[str], episodes: int, seed: int, folder: Path
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}:\n{proc.stdout}\n{proc.stderr}")
-    stamps, ends = {}, []
+    log = SimulatorLog()
     for line in proc.stdout.splitlines():
-        match = SIM_LINE.match(line)
-        if not match:
-            continue
-        stamp, message = float(match.group(1)), match.group(2)
-        if message.startswith("peers connected"):
-            stamps["start"] = stamp
-        elif message.startswith("done:"):
-            stamps["done"] = stamp
-        elif episode := EPISODE_LINE.match(message):
-            e, task, s, outcome, length = episode.groups()
-            ends.append((int(e), task, int(s), outcome, int(length)))
-    if set(stamps) != {"start", "done"}:
+        log.feed(line)
+    if not log.complete:
         raise RuntimeError(f"no start and done lines from the simulator in:\n{proc.stdout}")
-    run = Run(stamps["done"] - stamps["start"], ends, wall, children_cpu() - cpu)
+    run = Run(log.seconds, log.episodes, wall, children_cpu() - cpu)
     if folder:
         run.latency_ms = [json.loads(m.text())["latency_ms"] for m in bag.read_messages(folder, ["/mtd/action"])]
     return run
