@@ -9,6 +9,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("core",),
     ("wire",),
     ("sim",),
+    ("twin",),
     ("bag",),
     ("policies",),
     ("planning",),

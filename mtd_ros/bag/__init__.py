@@ -27,7 +27,7 @@ fails with a ``BagError`` in bounded memory.
 Modules: ``codec`` (CDR, constants, errors), ``writer``, ``reader``, ``info``, ``recover``; ``recorded`` (a bag's
 episodes as objects) and ``replay`` (a bag's messages on their recorded timeline) build on them.
 
-May import: core, wire, sim.
+May import: core, wire, sim, twin.
 """
 
 from mtd_ros.bag.codec import (

@@ -5,5 +5,5 @@
 - ``build``: bags -> dataset with the task mix and filters, and the manifest;
 - ``record``: a dataset recorded in-process, in resumable chunks; ``relabel``, ``deviations``, ``inprocess``.
 
-The commands are in ``mtd_ros.cli.data``. May import: core, wire, sim, bag, policies, planning, eval, views.
+The commands are in ``mtd_ros.cli.data``. May import: core, wire, sim, twin, bag, policies, planning, eval, views.
 """

@@ -1,7 +1,7 @@
 """Decision makers: the one ``Policy`` protocol and its registry (``base``), the simple policies, the rules, the
 clairvoyant ``oracle``, and the simulator's ``teacher``. ``expert`` and ``gpt`` register from their own layers.
 
-May import: core, wire, sim, bag.
+May import: core, wire, sim, twin, bag.
 """
 
 from mtd_ros.policies.base import (
