@@ -47,81 +47,83 @@ def gather(table: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 
 def lane_table(state: TwinState) -> tuple[np.ndarray, np.ndarray]:
-    """Every vehicle's (longitudinal, lateral) coordinates on every lane, (B, N, L) each."""
-    return ROAD.coordinates(state.x, state.y)
+    """Every vehicle's (longitudinal, lateral) coordinates on every lane, (B, N, L) each (zeros in empty slots)."""
+    b, i = np.nonzero(state.alive)
+    s = np.zeros(state.alive.shape + (ROAD.count,))
+    lat = np.zeros_like(s)
+    s[b, i], lat[b, i] = ROAD.coordinates(state.x[b, i], state.y[b, i])
+    return s, lat
 
 
-def closest_lanes(state: TwinState, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """``RoadNetwork.get_closest_lane_index(position, heading)`` for every slot."""
-    length = ROAD.length
-    angle = np.abs(wrap_to_pi(state.heading[..., None] - ROAD.headings_all(s)))
-    d = np.abs(lat) + np.maximum(s - length, 0) + np.maximum(0 - s, 0) + 1.0 * angle
+def closest_lanes(heading: np.ndarray, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
+    """``RoadNetwork.get_closest_lane_index(position, heading)``: (..., L) coordinates in, lane numbers out."""
+    angle = np.abs(wrap_to_pi(heading[..., None] - ROAD.headings_all(s)))
+    d = np.abs(lat) + np.maximum(s - ROAD.length, 0) + np.maximum(0 - s, 0) + 1.0 * angle
     return np.argmin(d, axis=-1)
 
 
-def leaders(state: TwinState, s: np.ndarray, lat: np.ndarray, lanes: np.ndarray) -> np.ndarray:
-    """The front vehicle of every slot searched on ``lanes`` (B, N): a slot, or -1 where there is none."""
-    b, n = state.alive.shape
-    on = (np.abs(lat) <= 2.0 + NEIGHBOUR_MARGIN) & (s >= -VEHICLE_LENGTH) & (s < ROAD.length + VEHICLE_LENGTH)
-    search = ROAD.search[lanes]  # (B, N, K)
-    valid = search >= 0
-    rows = np.arange(b)[:, None, None]
-    searched = np.maximum(search, 0)
-    on_k = on.transpose(0, 2, 1)[rows, searched] & valid[..., None]  # (B, Ni, K, Nj)
-    first = np.argmax(on_k, axis=2)  # the first searched lane each other vehicle is on
-    matched = on_k.any(axis=2)
-    s_k = s.transpose(0, 2, 1)[rows, searched]
-    s_v = (np.take_along_axis(s_k, first[:, :, None, :], axis=2)[:, :, 0, :]
-           + np.take_along_axis(ROAD.search_offset[lanes], first, axis=2))
-    s_i = gather(s, lanes)
-    others = state.alive[:, None, :] & ~np.eye(n, dtype=bool)[None]
-    ahead = matched & others & (s_i[..., None] <= s_v)
+def on_lanes(s: np.ndarray, lat: np.ndarray) -> np.ndarray:
+    """``lane.on_lane(position, margin=1)`` of every slot on every lane, (B, N, L)."""
+    return (np.abs(lat) <= 2.0 + NEIGHBOUR_MARGIN) & (s >= -VEHICLE_LENGTH) & (s < ROAD.length + VEHICLE_LENGTH)
+
+
+def leaders(state: TwinState, s: np.ndarray, on: np.ndarray, b: np.ndarray, i: np.ndarray,
+            lanes: np.ndarray) -> np.ndarray:
+    """The front vehicle of slots ``(b, i)`` searched on ``lanes`` and their connected lanes: a slot, or -1."""
+    n = state.slots
+    search = ROAD.search[lanes]  # (M, K)
+    rows, others = b[:, None, None], np.arange(n)[None, None, :]
+    on_k = on[rows, others, search[:, :, None]] & (search >= 0)[:, :, None]  # (M, K, N)
+    first = np.argmax(on_k, axis=1)  # the first searched lane each other vehicle is on
+    matched = on_k.any(axis=1)
+    m = np.arange(len(b))[:, None]
+    s_v = s[b[:, None], np.arange(n)[None, :], search[m, first]] + ROAD.search_offset[lanes][m, first]
+    s_i = s[b, i, lanes]
+    ahead = matched & state.alive[b] & (np.arange(n)[None, :] != i[:, None]) & (s_i[:, None] <= s_v)
     value = np.where(ahead, s_v, np.inf)
-    best = value.min(axis=2, keepdims=True)
-    ties = ahead & (value == best)
-    front = np.argmax(np.where(ties, state.rank[:, None, :], -1), axis=2)  # the later one on a tie
-    return np.where(ties.any(axis=2), front, -1)
+    ties = ahead & (value == value.min(axis=1, keepdims=True))
+    front = np.argmax(np.where(ties, state.rank[b], -1), axis=1)  # the later one on a tie
+    return np.where(ties.any(axis=1), front, -1)
 
 
-def idm(state: TwinState, s: np.ndarray, front: np.ndarray) -> np.ndarray:
-    """``IDMVehicle.acceleration`` of every slot behind ``front`` (distances on each slot's own lane)."""
-    v = state.speed
-    target = np.clip(state.target_speed, 0, ROAD.speed_limit[state.lane])
-    acc = state.comfort_acc_max * (1 - np.power(np.maximum(v, 0) / np.abs(not_zero(target)), state.delta))
+def idm(state: TwinState, s: np.ndarray, b: np.ndarray, i: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """``IDMVehicle.acceleration`` of slots ``(b, i)`` behind ``front`` (the distance on each one's own lane)."""
+    v, heading, lane = state.speed[b, i], state.heading[b, i], state.lane[b, i]
+    cam, cmin = state.comfort_acc_max[b, i], state.comfort_acc_min[b, i]
+    target = np.clip(state.target_speed[b, i], 0, ROAD.speed_limit[lane])
+    acc = cam * (1 - np.power(np.maximum(v, 0) / np.abs(not_zero(target)), state.delta[b, i]))
     has = front >= 0
     f = np.maximum(front, 0)
-    rows = np.arange(s.shape[0])[:, None]
-    s_own = gather(s, state.lane)
-    s_front = s[rows, f, state.lane]  # the leader on the follower's own lane: lane_distance_to
-    distance = s_front - s_own
-    cos_h, sin_h = np.cos(state.heading), np.sin(state.heading)
-    vx, vy = v * cos_h, v * sin_h
-    fx, fy = np.take_along_axis(vx, f, axis=1), np.take_along_axis(vy, f, axis=1)
-    dv = (vx - fx) * cos_h + (vy - fy) * sin_h
-    ab = np.where(state.comfort_acc_min < 0, -state.comfort_acc_max * state.comfort_acc_min, 1.0)  # 1: no IDM (ego)
-    gap = state.distance_wanted + v * state.time_wanted + v * dv / (2 * np.sqrt(ab))
-    return np.where(has, acc - state.comfort_acc_max * np.power(gap / not_zero(distance), 2), acc)
+    distance = s[b, f, lane] - s[b, i, lane]  # lane_distance_to, on the follower's own lane
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    vf, hf = state.speed[b, f], state.heading[b, f]
+    dv = (v * cos_h - vf * np.cos(hf)) * cos_h + (v * sin_h - vf * np.sin(hf)) * sin_h
+    ab = -cam * cmin
+    gap = state.distance_wanted[b, i] + v * state.time_wanted[b, i] + v * dv / (2 * np.sqrt(ab))
+    return np.where(has, acc - cam * np.power(gap / not_zero(distance), 2), acc)
 
 
-def steering(state: TwinState, target: np.ndarray, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """``ControlledVehicle.steering_control`` towards each slot's target lane."""
-    s_t, lat_t = gather(s, target), gather(lat, target)
-    v = state.speed
+def steering(state: TwinState, b: np.ndarray, i: np.ndarray, target: np.ndarray, s: np.ndarray,
+             lat: np.ndarray) -> np.ndarray:
+    """``ControlledVehicle.steering_control`` of slots ``(b, i)`` towards their target lanes."""
+    s_t, lat_t = s[b, i, target], lat[b, i, target]
+    v = state.speed[b, i]
     future_heading = ROAD.heading_at(target, s_t + v * TAU_PURSUIT)
     lateral_speed = -KP_LATERAL * lat_t
     heading_command = np.arcsin(np.clip(lateral_speed / not_zero(v), -1, 1))
     heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
-    heading_rate = KP_HEADING * wrap_to_pi(heading_ref - state.heading)
+    heading_rate = KP_HEADING * wrap_to_pi(heading_ref - state.heading[b, i])
     slip = np.arcsin(np.clip(VEHICLE_LENGTH / 2 / not_zero(v) * heading_rate, -1, 1))
     return np.clip(np.arctan(2 * np.tan(slip)), -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
 
 
 def follow_road(state: TwinState, s: np.ndarray) -> None:
     """Switch to the route's next lane 2.5 m before the end of the target lane (the route's last lane stays)."""
-    s_t = gather(s, state.target)
+    target = state.target
+    s_t = gather(s, target)
     driving = state.alive & ~state.crashed
     driving[:, EGO] = state.alive[:, EGO]  # a crashed IDM car stops acting; the ego's act goes on
-    switch = driving & (s_t > ROAD.length[state.target] - VEHICLE_LENGTH / 2) & (state.leg < 2)
+    switch = driving & (s_t > ROAD.length[target] - VEHICLE_LENGTH / 2) & (state.leg < 2)
     nxt = np.take_along_axis(state.route, np.minimum(state.leg + 1, 2)[..., None], axis=-1)[..., 0]
     state.leg = np.where(switch & (nxt >= 0), state.leg + 1, state.leg)
 
@@ -130,30 +132,51 @@ def act(state: TwinState, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, n
     """Every slot's (steering, acceleration) for this frame; the target lanes advance in place."""
     follow_road(state, s)
     target = state.target
-    steer = steering(state, target, s, lat)
-    acc = idm(state, s, leaders(state, s, lat, state.lane))
-    changing = state.alive & (state.lane != target)
-    if changing[:, 1:].any():
-        acc = np.where(changing, np.minimum(acc, idm(state, s, leaders(state, s, lat, target))), acc)
-    acc = np.clip(acc, -ACC_MAX, ACC_MAX)
+    steer, acc = np.zeros(state.alive.shape), np.zeros(state.alive.shape)
+    b, i = np.nonzero(state.alive)
+    steer[b, i] = steering(state, b, i, target[b, i], s, lat)
+    driving = state.alive & ~state.crashed
+    driving[:, EGO] = False
+    b, i = np.nonzero(driving)
+    if len(b):
+        on = on_lanes(s, lat)
+        lane = state.lane[b, i]
+        a = idm(state, s, b, i, leaders(state, s, on, b, i, lane))
+        changing = np.flatnonzero(lane != target[b, i])
+        if len(changing):
+            bc, ic = b[changing], i[changing]
+            a_target = idm(state, s, bc, ic, leaders(state, s, on, bc, ic, target[bc, ic]))
+            a[changing] = np.minimum(a[changing], a_target)
+        acc[b, i] = np.clip(a, -ACC_MAX, ACC_MAX)
     acc[:, EGO] = state.command
     return steer, acc
 
 
-def predict(state: TwinState, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``predict_trajectory_constant_speed`` of every slot: (x, y, heading) at ``PREDICTION_TIMES``, (B, N, T)."""
-    longitudinal = gather(s, state.lane)[..., None] + state.speed[..., None] * PREDICTION_TIMES
-    leg = np.broadcast_to(state.leg[..., None], longitudinal.shape).copy()
-    route = state.route[..., None, :]
+def predict(state: TwinState, s: np.ndarray, b: np.ndarray, i: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``predict_trajectory_constant_speed`` of slots ``(b, i)``: (x, y, heading) at ``PREDICTION_TIMES``, (M, T)."""
+    longitudinal = s[b, i, state.lane[b, i]][:, None] + state.speed[b, i][:, None] * PREDICTION_TIMES
+    route = state.route[b, i][:, None, :].repeat(len(PREDICTION_TIMES), axis=1)  # (M, T, 3)
+    leg = np.broadcast_to(state.leg[b, i][:, None], longitudinal.shape).copy()
+    m = np.arange(len(b))[:, None]
+    t = np.arange(len(PREDICTION_TIMES))[None, :]
     for _ in range(2):
-        lane = np.take_along_axis(route, leg[..., None], axis=-1)[..., 0]
-        nxt = np.take_along_axis(route, np.minimum(leg + 1, 2)[..., None], axis=-1)[..., 0]
+        lane = route[m, t, leg]
+        nxt = route[m, t, np.minimum(leg + 1, 2)]
         further = (leg < 2) & (nxt >= 0) & (longitudinal > ROAD.length[lane])
         longitudinal = np.where(further, longitudinal - ROAD.length[lane], longitudinal)
         leg = np.where(further, leg + 1, leg)
-    lane = np.take_along_axis(route, leg[..., None], axis=-1)[..., 0]
+    lane = route[m, t, leg]
     x, y = ROAD.position(lane, longitudinal)
     return x, y, ROAD.heading_at(lane, longitudinal)
+
+
+def road_pairs(state: TwinState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair of vehicles on the road, earlier one first (``road.vehicles`` order): rows, first, second slots.
+
+    The vehicles on the road change only between decision steps, so a step computes its pairs once."""
+    first = state.rank[:, :, None] < state.rank[:, None, :]
+    return np.nonzero(state.alive[:, :, None] & state.alive[:, None, :] & first)
 
 
 def _corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
@@ -177,27 +200,28 @@ def _corner_inside(a: tuple, b: tuple, length: float, width: float) -> np.ndarra
     return ((-length / 2 <= u) & (u <= length / 2) & (-width / 2 <= w) & (w <= width / 2)).any(axis=-1)
 
 
-def regulate(state: TwinState, s: np.ndarray) -> None:
-    """``RegulatedRoad.enforce_road_rules`` on every row of ``state`` (in place)."""
-    limit = ROAD.speed_limit[state.lane]
-    state.target_speed = np.where(state.yielding, limit, state.target_speed)  # YIELD_DURATION = 0
-    state.yielding = np.zeros_like(state.yielding)
-    px, py, ph = predict(state, s)
-    b, n = state.alive.shape
-    first = state.rank[:, :, None] < state.rank[:, None, :]
-    pairs = state.alive[:, :, None] & state.alive[:, None, :] & first
-    near = np.hypot(px[:, None] - px[:, :, None], py[:, None] - py[:, :, None]) <= VEHICLE_LENGTH  # (B, Ni, Nj, T)
-    near &= pairs[..., None]
-    r, i, j, t = np.nonzero(near)
+def regulate(state: TwinState, s: np.ndarray, due: np.ndarray, pairs: tuple) -> None:
+    """``RegulatedRoad.enforce_road_rules`` in the rows where ``due`` (B,) is set (in place)."""
+    rows = due[:, None]
+    state.target_speed = np.where(state.yielding & rows, ROAD.speed_limit[state.lane], state.target_speed)
+    state.yielding = state.yielding & ~rows  # YIELD_DURATION = 0: a car yields for one period
+    r, i, j = (a[due[pairs[0]]] for a in pairs)
     if len(r) == 0:
         return
-    a = (px[r, i, t], py[r, i, t], ph[r, i, t])
-    c = (px[r, j, t], py[r, j, t], ph[r, j, t])
-    hit = _corner_inside(a, c, 1.5 * VEHICLE_LENGTH, 0.9 * WIDTH) | _corner_inside(c, a, 1.5 * VEHICLE_LENGTH,
-                                                                                  0.9 * WIDTH)
-    conflict = np.zeros((b, n, n), bool)
-    conflict[r[hit], i[hit], j[hit]] = True
-    r, i, j = np.nonzero(conflict)
+    b, k = np.nonzero(state.alive & rows)
+    px, py, ph = (np.zeros(state.alive.shape + (len(PREDICTION_TIMES),)) for _ in range(3))
+    px[b, k], py[b, k], ph[b, k] = predict(state, s, b, k)
+    near = np.hypot(px[r, j] - px[r, i], py[r, j] - py[r, i]) <= VEHICLE_LENGTH  # (P, T)
+    p, t = np.nonzero(near)
+    if len(p) == 0:
+        return
+    rp, ip, jp = r[p], i[p], j[p]
+    a = (px[rp, ip, t], py[rp, ip, t], ph[rp, ip, t])
+    c = (px[rp, jp, t], py[rp, jp, t], ph[rp, jp, t])
+    size = (1.5 * VEHICLE_LENGTH, 0.9 * WIDTH)
+    hit = _corner_inside(a, c, *size) | _corner_inside(c, a, *size)
+    conflict = np.unique(p[hit])
+    r, i, j = r[conflict], i[conflict], j[conflict]
     p1, p2 = ROAD.priority[state.lane[r, i]], ROAD.priority[state.lane[r, j]]
     dx, dy = state.x[r, j] - state.x[r, i], state.y[r, j] - state.y[r, i]
     front_12 = np.cos(state.heading[r, i]) * dx + np.sin(state.heading[r, i]) * dy
@@ -262,15 +286,14 @@ def _separating_axes(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndar
     return intersecting, will, np.stack([magnitude * sign * axis_x, magnitude * sign * axis_y], axis=-1)
 
 
-def collide(state: TwinState, dt: float) -> None:
+def collide(state: TwinState, dt: float, pairs: tuple) -> None:
     """``Road.step``'s collision pass: every pair in road order, ``handle_collisions`` (in place)."""
-    first = state.rank[:, :, None] < state.rank[:, None, :]
-    pairs = state.alive[:, :, None] & state.alive[:, None, :] & first
-    gap = np.hypot(state.x[:, None] - state.x[:, :, None], state.y[:, None] - state.y[:, :, None])
-    near = pairs & (gap <= DIAGONAL + state.speed[:, :, None] * dt)
-    r, i, j = np.nonzero(near)
-    if len(r) == 0:
+    r, i, j = pairs
+    gap = np.hypot(state.x[r, j] - state.x[r, i], state.y[r, j] - state.y[r, i])
+    near = np.flatnonzero(gap <= DIAGONAL + state.speed[r, i] * dt)
+    if len(near) == 0:
         return
+    r, i, j = r[near], i[near], j[near]
     ax, ay = _corners(state.x[r, i], state.y[r, i], state.heading[r, i], VEHICLE_LENGTH, WIDTH, midpoints=False)
     bx, by = _corners(state.x[r, j], state.y[r, j], state.heading[r, j], VEHICLE_LENGTH, WIDTH, midpoints=False)
     hi, hj = state.heading[r, i], state.heading[r, j]
@@ -286,18 +309,20 @@ def collide(state: TwinState, dt: float) -> None:
         state.has_impact[r[p], i[p]] = state.has_impact[r[p], j[p]] = True
 
 
-def frame(state: TwinState, s: np.ndarray, lat: np.ndarray, dt: float, max_speed: float
-          ) -> tuple[np.ndarray, np.ndarray]:
-    """One frame of every row, in place; ``(s, lat)`` is the lane table of the frame's start, the new one is returned."""
+def frame(state: TwinState, s: np.ndarray, lat: np.ndarray, dt: float, max_speed: float,
+          pairs: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One frame of every row, in place; ``(s, lat)`` is the lane table of the frame's start, the new one is returned.
+
+    ``pairs`` is ``road_pairs(state)``, which a caller running several frames of one decision step computes once."""
+    pairs = road_pairs(state) if pairs is None else pairs
     steer, acc = act(state, s, lat)
     state.road_steps = state.road_steps + 1
-    due = np.flatnonzero(state.road_steps % REGULATION_PERIOD == 0)
-    if len(due):
-        sub = state.take(due)
-        regulate(sub, s[due])
-        state.target_speed[due], state.yielding[due] = sub.target_speed, sub.yielding
+    due = state.road_steps % REGULATION_PERIOD == 0
+    if due.any():
+        regulate(state, s, due, pairs)
     move(state, steer, acc, dt, max_speed)
     s, lat = lane_table(state)
-    state.lane = np.where(state.alive, closest_lanes(state, s, lat), state.lane)
-    collide(state, dt)
+    b, i = np.nonzero(state.alive)
+    state.lane[b, i] = closest_lanes(state.heading[b, i], s[b, i], lat[b, i])
+    collide(state, dt, pairs)
     return s, lat

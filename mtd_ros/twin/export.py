@@ -68,9 +68,14 @@ def export_state(env: IntersectionTaskEnv, slots: int) -> TwinState:
 
 def load_into(batch: TwinBatch, row: int, env: IntersectionTaskEnv, seed: int) -> None:
     """Continue ``env``'s episode in ``row`` of ``batch``; later spawns draw from ``seed``."""
+    load_state(batch, row, export_state(env, batch.slots), seed)
+
+
+def load_state(batch: TwinBatch, row: int, state: TwinState, seed: int) -> None:
+    """Put a one-row exported ``state`` into ``row`` of ``batch``; later spawns draw from ``seed``."""
     batch.draws.seed(np.array([row]), np.array([seed]))
-    batch.state.put(np.array([row]), export_state(env, batch.slots))
-    batch.tasks[row] = TASKS.index(env.task)
+    batch.state.put(np.array([row]), state)
+    batch.tasks[row] = state.task[0]
     batch.seeds[row] = seed
     batch.outcome[row] = 0
     batch.returns[row] = 0.0

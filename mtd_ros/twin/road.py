@@ -59,7 +59,7 @@ class Road:
                     ) -> tuple[np.ndarray, np.ndarray]:
         """``local_coordinates`` of points ``(x, y)``: on every lane (``(..., L)``), or on ``lanes`` (same shape)."""
         if lanes is None:
-            x, y, lanes = x[..., None], y[..., None], slice(None)
+            return self._all_coordinates(np.asarray(x, float), np.asarray(y, float))
         kind, radius, phase, turn = self.kind[lanes], self.radius[lanes], self.start_phase[lanes], self.turn[lanes]
         origin, axes = self.origin[lanes], self.axes[lanes]
         dx, dy = x - origin[..., 0], y - origin[..., 1]
@@ -68,6 +68,32 @@ class Road:
         s = np.where(circular, turn * (phi - phase) * radius, dx * axes[..., 0] + dy * axes[..., 1])
         lat = np.where(circular, turn * (radius - np.hypot(dx, dy)), dx * axes[..., 2] + dy * axes[..., 3])
         return s, lat
+
+    def _all_coordinates(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The straight lanes by projection, the arcs by angle: only the arcs pay for ``arctan2``."""
+        x, y = x[..., None], y[..., None]
+        s = np.empty(x.shape[:-1] + (self.count,))
+        lat = np.empty_like(s)
+        k = self._straight
+        dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
+        axes = self.axes[k]
+        s[..., k] = dx * axes[:, 0] + dy * axes[:, 1]
+        lat[..., k] = dx * axes[:, 2] + dy * axes[:, 3]
+        k = self._circular
+        dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
+        phase, radius, turn = self.start_phase[k], self.radius[k], self.turn[k]
+        phi = phase + wrap_to_pi(np.arctan2(dy, dx) - phase)
+        s[..., k] = turn * (phi - phase) * radius
+        lat[..., k] = turn * (radius - np.hypot(dx, dy))
+        return s, lat
+
+    @property
+    def _straight(self) -> np.ndarray:
+        return np.flatnonzero(self.kind == STRAIGHT)
+
+    @property
+    def _circular(self) -> np.ndarray:
+        return np.flatnonzero(self.kind == CIRCULAR)
 
     def heading_at(self, lanes: np.ndarray, s: np.ndarray) -> np.ndarray:
         circular = self.kind[lanes] == CIRCULAR
