@@ -54,7 +54,7 @@ def test_every_episode_ends_with_an_outcome_and_a_bounded_length():
     rng = np.random.default_rng(1)
     for _ in range(20):
         batch.step(rng.integers(0, 3, 16))
-    assert set(OUTCOME_NAMES[o] for o in batch.outcome) <= {"arrived", "crashed", "timeout"}
+    assert {OUTCOME_NAMES[o] for o in batch.outcome} <= {"arrived", "crashed", "timeout"}
     assert (batch.outcome > 0).all()
 
 

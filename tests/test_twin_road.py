@@ -1,5 +1,7 @@
 """The twin's lane table against highway-env's own road network: every lane, coordinate and closest lane."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -61,5 +63,5 @@ def test_routes_lead_from_each_entry_to_each_exit(network):
             if a == b:
                 continue
             path = network.shortest_path(f"ir{a}", f"o{b}")
-            expected = [(f"o{a}", f"ir{a}")] + list(zip(path, path[1:]))
+            expected = [(f"o{a}", f"ir{a}")] + list(itertools.pairwise(path))
             assert [ROAD.names[n][:2] for n in ROAD.routes[a, b]] == expected
