@@ -213,18 +213,19 @@ def test_sb3_vec_env_steps_resets_and_truncates():
         assert dones.shape == (2,) and dones.dtype == np.bool_
         assert isinstance(infos, list) and len(infos) == 2
         for i, info in enumerate(infos):
-            assert isinstance(info["outcome"], int) and isinstance(info["TimeLimit.truncated"], bool)
+            assert isinstance(info["TimeLimit.truncated"], bool)
+            assert info["outcome"] in OUTCOME_NAMES  # a name (None while the episode runs), as highway-env's info
             if not dones[i]:
-                assert "terminal_observation" not in info and info["outcome"] == 0
+                assert "terminal_observation" not in info and info["outcome"] is None
                 continue
             outcomes.add(info["outcome"])
             final = info["terminal_observation"]
             assert final.shape == obs[i].shape and final.dtype == np.float32
             assert not np.array_equal(final, obs[i])
-            assert info["TimeLimit.truncated"] == (info["outcome"] == TIMEOUT)
-            assert info["is_success"] == (info["outcome"] == ARRIVED)
+            assert info["TimeLimit.truncated"] == (info["outcome"] == "timeout")
+            assert info["is_success"] == (info["outcome"] == "arrived")
             assert info["episode"]["l"] <= 4 and isinstance(info["episode"]["r"], float)
-    assert TIMEOUT in outcomes and outcomes <= {ARRIVED, CRASHED, TIMEOUT}
+    assert "timeout" in outcomes and outcomes <= {"arrived", "crashed", "timeout"}
 
 
 def test_sb3_attributes_methods_and_wrappers():

@@ -26,7 +26,7 @@ def cmd_train_expert(args: argparse.Namespace) -> int:
     run = train(args.task, args.algo, args.steps, args.seed, args.output, n_envs=args.envs, config=config,
                 overrides=_parse_overrides(args.hp), init=args.init, command="mtd " + " ".join(sys.argv[1:]),
                 progress=not args.quiet, checkpoint_every=args.checkpoint_every, warm_start=args.warm_start,
-                clone_epochs=args.clone_epochs)
+                clone_epochs=args.clone_epochs, backend=args.backend)
     print(json.dumps({k: run[k] for k in ("task", "algo", "seed", "steps", "episodes", "train_success_last100",
                                           "wall_s", "steps_per_s")}))
     print(f"wrote {args.output}/expert.json (+ .safetensors), model.zip, curve.csv, run.json")
@@ -57,7 +57,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--steps", type=int, default=20000, help="env steps (the paper: 20K)")
     tr.add_argument("--seed", type=int, default=0, help="seed of the learner and of the training episodes")
     tr.add_argument("-o", "--output", required=True, help="run directory to write")
-    tr.add_argument("--envs", type=int, default=2, help="parallel env processes")
+    tr.add_argument("--envs", type=int, default=2, help="parallel env processes (rows of the batch with --backend twin)")
+    tr.add_argument("--backend", choices=("highway", "twin"), default="highway",
+                    help="learn on highway-env, or on the array twin (docs/twin.md); experts are scored on highway-env")
     tr.add_argument("--init", help="fine-tune from a run directory or an exported expert .json (its safetensors "
                     "weights; never model.zip, which SB3 unpickles; the optimiser starts afresh)")
     tr.add_argument("--hp", nargs="*", metavar="KEY=VALUE", help="SB3 hyperparameter overrides, e.g. gamma=0.99")

@@ -11,7 +11,7 @@ from typing import Callable
 from mtd_ros.cli.common import HelpFormatter, OneLineParser, plain, run_command
 
 SUBCOMMANDS = ("mtd_ros.cli.evaluate", "mtd_ros.cli.bag", "mtd_ros.cli.data", "mtd_ros.cli.experts",
-               "mtd_ros.cli.gpt", "mtd_ros.cli.plot", "mtd_ros.cli.case")
+               "mtd_ros.cli.gpt", "mtd_ros.cli.plot", "mtd_ros.cli.case", "mtd_ros.cli.twin")
 """The modules whose ``add_parser(sub)`` adds subcommands."""
 
 PLUGIN_GROUP = "mtd_ros.commands"

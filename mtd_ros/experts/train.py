@@ -63,7 +63,17 @@ def make_training_env(task: str, config: ScenarioConfig) -> gym.Env:
     return Monitor(NormalisedObservation(make_env(task, config)))
 
 
-def make_vec_env(task: str, config: ScenarioConfig, n_envs: int) -> VecEnv:
+BACKENDS = ("highway", "twin")
+
+
+def make_vec_env(task: str, config: ScenarioConfig, n_envs: int, backend: str = "highway") -> VecEnv:
+    """``n_envs`` env processes of highway-env, or one twin batch of ``n_envs`` rows (``mtd_ros.twin.vector``)."""
+    if backend == "twin":
+        from mtd_ros.twin.vector import make_sb3_vec_env
+
+        return make_sb3_vec_env(n_envs, task, config, normalise=True)
+    if backend != "highway":
+        raise ValueError(f"unknown backend {backend!r}; backends: {', '.join(BACKENDS)}")
     fns = [functools.partial(make_training_env, task, config) for _ in range(n_envs)]
     return SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
 
@@ -151,9 +161,12 @@ class CurveLogger(BaseCallback):
 def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_envs: int = 2,
           config: ScenarioConfig | None = None, overrides: dict[str, Any] | None = None,
           init: str | Path | None = None, command: str | None = None, progress: bool = True,
-          checkpoint_every: int = 0, warm_start: str | Path | list[str | Path] | None = None, clone_epochs: int = 30
-          ) -> dict[str, Any]:
+          checkpoint_every: int = 0, warm_start: str | Path | list[str | Path] | None = None, clone_epochs: int = 30,
+          backend: str = "highway") -> dict[str, Any]:
     """Train ``algo`` on ``task`` for ``steps`` env steps; write the run directory ``out``; return run.json's dict.
+
+    ``backend="twin"`` learns on the array twin (``n_envs`` rows of one batch) instead of highway-env processes;
+    the experts are scored on highway-env either way.
 
     ``warm_start`` is one or more demonstrations files (``mtd collect-demos``): before PPO runs,
     its actor and critic are fitted to the teacher by behaviour cloning
@@ -208,6 +221,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
             "steps": steps,
             "env_steps_done": done,
             "n_envs": n_envs,
+            "backend": backend,
             "hyperparameters": {**HYPERPARAMETERS[algo], **(overrides or {})},
             "architecture": ARCHITECTURES[algo],
             "scenario": config.to_dict(),
@@ -233,7 +247,7 @@ def train(task: str, algo: str, steps: int, seed: int, out: str | Path, *, n_env
 
     warm: dict[str, Any] | None = None
     clone_s = 0.0
-    env = make_vec_env(task, config, n_envs)
+    env = make_vec_env(task, config, n_envs, backend)
     try:
         model = build_algorithm(algo, env, seed, overrides, init)
         logger = CurveLogger(out / "curve.csv", steps, show=progress, checkpoint_every=checkpoint_every,

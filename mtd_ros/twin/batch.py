@@ -24,7 +24,7 @@ OUTCOME_NAMES: tuple[str | None, ...] = (None, "arrived", "crashed", "timeout")
 NONE, ARRIVED, CRASHED, TIMEOUT = range(4)
 COMMANDS = np.array(list(ACCELERATIONS.values()))
 PERCEPTION_DISTANCE = 200.0  # AbstractEnv.PERCEPTION_DISTANCE
-DEFAULT_SLOTS = 24
+DEFAULT_SLOTS = 32  # a waiting ego sees up to 31 cars on the road (measured over 1,024 episodes)
 
 
 @dataclass

@@ -11,6 +11,7 @@ still run). ``tests/test_twin_open_loop.py`` pins the rates; ``mtd twin open-loo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,3 +121,99 @@ def open_loop(task: str, states: int = 200, seed: int = 0, steps: int = 10, tole
                   for row in np.flatnonzero(~matched | ~outcomes)]
     return OpenLoopReport(task, len(samples), int(matched.sum()), int(outcomes.sum()), float(errors_m.max()),
                           float(errors_v.max()), mismatches)
+
+
+# --- closed loop: the rates of whole episodes, and the traffic -----------------------------------------------------
+
+OUTCOMES = ("arrived", "crashed", "timeout")
+
+
+def two_proportion_p(x1: int, n1: int, x2: int, n2: int) -> float:
+    """Two-sided p-value of the pooled two-proportion z-test (1.0 where both rates are 0 or both 1)."""
+    pooled = (x1 + x2) / (n1 + n2)
+    se = math.sqrt(pooled * (1 - pooled) * (1 / n1 + 1 / n2))
+    if se == 0:
+        return 1.0
+    return math.erfc(abs(x1 / n1 - x2 / n2) / se / math.sqrt(2))
+
+
+def compare_rates(highway: dict, twin: dict, alpha: float = 0.05) -> list[dict]:
+    """Per policy, task and outcome: both rates, their difference and the test's p (``mtd evaluate --json`` docs)."""
+    rows = []
+    for label, tasks in highway["summary"].items():
+        if label not in twin["summary"]:
+            continue
+        for task, h in tasks.items():
+            t = twin["summary"][label].get(task)
+            if t is None:
+                continue
+            for outcome in OUTCOMES:
+                x1, x2 = h[outcome]["count"], t[outcome]["count"]
+                p = two_proportion_p(x1, h["n"], x2, t["n"])
+                rows.append({"policy": label, "task": task, "outcome": outcome, "highway": x1 / h["n"],
+                             "highway_ci95": h[outcome]["ci95"], "twin": x2 / t["n"], "twin_ci95": t[outcome]["ci95"],
+                             "n_highway": h["n"], "n_twin": t["n"], "p": p, "same": p >= alpha})
+    return rows
+
+
+def traffic(backend: str, task: str, episodes: int, seed: int, config: ScenarioConfig | None = None) -> dict:
+    """The traffic an always-waiting ego sees (slow down every step, so episodes run their whole duration): per
+    episode, the mean cars on the road and in the observation per step, and the cars entering the junction per
+    minute (the tests run on the episodes' figures, whose steps are not independent)."""
+    config = config or ScenarioConfig()
+    on_road, in_view, per_minute = [], [], []
+    if backend == "highway":
+        from mtd_ros.sim.env import make_env
+
+        env = make_env(task, config)
+        for e in range(episodes):
+            obs, _ = env.reset(seed=seed + e)
+            entered: set[int] = set()
+            done, road, view = False, [], []
+            while not done:
+                obs, _, terminated, truncated, _ = env.step(0)
+                done = terminated or truncated
+                road.append(len(env.road.vehicles) - 1)
+                view.append(int((obs[1:, 0] > 0.5).sum()))
+                entered |= {id(v) for v in env.road.vehicles if v is not env.vehicle and v.lane_index[0][:2] == "ir"}
+            on_road.append(np.mean(road))
+            in_view.append(np.mean(view))
+            per_minute.append(len(entered) / (len(road) / config.policy_frequency / 60))
+    else:
+        from mtd_ros.twin.road import ROAD
+
+        batch = TwinBatch(episodes, task, config)
+        obs = batch.reset(seed + np.arange(episodes))
+        entered_sets: list[set[int]] = [set() for _ in range(episodes)]
+        steps = np.zeros(episodes)
+        road, view = np.zeros(episodes), np.zeros(episodes)
+        for _ in range(int(config.duration * config.policy_frequency)):
+            live = batch.outcome == 0
+            if not live.any():
+                break
+            result = batch.step(np.zeros(episodes, dtype=int))
+            st = batch.state
+            humans = st.alive.copy()
+            humans[:, 0] = False
+            road += np.where(live, humans.sum(axis=1), 0)
+            view += np.where(live, (result.obs[:, 1:, 0] > 0.5).sum(axis=1), 0)
+            steps += live
+            junction = humans & ROAD.from_junction[st.lane]
+            for row in np.flatnonzero(live):
+                entered_sets[row] |= set(st.rank[row, junction[row]].tolist())
+        on_road, in_view = list(road / steps), list(view / steps)
+        per_minute = [len(s) / (n / config.policy_frequency / 60) for s, n in zip(entered_sets, steps)]
+    return {"backend": backend, "task": task, "episodes": episodes, "seed": seed,
+            "cars_on_road": _mean_sd(on_road), "cars_in_view": _mean_sd(in_view),
+            "junction_arrivals_per_minute": _mean_sd(per_minute)}
+
+
+def _mean_sd(values: list[float]) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {"mean": float(a.mean()), "sd": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "n": int(len(a))}
+
+
+def two_mean_p(a: dict, b: dict) -> float:
+    """Two-sided p of the normal approximation to Welch's test on two means (``_mean_sd`` dicts)."""
+    se = math.sqrt(a["sd"] ** 2 / a["n"] + b["sd"] ** 2 / b["n"])
+    return 1.0 if se == 0 else math.erfc(abs(a["mean"] - b["mean"]) / se / math.sqrt(2))

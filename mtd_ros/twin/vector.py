@@ -19,7 +19,8 @@ ended and the row was reset at once (the new episode has no outcome and no backg
 
 ``TwinVectorEnv`` packs them as gymnasium does (a dict of (B,) arrays; ``final_obs`` an object array
 with ``_final_obs`` its mask; ``final_info`` and ``episode`` dicts with ``_final_info`` / ``_episode``);
-``TwinVecEnv`` as SB3 does (a list of one dict per row, with Python scalars).
+``TwinVecEnv`` as SB3 does (a list of one dict per row, with Python scalars, and ``outcome`` a name or None, as
+highway-env's info has it, for the loggers that read it).
 
 SB3 (and so torch) is imported only when ``TwinVecEnv`` or ``make_sb3_vec_env`` is first used.
 """
@@ -225,6 +226,7 @@ def sb3_class() -> type:
                     info["terminal_observation"] = infos["final_obs"][i]
                     info["episode"] = {k: v[i].item() for k, v in infos["episode"].items()}
                     info["is_success"] = info["outcome"] == ARRIVED
+                info["outcome"] = OUTCOME_NAMES[info["outcome"]]  # a name, as highway-env's info has it
             return obs, reward.astype(np.float32), dones, rows
 
         def close(self) -> None:
