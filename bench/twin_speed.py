@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.common import Row, write_rows  # noqa: E402
-from mtd_ros.twin.batch import TwinBatch  # noqa: E402
+from bench.common import Row, write_rows
+from mtd_ros.twin.batch import TwinBatch
 
 GOAL = 100.0  # x highway-env at B = 1024
 
@@ -120,7 +120,7 @@ def main() -> int:
     rows.append(Row(f"twin memory per episode, B = {biggest}", memory_per_episode(biggest) / 1024, None, "KiB",
                     None, "-", None))
     where = profile(biggest, 2 if args.quick else 5)
-    print("where a B = %d step spends its time: " % biggest + ", ".join(f"{n} {s:.0%}" for n, s in where))
+    print(f"where a B = {biggest} step spends its time: " + ", ".join(f"{n} {s:.0%}" for n, s in where))
     write_rows(args.json, rows, {"rates": rates, "profile": where})
     return 0
 

@@ -14,7 +14,7 @@ import pytest
 
 from mtd_ros.core.features import normalise, normalised_space
 from mtd_ros.core.scenario import FEATURES, ScenarioConfig
-from mtd_ros.twin.batch import ARRIVED, CRASHED, TIMEOUT, TwinBatch
+from mtd_ros.twin.batch import TwinBatch
 from mtd_ros.twin.vector import INFO_KEYS, OUTCOME_NAMES, TwinVectorEnv, make_sb3_vec_env
 
 SHORT = ScenarioConfig(duration=4.0)  # a timeout after 4 steps: truncations come quickly

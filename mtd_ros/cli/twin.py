@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from mtd_ros.cli.common import HelpFormatter, scenario_from_args, write_json
 from mtd_ros.core.tasks import TASKS
@@ -34,7 +35,7 @@ def cmd_open_loop(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from mtd_ros.twin.fidelity import compare_rates
 
-    highway, twin = (json.loads(open(p).read()) for p in (args.highway, args.twin))
+    highway, twin = (json.loads(Path(p).read_text()) for p in (args.highway, args.twin))
     rows = compare_rates(highway, twin, args.alpha)
     if not rows:
         raise ValueError(f"{args.highway} and {args.twin} share no policy label and task")

@@ -210,7 +210,7 @@ def traffic(backend: str, task: str, episodes: int, seed: int, config: ScenarioC
 
 def _mean_sd(values: list[float]) -> dict:
     a = np.asarray(values, dtype=float)
-    return {"mean": float(a.mean()), "sd": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "n": int(len(a))}
+    return {"mean": float(a.mean()), "sd": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "n": len(a)}
 
 
 def two_mean_p(a: dict, b: dict) -> float:
