@@ -8,6 +8,9 @@ import sys
 from mtd_ros.cli.common import HelpFormatter, scenario_from_args, write_json
 from mtd_ros.core.tasks import TASKS
 
+BACKENDS = ("highway", "twin")
+"""as ``mtd_ros.eval.twin_eval.BACKENDS`` (not imported here: the parser is built without the evaluator)"""
+
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from mtd_ros.eval.evaluation import (
@@ -19,10 +22,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from mtd_ros.policies.base import PolicySpec
 
     config = scenario_from_args(args.scenario)
+    specs = [PolicySpec.parse(text) for text in args.policy]
+    if args.backend == "twin":
+        from mtd_ros.eval.twin_eval import check_twin_policy
+
+        for spec in specs:  # before any policy runs
+            check_twin_policy(spec)
     summaries, episodes = {}, {}
-    for text in args.policy:
-        spec = PolicySpec.parse(text)
-        results = evaluate(spec, args.tasks, args.episodes, args.seed, config, args.workers, progress=not args.quiet)
+    for spec in specs:
+        results = evaluate(spec, args.tasks, args.episodes, args.seed, config, args.workers, progress=not args.quiet,
+                           backend=args.backend, batch=args.batch)
         summaries[spec.label] = summarise(results)
         episodes[spec.label] = results_to_json(results)
     ceiling = next((label for label in summaries if label.startswith("oracle")), None)
@@ -33,6 +42,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             "tasks": args.tasks,
             "episodes": args.episodes,
             "seed": args.seed,
+            "backend": args.backend,
             "scenario": config.to_dict(),
             "summary": summaries,
             "episodes_detail": episodes,
@@ -41,7 +51,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.plot:
         from mtd_ros.views.plots import outcome_bars
 
-        print(f"wrote {outcome_bars(summaries, args.plot, title=f'{args.episodes} episodes per task, seeds from {args.seed}')}")
+        on = " on the twin" if args.backend == "twin" else ""
+        title = f"{args.episodes} episodes per task, seeds from {args.seed}{on}"
+        print(f"wrote {outcome_bars(summaries, args.plot, title=title)}")
     return 0
 
 
@@ -67,7 +79,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks to run")
     ev.add_argument("--episodes", type=int, default=20, help="episodes per task")
     ev.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
-    ev.add_argument("--workers", type=int, default=1, help="processes to run episodes in")
+    ev.add_argument("--workers", type=int, default=1, help="processes to run episodes in (highway backend)")
+    ev.add_argument("--backend", choices=BACKENDS, default="highway",
+                    help="highway: highway-env, the reported tables; twin: the array twin (mtd_ros.twin), --batch "
+                    "episodes at once in one process (its own traffic: other episodes than highway's of the same seeds)")
+    ev.add_argument("--batch", type=int, help="twin: episodes played at once (default: min(64, episodes in the plan))")
     ev.add_argument("--scenario", nargs="*", metavar="KEY=VALUE",
                     help="scenario overrides, e.g. spawn_probability=0.3 (fields of mtd_ros.sim.env.ScenarioConfig)")
     ev.add_argument("--json", help="write the summary and every episode to this JSON file")

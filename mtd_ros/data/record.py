@@ -38,12 +38,14 @@ def _record_chunk(job: dict[str, Any]) -> str:
     set_torch_threads(1)
     episodes = record_episodes(job["policy"], job["tasks"], job["episodes"], job["seed"],
                                ScenarioConfig.from_dict(job["scenario"]), job["teacher"], job["beta"],
-                               labels=[labels_from_spec(spec) for spec in job.get("labels", ())])
+                               labels=[labels_from_spec(spec) for spec in job.get("labels", ())],
+                               backend=job.get("backend", "highway"), batch=job.get("batch"))
+    where = "twin" if job.get("backend") == "twin" else "in-process"
     for e in episodes:
-        e.source = f"in-process seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
+        e.source = f"{where} seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
     folder = Path(job["folder"])
     tmp = folder.with_name(folder.name + ".tmp")
-    recorded = {k: job.get(k) for k in ("policy", "teacher", "beta", "seed")}
+    recorded = {k: job.get(k) for k in ("policy", "teacher", "beta", "seed", "backend")}
     if job.get("labels"):
         recorded["labels"] = job["labels"]
     Dataset.from_episodes(episodes, {"recorded": recorded}).save(tmp)
@@ -54,12 +56,16 @@ def _record_chunk(job: dict[str, Any]) -> str:
 def record(run: dict[str, Any], output: Path, workers: int, progress: bool = True) -> Dataset:
     """Record (or finish recording) the chunks ``run`` describes, then join them into ``output``."""
     run = json.loads(json.dumps(run))  # as record.json holds it (lists, not tuples)
+    if run.get("backend") == "twin" and run.get("labels"):
+        raise ValueError("state labels (counterfactual outcomes, shield labels) play on copies of highway-env's "
+                         "state, which the twin does not have: record them with --backend highway")
     chunks_dir = output / "chunks"
     chunks_dir.mkdir(parents=True, exist_ok=True)
     saved = output / RUN_FILE
     if saved.exists():
         before = json.loads(saved.read_text())
-        changed = sorted(k for k in run if k not in ("command", "episodes") and before.get(k) != run[k])
+        changed = sorted(k for k in run if k not in ("command", "episodes", "batch")
+                         and before.get(k, "highway" if k == "backend" else None) != run[k])
         if changed:
             raise ValueError(f"{output} holds a recording started with other settings ({', '.join(changed)}): "
                              "run the same command to continue it (--episodes may change), or choose another "
@@ -106,6 +112,10 @@ def add_record_arguments(r: argparse.ArgumentParser) -> None:
     r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
     r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
     r.add_argument("--workers", type=int, default=2, help="processes")
+    r.add_argument("--backend", choices=("highway", "twin"), default="highway",
+                   help="highway: highway-env; twin: the array twin (mtd_ros.twin), --batch episodes at once per "
+                   "process (its own traffic; a teacher or labels that read highway-env's state are refused)")
+    r.add_argument("--batch", type=int, help="twin: episodes played at once per chunk (default: min(64, the chunk's))")
     r.add_argument("--scenario", nargs="*", metavar="KEY=VALUE", help="scenario overrides (ScenarioConfig)")
     r.add_argument("-o", "--output", required=True, help="dataset folder to write")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -115,17 +125,23 @@ def run_from_arguments(args: argparse.Namespace, scenario: Any, command: str,
                        check: tuple[str | None, ...] = ()) -> dict[str, Any]:
     """The recording the flags describe (``record``'s ``run``), checked before any worker starts: the policy
     specs (those of the flags and ``check``) build, the counts and ``--beta`` make sense."""
+    from mtd_ros.eval.twin_eval import twin_policy
     from mtd_ros.policies.base import PolicySpec
     from mtd_ros.sim.simulation import Simulation
 
+    backend = getattr(args, "backend", "highway")
     sim = Simulation(scenario)
-    for spec in (args.policy, args.teacher, *check):
-        if spec:
+    for role, spec in (("policy", args.policy), ("teacher", args.teacher), *(("policy", c) for c in check)):
+        if spec and backend == "twin":
+            twin_policy(spec, scenario, role)  # refuses one that reads highway-env's state
+        elif spec:
             PolicySpec.parse(spec).build(sim)  # a bad name or parameter fails here, not in a worker
     if args.episodes < 1 or args.chunk < 1:
         raise ValueError("--episodes and --chunk must be at least 1")
+    if getattr(args, "batch", None) is not None and args.batch < 1:
+        raise ValueError(f"--batch must be at least 1, got {args.batch}")
     if not 0.0 <= args.beta <= 1.0 or (args.beta and not args.teacher):
         raise ValueError("--beta is the chance the teacher drives a step: 0..1, and it needs --teacher")
     return {"policy": args.policy, "teacher": args.teacher, "beta": args.beta, "tasks": list(args.tasks),
             "episodes": args.episodes, "seed": args.seed, "chunk": args.chunk, "scenario": scenario.to_dict(),
-            "command": command}
+            "command": command, "backend": backend, "batch": getattr(args, "batch", None)}

@@ -74,15 +74,21 @@ def evaluate(
     workers: int = 1,
     progress: bool = True,
     threads: int = 1,
+    backend: str = "highway",
+    batch: int | None = None,
 ) -> list[EpisodeResult]:
     """Episodes ``seed .. seed+episodes-1`` of every task; same outcomes for any ``workers``.
 
     ``threads``: torch threads per worker process (the policy's own ``threads``
-    parameter, where it has one, wins).
+    parameter, where it has one, wins). ``backend="twin"`` plays the plan on the twin
+    (``mtd_ros.eval.twin_eval``), ``batch`` episodes at once (default ``min(64, episodes in the plan)``)
+    in one process; ``workers`` is then unused, and the outcomes are the same for any ``batch``.
     """
     policy = PolicySpec.parse(policy) if isinstance(policy, str) else policy
     config = config or ScenarioConfig()
     plan = episode_plan(tuple(tasks), episodes, seed)
+    if backend != "highway":
+        return _evaluate_twin(policy, plan, config, backend, batch, progress, threads)
     sim = Simulation(config)
     set_torch_threads(threads)
     built = policy.build(sim)  # fails fast on a bad name or parameter, before any worker starts
@@ -101,6 +107,19 @@ def evaluate(
                 bar.update(len(chunk))
     bar.close()
     return sorted(results, key=lambda r: r.episode)
+
+
+def _evaluate_twin(policy: PolicySpec, plan: list[EpisodeSpec], config: ScenarioConfig, backend: str,
+                   batch: int | None, progress: bool, threads: int) -> list[EpisodeResult]:
+    from mtd_ros.eval.twin_eval import Evaluated, batch_size, check_backend, play, twin_policy
+
+    check_backend(backend)
+    set_torch_threads(threads)
+    players = [Evaluated(twin_policy(policy, config), EpisodeResult) for _ in range(batch_size(batch, len(plan)))]
+    bar = tqdm(total=len(plan), desc=f"{policy.label} (twin)", unit="ep", disable=not progress, leave=False)
+    results = play(plan, players, config, done=bar.update)
+    bar.close()
+    return results
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
