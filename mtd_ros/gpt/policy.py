@@ -22,9 +22,12 @@ policy answered, unless the host says otherwise through ``observe_executed``
                                           latency on an idle 2-core machine; in lockstep runs of several
                                           episodes at once, 1)
     gpt:check=imagined,check_futures=12,check_accept=2
-                                          ... any of ``imagined``'s settings as ``check_<name>`` (``IMAGINED`` in
-                                          mtd_ros.planning.sampled: futures, horizon, frequency, accept,
-                                          workers); unset, ``imagined``'s default
+                                          ... any of ``imagined``'s settings as ``check_<name>``
+                                          (``IMAGINED_SETTINGS`` in mtd_ros.planning.sampled: futures, horizon,
+                                          frequency, accept, workers, backend); unset, ``imagined``'s default
+    gpt:check=imagined,check_backend=twin,check_futures=64
+                                          ... its futures played on the twin (mtd_ros.planning.imagine_twin:
+                                          every plan on every future as rows of one TwinBatch)
 
 ``check`` names a registered policy with a check (``SETTINGS`` and ``make_check``, as ``imagined`` has): the
 variants of the check tried and not shipped are ``check=imagined_variants`` (``mtd_ros.research.imagined_variants``,

@@ -88,11 +88,10 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
             continue
         position, heading, speed = _state(row)
         car = HumanVehicle(road, position, heading=heading, speed=speed)
-        start, end = car.lane_index[:2]
-        approaching = start.startswith("o")  # on its approach lane: its turn is not seen
-        if not approaching:
-            car.plan_route_to("o" + end[2:] if end.startswith("il") else end)
-        draw(car, i, approaching, rng)
+        hidden = approaching(car.lane_index)  # on its approach lane: its turn is not seen
+        if not hidden:
+            car.plan_route_to(kept_exit(car.lane_index))
+        draw(car, i, hidden, rng)
         road.vehicles.append(car)
     if extend is not None:
         extend(obs, env, rng)
@@ -102,14 +101,36 @@ def imagine(obs: Observation, seed: Any, template: Any, config: ScenarioConfig, 
 
 def reseed(env: Any, rng: np.random.Generator) -> None:
     """The env's and its road's random streams (the spawns, the drivers' styles) drawn again from ``rng``."""
-    env.np_random = np.random.default_rng(rng.integers(2 ** 63))
-    env.road.np_random = np.random.default_rng(rng.integers(2 ** 63))
+    spawns, drivers = stream_seeds(rng)
+    env.np_random = np.random.default_rng(spawns)
+    env.road.np_random = np.random.default_rng(drivers)
+
+
+def stream_seeds(rng: np.random.Generator) -> tuple[int, int]:
+    """What ``reseed`` draws from ``rng``: the seed of the stream that spawns new cars, then of the drivers' (their
+    styles)."""
+    return int(rng.integers(2 ** 63)), int(rng.integers(2 ** 63))
 
 
 def draw_turn(car: Any, rng: np.random.Generator) -> None:
     """A new destination for a car on its approach lane ``o{k} -> ir{k}``: any of the other three arms."""
-    origin = int(car.lane_index[0][1:])
-    car.plan_route_to("o" + str(rng.choice([d for d in range(4) if d != origin])))
+    car.plan_route_to("o" + str(draw_exit(int(car.lane_index[0][1:]), rng)))
+
+
+def draw_exit(origin: int, rng: np.random.Generator) -> int:
+    """The exit of a car that entered from arm ``origin``: any of the other three arms, uniformly."""
+    return int(rng.choice([d for d in range(4) if d != origin]))
+
+
+def approaching(lane_index: tuple) -> bool:
+    """Whether a car on ``lane_index`` is on its approach lane ``o{k} -> ir{k}``, where its turn is not seen."""
+    return str(lane_index[0]).startswith("o")
+
+
+def kept_exit(lane_index: tuple) -> str:
+    """The exit a car in the junction (``ir{k} -> il{d}``) or on its exit lane (``il{d} -> o{d}``) keeps: ``o{d}``."""
+    end = str(lane_index[1])
+    return "o" + end[2:] if end.startswith("il") else end
 
 
 def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -117,4 +138,5 @@ def _state(row: np.ndarray) -> tuple[np.ndarray, float, float]:
     return position, float(row[_F["heading"]]), float(np.hypot(row[_F["vx"]], row[_F["vy"]]))
 
 
-__all__ = ["Draw", "Extend", "draw_prior", "draw_turn", "empty_template", "imagine", "reseed"]
+__all__ = ["Draw", "Extend", "approaching", "draw_exit", "draw_prior", "draw_turn", "empty_template", "imagine",
+           "kept_exit", "reseed", "stream_seeds"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from mtd_ros.core.scenario import ACCELERATIONS, FEATURES, ScenarioConfig
 from mtd_ros.core.tasks import TASKS, check_task
-from mtd_ros.twin.dynamics import frame, lane_table, road_pairs
+from mtd_ros.twin.dynamics import lane_table, run_frames
 from mtd_ros.twin.road import ROAD
 from mtd_ros.twin.state import EGO, TwinState
 from mtd_ros.twin.traffic import EXITS, Draws, leaving, set_up, spawn, tow
@@ -90,10 +90,7 @@ class TwinBatch:
         st.command = COMMANDS[actions]
         st.time = st.time + self.period
         st.steps = st.steps + 1
-        s, lat = lane_table(st)
-        pairs = road_pairs(st)
-        for _ in range(self.frames):
-            s, lat = frame(st, s, lat, self.dt, c.max_speed, pairs)
+        s, _ = run_frames(st, self.frames, self.dt, c.max_speed)
         obs = self.observe(s)
         crashed = st.crashed[:, EGO].copy()
         arrived = self.arrived(s)

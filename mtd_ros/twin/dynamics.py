@@ -7,7 +7,7 @@ A frame is, in highway-env's order:
    and a human driver picks its IDM acceleration behind the leader found on its lane and the
    connected lanes (``Road.neighbour_vehicles``), also on its target lane while the two differ;
    the ego holds its command;
-2. every 7th frame of the road the ``RegulatedRoad`` makes the lower-priority car of each possible
+2. every 7th frame of the road (at 15 Hz) the ``RegulatedRoad`` makes the lower-priority car of each possible
    conflict (constant-speed predictions along the routes, 0.25 .. 2.75 s) stop for one period;
 3. every vehicle moves on the kinematic bicycle model, takes its pending impact, and finds its
    closest lane (position and heading);
@@ -32,7 +32,7 @@ TAU_PURSUIT = 0.5 * TAU_HEADING
 KP_HEADING, KP_LATERAL = 1 / TAU_HEADING, 1 / TAU_LATERAL
 MAX_STEERING_ANGLE = np.pi / 3
 ACC_MAX = 6.0
-REGULATION_PERIOD = 7  # int(1 / dt / RegulatedRoad.REGULATION_FREQUENCY) at 15 Hz
+REGULATION_FREQUENCY = 2  # RegulatedRoad's: the road rules every int(1 / dt / 2) frames (7 at 15 Hz, 2 at 5 Hz)
 PREDICTION_TIMES = np.arange(0.25, 3, 0.25)
 NEIGHBOUR_MARGIN = 1.0
 
@@ -317,7 +317,7 @@ def frame(state: TwinState, s: np.ndarray, lat: np.ndarray, dt: float, max_speed
     pairs = road_pairs(state) if pairs is None else pairs
     steer, acc = act(state, s, lat)
     state.road_steps = state.road_steps + 1
-    due = state.road_steps % REGULATION_PERIOD == 0
+    due = state.road_steps % int(1 / dt / REGULATION_FREQUENCY) == 0
     if due.any():
         regulate(state, s, due, pairs)
     move(state, steer, acc, dt, max_speed)
@@ -326,3 +326,18 @@ def frame(state: TwinState, s: np.ndarray, lat: np.ndarray, dt: float, max_speed
     state.lane[b, i] = closest_lanes(state.heading[b, i], s[b, i], lat[b, i])
     collide(state, dt, pairs)
     return s, lat
+
+
+def run_frames(state: TwinState, frames: int, dt: float, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """``frames`` frames of every row (in place), on the slots in use only; the lane table after the last one."""
+    used = state.used_slots()
+    head = state.head(used)
+    s, lat = lane_table(head)
+    pairs = road_pairs(head)
+    for _ in range(frames):
+        s, lat = frame(head, s, lat, dt, max_speed, pairs)
+    state.set_head(head)
+    full = np.zeros(state.alive.shape + (ROAD.count,))
+    full_lat = np.zeros_like(full)
+    full[:, :used], full_lat[:, :used] = s, lat
+    return full, full_lat

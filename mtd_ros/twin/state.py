@@ -13,6 +13,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 EGO = 0
+ROW_FIELDS = frozenset({"command", "road_steps", "steps", "time", "task", "next_rank", "background_crashes",
+                        "background_gridlocks", "dropped_spawns"})
+"""the fields of one value per row; every other field has one value per slot"""
 
 
 @dataclass
@@ -91,6 +94,24 @@ class TwinState:
     def repeat(self, times: int) -> TwinState:
         """Each row ``times`` times in a row (row r becomes rows r*times .. r*times + times - 1): futures of a state."""
         return TwinState(**{f.name: np.repeat(getattr(self, f.name), times, axis=0) for f in fields(self)})
+
+    def used_slots(self) -> int:
+        """One past the last slot on the road in any row: the frames of a step need look no further."""
+        used = np.flatnonzero(self.alive.any(axis=0))
+        return int(used[-1]) + 1 if len(used) else 1
+
+    def head(self, n: int) -> TwinState:
+        """The first ``n`` slots of every row, as views (a frame rebinds fields: ``set_head`` writes them back)."""
+        return TwinState(**{f.name: getattr(self, f.name) if f.name in ROW_FIELDS else getattr(self, f.name)[:, :n]
+                            for f in fields(self)})
+
+    def set_head(self, head: TwinState) -> None:
+        n = head.slots
+        for f in fields(self):
+            if f.name in ROW_FIELDS:
+                setattr(self, f.name, getattr(head, f.name))
+            else:
+                getattr(self, f.name)[:, :n] = getattr(head, f.name)
 
     def free_slot(self) -> np.ndarray:
         """(B,) the first free human slot of each row, -1 where none is free."""

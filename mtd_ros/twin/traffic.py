@@ -13,7 +13,7 @@ import numpy as np
 
 from mtd_ros.core.scenario import APPROACH_LENGTH, STYLES, ScenarioConfig
 from mtd_ros.core.tasks import DESTINATIONS, TASKS
-from mtd_ros.twin.dynamics import frame, lane_table, road_pairs
+from mtd_ros.twin.dynamics import run_frames
 from mtd_ros.twin.road import ROAD, VEHICLE_LENGTH
 from mtd_ros.twin.state import EGO, TwinState
 
@@ -101,10 +101,7 @@ def set_up(rows: np.ndarray, tasks: np.ndarray, draws: Draws, config: ScenarioCo
     for t in range(n - 1):
         spawn(state, rows, draws, float(np.linspace(0, 80, n)[t]), 0.6, weights)
     dt = 1 / config.simulation_frequency
-    s, lat = lane_table(state)
-    pairs = road_pairs(state)
-    for _ in range(3 * config.simulation_frequency):
-        s, lat = frame(state, s, lat, dt, config.max_speed, pairs)
+    run_frames(state, 3 * config.simulation_frequency, dt, config.max_speed)
     if n > 0:
         spawn(state, rows, draws, 60.0, 1.0, weights, position_deviation=0.1, speed_deviation=0.0, go_straight=True)
     start = APPROACH_LENGTH - config.spawn_distance
