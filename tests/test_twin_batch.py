@@ -80,10 +80,24 @@ def test_bad_arguments_say_what_to_fix():
     with pytest.raises(ValueError, match="seeds for"):
         batch.reset([1, 2, 3])
     with pytest.raises(ValueError, match="slots"):
-        TwinBatch(1, "left", ScenarioConfig(initial_vehicles=30)).reset([0])
+        TwinBatch(1, "left", ScenarioConfig(initial_vehicles=40)).reset([0])
 
 
 def test_the_twin_runs_without_highway_env():
     code = ("import sys, numpy as np; from mtd_ros.twin.batch import TwinBatch; b = TwinBatch(2, 'left'); "
             "b.reset([0, 1]); b.step([1, 2]); assert 'highway_env' not in sys.modules, 'highway_env imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_prepared_episode_is_the_episode_set_up_alone():
+    alone = TwinBatch(2, "right")
+    first = alone.reset([5, 6])
+    ahead = TwinBatch(2, "right")
+    ahead.prepare([6, 5, 7], [2, 2, 2])
+    assert ahead.is_prepared(2, 7) and ahead.is_prepared(2, 5)
+    assert np.array_equal(ahead.reset([5, 6]), first)
+    assert not ahead.is_prepared(2, 5) and ahead.is_prepared(2, 7)
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        actions = rng.integers(0, 3, 2)
+        assert np.array_equal(alone.step(actions).obs, ahead.step(actions).obs)

@@ -61,6 +61,7 @@ class TwinBatch:
         self.seeds = np.zeros(batch, dtype=np.int64)
         self.outcome = np.zeros(batch, dtype=np.int64)
         self.returns = np.zeros(batch)
+        self._ready: dict[tuple[int, int], tuple] = {}
 
     # --- episodes -------------------------------------------------------------------
 
@@ -73,13 +74,43 @@ class TwinBatch:
             raise ValueError(f"{len(seeds)} seeds for {len(rows)} rows")
         if tasks is not None:
             self.tasks[rows] = [TASKS.index(check_task(t)) if isinstance(t, str) else int(t) for t in tasks]
-        self.draws.seed(rows, seeds)
         self.seeds[rows] = seeds
-        self.state.put(rows, set_up(rows, self.tasks[rows], self.draws, self.config, self.slots))
+        keys = [(int(t), int(seed)) for t, seed in zip(self.tasks[rows], seeds)]
+        warm = np.array([key in self._ready for key in keys], dtype=bool)
+        for row, key in zip(rows[warm], [k for k, w in zip(keys, warm) if w]):
+            state, uniform, normal, used = self._ready.pop(key)
+            self.state.put(np.array([row]), state)
+            self.draws.uniform[row], self.draws.normal[row], self.draws.used[row] = uniform, normal, used
+        cold = rows[~warm]
+        if len(cold):
+            self.draws.seed(cold, seeds[~warm])
+            self.state.put(cold, set_up(cold, self.tasks[cold], self.draws, self.config, self.slots))
         self.outcome[rows] = NONE
         self.returns[rows] = 0.0
         s, _ = lane_table(self.state)
         return self.observe(s)[rows]
+
+    def prepare(self, seeds: np.ndarray | list[int], tasks: np.ndarray | list[int]) -> None:
+        """Set up the episodes of ``seeds`` (``tasks``: indexes into TASKS) ahead, all in one batch: a later
+        ``reset`` to one of them takes its state from here (the same state: an episode depends on its task and
+        seed only). Setting up many episodes at once costs far less per episode than one at a time."""
+        seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        tasks = np.asarray(tasks, dtype=np.int64).reshape(-1)
+        if len(seeds) == 0:
+            return
+        rows = np.arange(len(seeds))
+        draws = Draws(len(seeds), self.draws.uniform.shape[1])
+        draws.seed(rows, seeds)
+        state = set_up(rows, tasks, draws, self.config, self.slots)
+        for k in rows:
+            self._ready[(int(tasks[k]), int(seeds[k]))] = (state.take(np.array([k])), draws.uniform[k].copy(),
+                                                           draws.normal[k].copy(), int(draws.used[k]))
+
+    def is_prepared(self, task: int, seed: int) -> bool:
+        return (int(task), int(seed)) in self._ready
+
+    def forget_prepared(self) -> None:
+        self._ready.clear()
 
     def step(self, actions: np.ndarray | list[int]) -> StepResult:
         """One decision in every row (rows whose episode ended step on; ``reset`` them to go on)."""

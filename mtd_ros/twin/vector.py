@@ -42,6 +42,8 @@ from mtd_ros.twin.batch import ARRIVED, DEFAULT_SLOTS, OUTCOME_NAMES, TwinBatch
 
 __all__ = ["OUTCOME_NAMES", "TwinVectorEnv", "make_sb3_vec_env", "observation_space"]  # and TwinVecEnv, made lazily
 
+PREPARE_AT_ONCE = 1024
+"""episodes set up together when a row needs its next one (at least two per row)"""
 INFO_KEYS = ("outcome", "background_crashes", "background_gridlocks", "dropped_spawns", "speed", "time", "seed")
 
 
@@ -116,6 +118,7 @@ class TwinVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"{len(names)} tasks for {self.num_envs} envs")
             self.batch.tasks[:] = [TASKS.index(check_task(t)) for t in names]
         self.episodes[:] = 0
+        self.batch.forget_prepared()
         rows = np.arange(self.num_envs)
         obs = self.start(rows)
         self.needs_reset = False
@@ -153,13 +156,27 @@ class TwinVectorEnv(gym.vector.VectorEnv):
     # --- rows ---------------------------------------------------------------------------
 
     def start(self, rows: np.ndarray) -> np.ndarray:
-        """Begin the next episode of ``rows`` (seed: base + k * num_envs); their first observations."""
+        """Begin the next episode of ``rows`` (seed: base + k * num_envs); their first observations.
+
+        The set-up of an episode (3 s of warm-up frames) costs about as much for one row as for hundreds, so when a
+        row's next episode is not set up yet, the next ``ahead`` episodes of every row are set up together."""
         seeds = self.base_seeds[rows] + self.episodes[rows] * self.num_envs
+        tasks = self.batch.tasks[rows]
+        if not all(self.batch.is_prepared(t, s) for t, s in zip(tasks, seeds)):
+            self.prepare_ahead()
         self.episodes[rows] += 1
         self.returns[rows] = 0.0
         self.lengths[rows] = 0
         self.started[rows] = time.perf_counter()
         return self.present(self.batch.reset(seeds, rows=rows))
+
+    def prepare_ahead(self) -> None:
+        ahead = max(2, -(-PREPARE_AT_ONCE // self.num_envs))
+        rows = np.repeat(np.arange(self.num_envs), ahead)
+        seeds = self.base_seeds[rows] + (self.episodes[rows] + np.tile(np.arange(ahead), self.num_envs)) * self.num_envs
+        tasks = self.batch.tasks[rows]
+        todo = np.array([not self.batch.is_prepared(t, s) for t, s in zip(tasks, seeds)], dtype=bool)
+        self.batch.prepare(seeds[todo], tasks[todo])
 
     def present(self, obs: np.ndarray) -> np.ndarray:
         return normalise(obs) if self.normalise else obs
