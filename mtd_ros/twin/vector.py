@@ -42,7 +42,7 @@ from mtd_ros.twin.batch import ARRIVED, DEFAULT_SLOTS, OUTCOME_NAMES, TwinBatch
 
 __all__ = ["OUTCOME_NAMES", "TwinVectorEnv", "make_sb3_vec_env", "observation_space"]  # and TwinVecEnv, made lazily
 
-PREPARE_AT_ONCE = 1024
+PREPARE_AT_ONCE = 256
 """episodes set up together when a row needs its next one (at least two per row)"""
 INFO_KEYS = ("outcome", "background_crashes", "background_gridlocks", "dropped_spawns", "speed", "time", "seed")
 
