@@ -16,7 +16,7 @@ from typing import Generic, Protocol, TypeVar
 import numpy as np
 
 from mtd_ros.core.scenario import FEATURES, ScenarioConfig
-from mtd_ros.core.tasks import check_action
+from mtd_ros.core.tasks import TASKS, check_action
 from mtd_ros.policies.base import Policy, PolicyError, PolicySpec, make_policy, needs_simulator
 from mtd_ros.sim.simulation import EpisodeSpec
 from mtd_ros.twin.batch import OUTCOME_NAMES, TwinBatch
@@ -25,6 +25,8 @@ from mtd_ros.wire.messages import Observation
 BACKENDS: tuple[str, ...] = ("highway", "twin")
 DEFAULT_BATCH = 64
 IDLE = 1
+PREPARE_AHEAD = 256
+"""episodes of the plan set up together when a row needs its next one"""
 """the action of a row with no episode left to play (it plays its last episode again, unseen)"""
 
 T = TypeVar("T")
@@ -116,6 +118,9 @@ def play(plan: list[EpisodeSpec], players: list[Player[T]], config: ScenarioConf
             restart.append(r)
             if following < len(plan):
                 playing[r], shown[r] = following, plan[following]
+                if not twin.is_prepared(TASKS.index(plan[following].task), plan[following].seed):
+                    ahead = plan[following:following + PREPARE_AHEAD]  # set up together: far cheaper than one by one
+                    twin.prepare([spec.seed for spec in ahead], [TASKS.index(spec.task) for spec in ahead])
                 following += 1
             else:
                 playing[r] = None
