@@ -23,6 +23,7 @@ def rule_on_twin() -> list[EpisodeResult]:
     return evaluate("rule", ["left", "right"], episodes=3, seed=100, backend="twin", batch=6, progress=False)
 
 
+@pytest.mark.slow
 def test_twin_results_do_not_depend_on_the_batch(rule_on_twin):
     for batch in (1, 4):
         assert evaluate("rule", ["left", "right"], episodes=3, seed=100, backend="twin", batch=batch,

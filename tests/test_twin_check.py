@@ -76,6 +76,7 @@ def test_without_spawns_the_twin_counts_what_highway_counts(frequency):
     assert len({n for c in counts for n in c}) > 1  # the scenes are neither all crash-free nor all lost
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_decision():
     config = ScenarioConfig()
     (obs, proposal), = committed("straight", 508, config, 1)
@@ -95,6 +96,7 @@ def test_the_backend_is_checked():
         imagined_check(None, backend="twin", workers=2)
 
 
+@pytest.mark.slow
 def test_gpt_drives_with_its_check_on_the_twin(monkeypatch):
     from mtd_ros.eval.evaluation import evaluate
 

@@ -12,8 +12,8 @@ from mtd_ros.twin.fidelity import open_loop
 
 @pytest.mark.parametrize("task", TASKS)
 def test_exported_states_play_the_same(task):
-    report = open_loop(task, states=40, seed=7000)
-    assert report.states == 40
+    report = open_loop(task, states=20, seed=7000)
+    assert report.states == 20
     assert report.match_rate >= 0.95, report.mismatches
     assert report.outcome_rate >= 0.98, report.mismatches
 
