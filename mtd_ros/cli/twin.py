@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -39,12 +40,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     rows = compare_rates(highway, twin, args.alpha)
     if not rows:
         raise ValueError(f"{args.highway} and {args.twin} share no policy label and task")
-    print("| policy | task | outcome | highway-env (95 % CI) | twin (95 % CI) | p | same at 95 % |")
+    print("| policy | task | episodes (highway / twin) | highway-env success [95 % CI] / crash / timeout % "
+          "| twin success [95 % CI] / crash / timeout % | smallest p | same at 95 % |")
     print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        h, t = r["highway_ci95"], r["twin_ci95"]
-        print(f"| {r['policy']} | {r['task']} | {r['outcome']} | {r['highway']:.1%} ({h[0]:.1%}-{h[1]:.1%}) "
-              f"| {r['twin']:.1%} ({t[0]:.1%}-{t[1]:.1%}) | {r['p']:.2f} | {'yes' if r['same'] else 'NO'} |")
+    for (policy, task), group in itertools.groupby(rows, key=lambda r: (r["policy"], r["task"])):
+        group = list(group)
+        h, t = (" / ".join(f"{100 * r[side]:.1f}" + (" [{:.1f}, {:.1f}]".format(*(100 * x for x in r[f"{side}_ci95"]))
+                                                         if r["outcome"] == "arrived" else "") for r in group)
+                for side in ("highway", "twin"))
+        p = min(r["p"] for r in group)
+        same = all(r["same"] for r in group)
+        print(f"| {policy} | {task} | {group[0]['n_highway']} / {group[0]['n_twin']} | {h} | {t} | {p:.2f} "
+              f"| {'yes' if same else 'NO'} |")
     if args.json:
         write_json(args.json, {"command": " ".join(sys.argv), "rows": rows})
     return 0
