@@ -2,7 +2,7 @@
 
     mtd twin open-loop --states 200 --seed 7100               # exported states, same actions, spawns held out
     mtd twin compare highway.json twin.json                   # `mtd evaluate --json` of both backends, same policy
-    mtd twin traffic --episodes 200 --seed 30000              # cars on the road / in view, junction arrivals
+    mtd twin traffic --episodes 300 --seed 30000              # cars on the road / in view, junction arrivals
 """
 
 from __future__ import annotations
@@ -92,8 +92,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("--alpha", type=float, default=0.05)
     cp.set_defaults(func=cmd_compare)
     tr = commands.add_parser("traffic", help="cars on the road / in view per step, junction arrivals per minute")
-    tr.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    tr.add_argument("--episodes", type=int, default=100, help="per task and backend")
+    tr.add_argument("--tasks", nargs="+", default=["left"], choices=TASKS,
+                    help="the ego waits before the junction, so the task changes nothing but its route")
+    tr.add_argument("--episodes", type=int, default=300, help="per task and backend")
     tr.add_argument("--seed", type=int, default=30000)
     tr.set_defaults(func=cmd_traffic)
     for parser in (ol, tr):

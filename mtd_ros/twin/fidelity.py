@@ -168,14 +168,14 @@ def traffic(backend: str, task: str, episodes: int, seed: int, config: ScenarioC
         env = make_env(task, config)
         for e in range(episodes):
             obs, _ = env.reset(seed=seed + e)
-            entered: set[int] = set()
+            entered: set = set()  # the cars themselves: an id() can be reused once a car is gone
             done, road, view = False, [], []
             while not done:
                 obs, _, terminated, truncated, _ = env.step(0)
                 done = terminated or truncated
                 road.append(len(env.road.vehicles) - 1)
                 view.append(int((obs[1:, 0] > 0.5).sum()))
-                entered |= {id(v) for v in env.road.vehicles if v is not env.vehicle and v.lane_index[0][:2] == "ir"}
+                entered |= {v for v in env.road.vehicles if v is not env.vehicle and v.lane_index[0][:2] == "ir"}
             on_road.append(np.mean(road))
             in_view.append(np.mean(view))
             per_minute.append(len(entered) / (len(road) / config.policy_frequency / 60))
