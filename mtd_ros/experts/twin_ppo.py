@@ -172,7 +172,7 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
             torch.cuda.set_rng_state_all(saved["cuda_rng"])
         shuffle.bit_generator.state = saved["shuffle_rng"]
         state = saved["state"]
-        with np.load(run.env_file) as arrays:
+        with np.load(run.env_file, allow_pickle=False) as arrays:
             load_env_state(env, arrays)
         obs = saved["obs"].numpy()
     else:
