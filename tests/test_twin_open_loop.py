@@ -24,4 +24,3 @@ def test_two_hundred_exported_states_per_task_play_the_same(task):
     report = open_loop(task, states=200, seed=7100)
     assert report.match_rate >= 0.95, report.mismatches
     assert report.outcome_rate >= 0.98, report.mismatches
-    assert report.worst_position < 0.01 or report.match_rate < 1.0

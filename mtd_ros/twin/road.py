@@ -47,6 +47,8 @@ class Road:
     from_junction: np.ndarray  # lane starts at an ``ir`` node (inside the junction)
     exit_lane: np.ndarray  # lane goes from ``il`` to ``o``
     routes: np.ndarray  # (4, 4, 3): the lanes from entry a to exit b (a != b)
+    straight: np.ndarray  # the numbers of the straight lanes
+    circular: np.ndarray  # the numbers of the arcs
 
     @property
     def count(self) -> int:
@@ -74,26 +76,18 @@ class Road:
         x, y = x[..., None], y[..., None]
         s = np.empty(x.shape[:-1] + (self.count,))
         lat = np.empty_like(s)
-        k = self._straight
+        k = self.straight
         dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
         axes = self.axes[k]
         s[..., k] = dx * axes[:, 0] + dy * axes[:, 1]
         lat[..., k] = dx * axes[:, 2] + dy * axes[:, 3]
-        k = self._circular
+        k = self.circular
         dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
         phase, radius, turn = self.start_phase[k], self.radius[k], self.turn[k]
         phi = phase + wrap_to_pi(np.arctan2(dy, dx) - phase)
         s[..., k] = turn * (phi - phase) * radius
         lat[..., k] = turn * (radius - np.hypot(dx, dy))
         return s, lat
-
-    @property
-    def _straight(self) -> np.ndarray:
-        return np.flatnonzero(self.kind == STRAIGHT)
-
-    @property
-    def _circular(self) -> np.ndarray:
-        return np.flatnonzero(self.kind == CIRCULAR)
 
     def heading_at(self, lanes: np.ndarray, s: np.ndarray) -> np.ndarray:
         circular = self.kind[lanes] == CIRCULAR
@@ -201,6 +195,7 @@ def build_road() -> Road:
         speed_limit=np.full(n, SPEED_LIMIT), search=search, search_offset=search_offset,
         from_junction=np.array([f.startswith("ir") for f, _, _ in names]),
         exit_lane=np.array([f.startswith("il") and t.startswith("o") for f, t, _ in names]), routes=routes,
+        straight=np.flatnonzero(kind == STRAIGHT), circular=np.flatnonzero(kind == CIRCULAR),
     )
 
 

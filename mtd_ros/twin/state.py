@@ -88,9 +88,6 @@ class TwinState:
         for f in fields(self):
             getattr(self, f.name)[rows] = getattr(other, f.name)
 
-    def copy(self) -> TwinState:
-        return TwinState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
-
     def repeat(self, times: int) -> TwinState:
         """Each row ``times`` times in a row (row r becomes rows r*times .. r*times + times - 1): futures of a state."""
         return TwinState(**{f.name: np.repeat(getattr(self, f.name), times, axis=0) for f in fields(self)})
