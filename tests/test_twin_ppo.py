@@ -52,13 +52,19 @@ def test_a_short_run_lowers_the_value_loss_and_raises_the_return(tmp_path):
     assert np.mean(returns[-third:]) > np.mean(returns[:third])
 
 
-def test_the_expert_loads_through_the_expert_policy(tmp_path):
+def test_the_expert_and_each_snapshot_load_through_the_expert_policy(tmp_path):
     from mtd_ros.policies.base import make_policy
     from mtd_ros.sim.simulation import Simulation
 
-    train_twin_ppo(PPOConfig(steps=256, **SMALL), tmp_path, progress=False)
-    policy = make_policy("expert", right=str(tmp_path / "expert.json"), tasks="right")
+    train_twin_ppo(PPOConfig(steps=512, **SMALL), tmp_path, progress=False)
+    snapshots = sorted(p.name for p in (tmp_path / "checkpoints").glob("*.json"))
+    assert snapshots == ["step_256.json", "step_512.json"]
     sim = Simulation()
     obs = sim.start(0, "right", 1)
-    policy.reset("right", 1)
-    assert policy.act(obs) in (0, 1, 2)
+    probs = []
+    for path in (tmp_path / "expert.json", tmp_path / "checkpoints" / "step_512.json"):
+        policy = make_policy("expert", right=str(path), tasks="right")
+        policy.reset("right", 1)
+        assert policy.act(obs) in (0, 1, 2)
+        probs.append(policy.action_probs("right", obs.matrix[None]))
+    assert np.array_equal(probs[0], probs[1])  # the last snapshot is the exported expert

@@ -9,7 +9,8 @@ A checkpoint (``checkpoint.pt`` + ``checkpoint_env.npz``, written every ``checkp
 the end) holds everything the next update reads: the weights, Adam's moments, torch's and the shuffle's random
 states, the twin's arrays, the current observation and the counters. A run killed at any point and started
 again with the same command continues from its last checkpoint and ends with the same weights as a run never
-killed (``tests/test_twin_ppo.py``). ``curve.csv`` has one row per finished episode (the columns of
+killed (``tests/test_twin_ppo.py``). Each checkpoint also exports the policy to ``checkpoints/step_N.json``
+(N env steps), for choosing a checkpoint on tuning seeds. ``curve.csv`` has one row per finished episode (the columns of
 ``mtd train-expert``'s), ``updates.csv`` one per update (losses, KL, clip fraction, steps/s).
 """
 
@@ -196,6 +197,9 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
                    run.out / "checkpoint.tmp.pt")
         os.replace(run.out / "checkpoint_env.tmp.npz", run.env_file)
         os.replace(run.out / "checkpoint.tmp.pt", run.checkpoint)
+        export(policy, run.out / "checkpoints" / f"step_{state['env_step']}.json", algo=cfg.algo, task=cfg.task,
+               meta={"training": {"trainer": "twin_ppo", "env_steps_done": state["env_step"], "config": asdict(cfg),
+                                  "command": command, "wall_s": round(state["wall_s"], 1)}})
 
     shape = (cfg.rollout, cfg.envs)
     done_here = 0
