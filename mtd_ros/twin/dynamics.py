@@ -14,11 +14,18 @@ A frame is, in highway-env's order:
 4. every pair of vehicles is checked for collision (separating axes, with this frame's
    displacement): touching cars crash, cars about to touch get an impact for the next move.
 
+The frames of a decision step run on ``Cars``: the vehicles on the road, one entry per car (the set
+changes only between decision steps), so that a frame is plain 1-D arithmetic over the cars and
+their ``(M, L)`` lane table, with no empty slots; ``run_frames`` takes them out of the ``(B, N)``
+state and writes them back.
+
 The constants are highway-env's (``ControlledVehicle``, ``IDMVehicle``, ``RegulatedRoad``);
 ``tests/test_twin_open_loop.py`` compares frames against highway-env from exported states.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,19 +44,28 @@ PREDICTION_TIMES = np.arange(0.25, 3, 0.25)
 NEIGHBOUR_MARGIN = 1.0
 
 
+
+LANES = ROAD.count
+ON_LANE_END = ROAD.length + VEHICLE_LENGTH
+SWITCH_AT = ROAD.length - VEHICLE_LENGTH / 2  # follow_road switches lanes past this longitudinal coordinate
+SEARCH_COLUMNS = tuple((np.flatnonzero(ROAD.search[:, k] >= 0), ROAD.search[ROAD.search[:, k] >= 0, k],
+                        ROAD.search_offset[ROAD.search[:, k] >= 0, k]) for k in range(ROAD.search.shape[1]))
+"""for each column k of the neighbour search: the lanes that search a k-th lane, that lane, its offset"""
+
+
 def not_zero(x: np.ndarray, eps: float = 1e-2) -> np.ndarray:
     return np.where(np.abs(x) > eps, x, np.where(x >= 0, eps, -eps))
 
 
 def gather(table: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``table[b, i, index[b, i]]`` for a (B, N, L) table and a (B, N) index."""
+    """``table[..., k, index[..., k]]``: one entry of the last axis per entry of ``index``."""
     return np.take_along_axis(table, index[..., None], axis=-1)[..., 0]
 
 
 def lane_table(state: TwinState) -> tuple[np.ndarray, np.ndarray]:
     """Every vehicle's (longitudinal, lateral) coordinates on every lane, (B, N, L) each (zeros in empty slots)."""
     b, i = np.nonzero(state.alive)
-    s = np.zeros(state.alive.shape + (ROAD.count,))
+    s = np.zeros(state.alive.shape + (LANES,))
     lat = np.zeros_like(s)
     s[b, i], lat[b, i] = ROAD.coordinates(state.x[b, i], state.y[b, i])
     return s, lat
@@ -63,110 +79,175 @@ def closest_lanes(heading: np.ndarray, s: np.ndarray, lat: np.ndarray) -> np.nda
 
 
 def on_lanes(s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """``lane.on_lane(position, margin=1)`` of every slot on every lane, (B, N, L)."""
-    return (np.abs(lat) <= 2.0 + NEIGHBOUR_MARGIN) & (s >= -VEHICLE_LENGTH) & (s < ROAD.length + VEHICLE_LENGTH)
+    """``lane.on_lane(position, margin=1)`` of every car on every lane, shaped as ``s``."""
+    return (np.abs(lat) <= 2.0 + NEIGHBOUR_MARGIN) & (s >= -VEHICLE_LENGTH) & (s < ON_LANE_END)
 
 
-def leaders(state: TwinState, s: np.ndarray, on: np.ndarray, b: np.ndarray, i: np.ndarray,
-            lanes: np.ndarray) -> np.ndarray:
-    """The front vehicle of slots ``(b, i)`` searched on ``lanes`` and their connected lanes: a slot, or -1."""
-    n = state.slots
-    search = ROAD.search[lanes]  # (M, K)
-    rows, others = b[:, None, None], np.arange(n)[None, None, :]
-    on_k = on[rows, others, search[:, :, None]] & (search >= 0)[:, :, None]  # (M, K, N)
-    first = np.argmax(on_k, axis=1)  # the first searched lane each other vehicle is on
-    matched = on_k.any(axis=1)
-    m = np.arange(len(b))[:, None]
-    s_v = s[b[:, None], np.arange(n)[None, :], search[m, first]] + ROAD.search_offset[lanes][m, first]
-    s_i = s[b, i, lanes]
-    ahead = matched & state.alive[b] & (np.arange(n)[None, :] != i[:, None]) & (s_i[:, None] <= s_v)
-    value = np.where(ahead, s_v, np.inf)
-    ties = ahead & (value == value.min(axis=1, keepdims=True))
-    front = np.argmax(np.where(ties, state.rank[b], -1), axis=1)  # the later one on a tie
-    return np.where(ties.any(axis=1), front, -1)
+@dataclass
+class Cars:
+    """The vehicles on the road during one decision step's frames: entry m is slot ``slot[m]`` of row ``row[m]``
+    (in (row, slot) order); ``index`` (B, N) maps a slot back to its entry (-1: empty)."""
+
+    row: np.ndarray
+    slot: np.ndarray
+    index: np.ndarray
+    ego: np.ndarray  # bool
+    command: np.ndarray  # the row's ego command (used where ``ego``)
+    rank_table: np.ndarray  # (B, N) the state's ranks, for the leader search's ties
+    pairs: tuple[np.ndarray, np.ndarray, np.ndarray]  # (row, first, second) entries, ``road_pairs`` order
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    lane: np.ndarray
+    route: np.ndarray  # (M, 3)
+    leg: np.ndarray
+    crashed: np.ndarray
+    impact: np.ndarray  # (M, 2)
+    has_impact: np.ndarray
+    target_speed: np.ndarray
+    delta: np.ndarray
+    time_wanted: np.ndarray
+    distance_wanted: np.ndarray
+    comfort_acc_max: np.ndarray
+    comfort_acc_min: np.ndarray
+    yielding: np.ndarray
+    rank: np.ndarray
+
+    MOVING = ("x", "y", "heading", "speed", "lane", "leg", "crashed", "impact", "has_impact", "target_speed",
+              "yielding")
+    """the fields a frame changes (``put`` writes these back)"""
+    FIXED = ("route", "delta", "time_wanted", "distance_wanted", "comfort_acc_max", "comfort_acc_min", "rank")
+
+    @classmethod
+    def take(cls, state: TwinState) -> Cars:
+        row, slot = np.nonzero(state.alive)
+        index = np.full(state.alive.shape, -1)
+        index[row, slot] = np.arange(len(row))
+        r, i, j = road_pairs(state)
+        fields = {name: getattr(state, name)[row, slot] for name in cls.MOVING + cls.FIXED}
+        return cls(row=row, slot=slot, index=index, ego=slot == EGO, command=state.command[row],
+                   rank_table=state.rank, pairs=(r, index[r, i], index[r, j]), **fields)
+
+    def put(self, state: TwinState) -> None:
+        for name in self.MOVING:
+            getattr(state, name)[self.row, self.slot] = getattr(self, name)
+
+    @property
+    def count(self) -> int:
+        return len(self.row)
+
+    @property
+    def target(self) -> np.ndarray:
+        return gather(self.route, self.leg)
 
 
-def idm(state: TwinState, s: np.ndarray, b: np.ndarray, i: np.ndarray, front: np.ndarray) -> np.ndarray:
-    """``IDMVehicle.acceleration`` of slots ``(b, i)`` behind ``front`` (the distance on each one's own lane)."""
-    v, heading, lane = state.speed[b, i], state.heading[b, i], state.lane[b, i]
-    cam, cmin = state.comfort_acc_max[b, i], state.comfort_acc_min[b, i]
-    target = np.clip(state.target_speed[b, i], 0, ROAD.speed_limit[lane])
-    acc = cam * (1 - np.power(np.maximum(v, 0) / np.abs(not_zero(target)), state.delta[b, i]))
+def on_lane(table: np.ndarray, lanes: np.ndarray, cars: np.ndarray | None = None) -> np.ndarray:
+    """``table[m, lanes[m]]`` of an (M, L) table, for every car or for the entries ``cars``."""
+    if cars is None:
+        return gather(table, lanes)
+    return table.reshape(-1)[cars * table.shape[1] + lanes]
+
+
+def search_table(cars: Cars, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
+    """What a neighbour search from each lane sees of every slot, (B, N, L) flattened: the slot's longitudinal
+    coordinate on the first searched lane (the lane itself, its next, its previous lanes) it is on, plus that
+    lane's offset; inf where the slot is on none of them or empty."""
+    on = on_lanes(s, lat)
+    seen = np.full((cars.count, LANES), np.inf)
+    for lanes, searched, offset in reversed(SEARCH_COLUMNS):  # the first searched lane wins
+        seen[:, lanes] = np.where(on[:, searched], s[:, searched] + offset, seen[:, lanes])
+    table = np.full(cars.index.shape + (LANES,), np.inf)
+    table[cars.row, cars.slot] = seen
+    return table.reshape(-1)
+
+
+def leaders(cars: Cars, s: np.ndarray, table: np.ndarray, m: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+    """The front vehicle of the cars ``m`` searched on ``lanes`` and their connected lanes (``search_table``):
+    an entry of ``cars``, or -1. On a tie the later one in road order."""
+    slots = cars.index.shape[1]
+    row = cars.row[m]
+    s_v = table[((row * slots) * LANES + lanes)[:, None] + np.arange(slots) * LANES]  # (F, N)
+    s_i = on_lane(s, lanes, m)
+    value = np.where(s_i[:, None] <= s_v, s_v, np.inf)
+    value[np.arange(len(m)), cars.slot[m]] = np.inf  # not itself
+    nearest = value.min(axis=1)
+    ties = value == nearest[:, None]
+    front = np.argmax(np.where(ties, cars.rank_table[row], -1), axis=1)
+    return np.where(nearest < np.inf, cars.index[row, front], -1)
+
+
+def idm(cars: Cars, s: np.ndarray, m: np.ndarray, front: np.ndarray) -> np.ndarray:
+    """``IDMVehicle.acceleration`` of the cars ``m`` behind ``front`` (the distance on each one's own lane)."""
+    v, heading, lane = cars.speed[m], cars.heading[m], cars.lane[m]
+    cam, cmin = cars.comfort_acc_max[m], cars.comfort_acc_min[m]
+    target = np.clip(cars.target_speed[m], 0, ROAD.speed_limit[lane])
+    acc = cam * (1 - np.power(np.maximum(v, 0) / np.abs(not_zero(target)), cars.delta[m]))
     has = front >= 0
-    f = np.maximum(front, 0)
-    distance = s[b, f, lane] - s[b, i, lane]  # lane_distance_to, on the follower's own lane
+    f = np.where(has, front, m)  # (no front: any car, the value is not used)
+    distance = on_lane(s, lane, f) - on_lane(s, lane, m)  # lane_distance_to, on the follower's own lane
     cos_h, sin_h = np.cos(heading), np.sin(heading)
-    vf, hf = state.speed[b, f], state.heading[b, f]
+    vf, hf = cars.speed[f], cars.heading[f]
     dv = (v * cos_h - vf * np.cos(hf)) * cos_h + (v * sin_h - vf * np.sin(hf)) * sin_h
     ab = -cam * cmin
-    gap = state.distance_wanted[b, i] + v * state.time_wanted[b, i] + v * dv / (2 * np.sqrt(ab))
+    gap = cars.distance_wanted[m] + v * cars.time_wanted[m] + v * dv / (2 * np.sqrt(ab))
     return np.where(has, acc - cam * np.power(gap / not_zero(distance), 2), acc)
 
 
-def steering(state: TwinState, b: np.ndarray, i: np.ndarray, target: np.ndarray, s: np.ndarray,
-             lat: np.ndarray) -> np.ndarray:
-    """``ControlledVehicle.steering_control`` of slots ``(b, i)`` towards their target lanes."""
-    s_t, lat_t = s[b, i, target], lat[b, i, target]
-    v = state.speed[b, i]
+def steering(cars: Cars, target: np.ndarray, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
+    """``ControlledVehicle.steering_control`` of every car towards its target lane."""
+    s_t, lat_t = on_lane(s, target), on_lane(lat, target)
+    v = cars.speed
     future_heading = ROAD.heading_at(target, s_t + v * TAU_PURSUIT)
     lateral_speed = -KP_LATERAL * lat_t
     heading_command = np.arcsin(np.clip(lateral_speed / not_zero(v), -1, 1))
     heading_ref = future_heading + np.clip(heading_command, -np.pi / 4, np.pi / 4)
-    heading_rate = KP_HEADING * wrap_to_pi(heading_ref - state.heading[b, i])
+    heading_rate = KP_HEADING * wrap_to_pi(heading_ref - cars.heading)
     slip = np.arcsin(np.clip(VEHICLE_LENGTH / 2 / not_zero(v) * heading_rate, -1, 1))
     return np.clip(np.arctan(2 * np.tan(slip)), -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
 
 
-def follow_road(state: TwinState, s: np.ndarray) -> None:
+def follow_road(cars: Cars, s: np.ndarray) -> None:
     """Switch to the route's next lane 2.5 m before the end of the target lane (the route's last lane stays)."""
-    target = state.target
-    s_t = gather(s, target)
-    driving = state.alive & ~state.crashed
-    driving[:, EGO] = state.alive[:, EGO]  # a crashed IDM car stops acting; the ego's act goes on
-    switch = driving & (s_t > ROAD.length[target] - VEHICLE_LENGTH / 2) & (state.leg < 2)
-    nxt = np.take_along_axis(state.route, np.minimum(state.leg + 1, 2)[..., None], axis=-1)[..., 0]
-    state.leg = np.where(switch & (nxt >= 0), state.leg + 1, state.leg)
+    target = cars.target
+    driving = ~cars.crashed | cars.ego  # a crashed IDM car stops acting; the ego's act goes on
+    switch = driving & (on_lane(s, target) > SWITCH_AT[target]) & (cars.leg < 2)
+    nxt = gather(cars.route, np.minimum(cars.leg + 1, 2))
+    cars.leg = np.where(switch & (nxt >= 0), cars.leg + 1, cars.leg)
 
 
-def act(state: TwinState, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every slot's (steering, acceleration) for this frame; the target lanes advance in place."""
-    follow_road(state, s)
-    target = state.target
-    steer, acc = np.zeros(state.alive.shape), np.zeros(state.alive.shape)
-    b, i = np.nonzero(state.alive)
-    steer[b, i] = steering(state, b, i, target[b, i], s, lat)
-    driving = state.alive & ~state.crashed
-    driving[:, EGO] = False
-    b, i = np.nonzero(driving)
-    if len(b):
-        on = on_lanes(s, lat)
-        lane = state.lane[b, i]
-        a = idm(state, s, b, i, leaders(state, s, on, b, i, lane))
-        changing = np.flatnonzero(lane != target[b, i])
+def act(cars: Cars, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every car's (steering, acceleration) for this frame; the target lanes advance in place."""
+    follow_road(cars, s)
+    target = cars.target
+    steer = steering(cars, target, s, lat)
+    acc = np.where(cars.ego, cars.command, 0.0)
+    m = np.flatnonzero(~cars.crashed & ~cars.ego)
+    if len(m):
+        table = search_table(cars, s, lat)
+        lane = cars.lane[m]
+        a = idm(cars, s, m, leaders(cars, s, table, m, lane))
+        changing = np.flatnonzero(lane != target[m])
         if len(changing):
-            bc, ic = b[changing], i[changing]
-            a_target = idm(state, s, bc, ic, leaders(state, s, on, bc, ic, target[bc, ic]))
+            mc = m[changing]
+            a_target = idm(cars, s, mc, leaders(cars, s, table, mc, target[mc]))
             a[changing] = np.minimum(a[changing], a_target)
-        acc[b, i] = np.clip(a, -ACC_MAX, ACC_MAX)
-    acc[:, EGO] = state.command
+        acc[m] = np.clip(a, -ACC_MAX, ACC_MAX)
     return steer, acc
 
 
-def predict(state: TwinState, s: np.ndarray, b: np.ndarray, i: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``predict_trajectory_constant_speed`` of slots ``(b, i)``: (x, y, heading) at ``PREDICTION_TIMES``, (M, T)."""
-    longitudinal = s[b, i, state.lane[b, i]][:, None] + state.speed[b, i][:, None] * PREDICTION_TIMES
-    route = state.route[b, i][:, None, :].repeat(len(PREDICTION_TIMES), axis=1)  # (M, T, 3)
-    leg = np.broadcast_to(state.leg[b, i][:, None], longitudinal.shape).copy()
-    m = np.arange(len(b))[:, None]
-    t = np.arange(len(PREDICTION_TIMES))[None, :]
+def predict(cars: Cars, s: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``predict_trajectory_constant_speed`` of the cars ``m``: (x, y, heading) at ``PREDICTION_TIMES``, (M, T)."""
+    longitudinal = on_lane(s, cars.lane[m], m)[:, None] + cars.speed[m][:, None] * PREDICTION_TIMES
+    route = cars.route[m]
+    leg = np.broadcast_to(cars.leg[m][:, None], longitudinal.shape)
     for _ in range(2):
-        lane = route[m, t, leg]
-        nxt = route[m, t, np.minimum(leg + 1, 2)]
+        lane = np.take_along_axis(route, leg, axis=1)
+        nxt = np.take_along_axis(route, np.minimum(leg + 1, 2), axis=1)
         further = (leg < 2) & (nxt >= 0) & (longitudinal > ROAD.length[lane])
         longitudinal = np.where(further, longitudinal - ROAD.length[lane], longitudinal)
         leg = np.where(further, leg + 1, leg)
-    lane = route[m, t, leg]
+    lane = np.take_along_axis(route, leg, axis=1)
     x, y = ROAD.position(lane, longitudinal)
     return x, y, ROAD.heading_at(lane, longitudinal)
 
@@ -200,57 +281,77 @@ def _corner_inside(a: tuple, b: tuple, length: float, width: float) -> np.ndarra
     return ((-length / 2 <= u) & (u <= length / 2) & (-width / 2 <= w) & (w <= width / 2)).any(axis=-1)
 
 
-def regulate(state: TwinState, s: np.ndarray, due: np.ndarray, pairs: tuple) -> None:
+def regulate(cars: Cars, s: np.ndarray, due: np.ndarray) -> None:
     """``RegulatedRoad.enforce_road_rules`` in the rows where ``due`` (B,) is set (in place)."""
-    rows = due[:, None]
-    state.target_speed = np.where(state.yielding & rows, ROAD.speed_limit[state.lane], state.target_speed)
-    state.yielding = state.yielding & ~rows  # YIELD_DURATION = 0: a car yields for one period
-    r, i, j = (a[due[pairs[0]]] for a in pairs)
-    if len(r) == 0:
+    due_car = due[cars.row]
+    cars.target_speed = np.where(cars.yielding & due_car, ROAD.speed_limit[cars.lane], cars.target_speed)
+    cars.yielding = cars.yielding & ~due_car  # YIELD_DURATION = 0: a car yields for one period
+    pair_row, first, second = cars.pairs
+    in_due = due[pair_row]
+    i, j = first[in_due], second[in_due]
+    if len(i) == 0:
         return
-    b, k = np.nonzero(state.alive & rows)
-    px, py, ph = (np.zeros(state.alive.shape + (len(PREDICTION_TIMES),)) for _ in range(3))
-    px[b, k], py[b, k], ph[b, k] = predict(state, s, b, k)
-    near = np.hypot(px[r, j] - px[r, i], py[r, j] - py[r, i]) <= VEHICLE_LENGTH  # (P, T)
+    m = np.flatnonzero(due_car)
+    px, py, ph = (np.zeros((cars.count, len(PREDICTION_TIMES))) for _ in range(3))
+    px[m], py[m], ph[m] = predict(cars, s, m)
+    near = np.hypot(px[j] - px[i], py[j] - py[i]) <= VEHICLE_LENGTH  # (P, T)
     p, t = np.nonzero(near)
     if len(p) == 0:
         return
-    rp, ip, jp = r[p], i[p], j[p]
-    a = (px[rp, ip, t], py[rp, ip, t], ph[rp, ip, t])
-    c = (px[rp, jp, t], py[rp, jp, t], ph[rp, jp, t])
+    ip, jp = i[p], j[p]
+    a = (px[ip, t], py[ip, t], ph[ip, t])
+    c = (px[jp, t], py[jp, t], ph[jp, t])
     size = (1.5 * VEHICLE_LENGTH, 0.9 * WIDTH)
     hit = _corner_inside(a, c, *size) | _corner_inside(c, a, *size)
     conflict = np.unique(p[hit])
-    r, i, j = r[conflict], i[conflict], j[conflict]
-    p1, p2 = ROAD.priority[state.lane[r, i]], ROAD.priority[state.lane[r, j]]
-    dx, dy = state.x[r, j] - state.x[r, i], state.y[r, j] - state.y[r, i]
-    front_12 = np.cos(state.heading[r, i]) * dx + np.sin(state.heading[r, i]) * dy
-    front_21 = np.cos(state.heading[r, j]) * -dx + np.sin(state.heading[r, j]) * -dy
+    i, j = i[conflict], j[conflict]
+    p1, p2 = ROAD.priority[cars.lane[i]], ROAD.priority[cars.lane[j]]
+    dx, dy = cars.x[j] - cars.x[i], cars.y[j] - cars.y[i]
+    front_12 = np.cos(cars.heading[i]) * dx + np.sin(cars.heading[i]) * dy
+    front_21 = np.cos(cars.heading[j]) * -dx + np.sin(cars.heading[j]) * -dy
     yields = np.where(p1 > p2, j, np.where(p1 < p2, i, np.where(front_12 > front_21, i, j)))
-    human = yields != EGO
-    state.target_speed[r[human], yields[human]] = 0.0
-    state.yielding[r[human], yields[human]] = True
+    yields = yields[~cars.ego[yields]]
+    cars.target_speed[yields] = 0.0
+    cars.yielding[yields] = True
 
 
-def move(state: TwinState, steer: np.ndarray, acc: np.ndarray, dt: float, max_speed: float) -> None:
-    """``Vehicle.step`` of every slot: the bicycle model, the pending impacts, the speed clamps."""
-    crashed = state.crashed
+def move(cars: Cars, steer: np.ndarray, acc: np.ndarray, dt: float, max_speed: float) -> None:
+    """``Vehicle.step`` of every car: the bicycle model, the pending impacts, the speed clamps."""
+    crashed = cars.crashed
     steer = np.where(crashed, 0.0, steer)
-    acc = np.where(crashed, -1.0 * state.speed, acc)
+    acc = np.where(crashed, -1.0 * cars.speed, acc)
     beta = np.arctan(1 / 2 * np.tan(steer))
-    v = state.speed
-    x = state.x + v * np.cos(state.heading + beta) * dt
-    y = state.y + v * np.sin(state.heading + beta) * dt
-    hit = state.has_impact & state.alive
-    state.x = np.where(hit, x + state.impact[..., 0], x)
-    state.y = np.where(hit, y + state.impact[..., 1], y)
-    state.crashed = crashed | hit
-    state.has_impact = state.has_impact & ~hit
-    state.heading = state.heading + v * np.sin(beta) / (VEHICLE_LENGTH / 2) * dt
-    speed = v + acc * dt
-    speed = np.maximum(speed, 0.0)
-    speed[:, EGO] = np.minimum(speed[:, EGO], max_speed)
-    state.speed = np.where(state.alive, speed, 0.0)
+    v = cars.speed
+    x = cars.x + v * np.cos(cars.heading + beta) * dt
+    y = cars.y + v * np.sin(cars.heading + beta) * dt
+    hit = cars.has_impact
+    cars.x = np.where(hit, x + cars.impact[:, 0], x)
+    cars.y = np.where(hit, y + cars.impact[:, 1], y)
+    cars.crashed = crashed | hit
+    cars.has_impact = cars.has_impact & ~hit
+    cars.heading = cars.heading + v * np.sin(beta) / (VEHICLE_LENGTH / 2) * dt
+    speed = np.maximum(v + acc * dt, 0.0)
+    cars.speed = np.where(cars.ego, np.minimum(speed, max_speed), speed)
+
+
+def settle_empty_slots(state: TwinState, frames: int, dt: float) -> None:
+    """What the frames do to the empty slots (cars taken off the road keep their last values): the first ``move``
+    carries them on at their speed, straight, and stops them; a due ``regulate`` ends their yielding."""
+    b, i = np.nonzero(~state.alive)
+    if frames == 0 or len(b) == 0:
+        return
+    v, heading = state.speed[b, i], state.heading[b, i]
+    beta = np.arctan(1 / 2 * np.tan(np.zeros(len(b))))
+    state.x[b, i] = state.x[b, i] + v * np.cos(heading + beta) * dt
+    state.y[b, i] = state.y[b, i] + v * np.sin(heading + beta) * dt
+    state.heading[b, i] = heading + v * np.sin(beta) / (VEHICLE_LENGTH / 2) * dt
+    state.speed[b, i] = 0.0
+    period = int(1 / dt / REGULATION_FREQUENCY)
+    due = ((state.road_steps[:, None] + np.arange(1, frames + 1)) % period == 0).any(axis=1)
+    released = state.yielding[b, i] & due[b]
+    b, i = b[released], i[released]
+    state.target_speed[b, i] = ROAD.speed_limit[state.lane[b, i]]
+    state.yielding[b, i] = False
 
 
 def _separating_axes(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray, disp: np.ndarray
@@ -286,58 +387,60 @@ def _separating_axes(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndar
     return intersecting, will, np.stack([magnitude * sign * axis_x, magnitude * sign * axis_y], axis=-1)
 
 
-def collide(state: TwinState, dt: float, pairs: tuple) -> None:
+def collide(cars: Cars, dt: float) -> None:
     """``Road.step``'s collision pass: every pair in road order, ``handle_collisions`` (in place)."""
-    r, i, j = pairs
-    gap = np.hypot(state.x[r, j] - state.x[r, i], state.y[r, j] - state.y[r, i])
-    near = np.flatnonzero(gap <= DIAGONAL + state.speed[r, i] * dt)
+    r, i, j = cars.pairs
+    gap = np.hypot(cars.x[j] - cars.x[i], cars.y[j] - cars.y[i])
+    near = np.flatnonzero(gap <= DIAGONAL + cars.speed[i] * dt)
     if len(near) == 0:
         return
     r, i, j = r[near], i[near], j[near]
-    ax, ay = _corners(state.x[r, i], state.y[r, i], state.heading[r, i], VEHICLE_LENGTH, WIDTH, midpoints=False)
-    bx, by = _corners(state.x[r, j], state.y[r, j], state.heading[r, j], VEHICLE_LENGTH, WIDTH, midpoints=False)
-    hi, hj = state.heading[r, i], state.heading[r, j]
-    vi, vj = state.speed[r, i], state.speed[r, j]
+    ax, ay = _corners(cars.x[i], cars.y[i], cars.heading[i], VEHICLE_LENGTH, WIDTH, midpoints=False)
+    bx, by = _corners(cars.x[j], cars.y[j], cars.heading[j], VEHICLE_LENGTH, WIDTH, midpoints=False)
+    hi, hj = cars.heading[i], cars.heading[j]
+    vi, vj = cars.speed[i], cars.speed[j]
     disp = np.stack([vi * np.cos(hi) * dt - vj * np.cos(hj) * dt, vi * np.sin(hi) * dt - vj * np.sin(hj) * dt], -1)
     touching, will, translation = _separating_axes(ax, ay, bx, by, disp)
-    state.crashed[r[touching], i[touching]] = True
-    state.crashed[r[touching], j[touching]] = True
-    order = np.lexsort((state.rank[r, j], state.rank[r, i], r))
-    for p in order[will[order]]:  # rare: later pairs overwrite earlier impacts, as in road order
-        state.impact[r[p], i[p]] = translation[p] / 2
-        state.impact[r[p], j[p]] = -translation[p] / 2
-        state.has_impact[r[p], i[p]] = state.has_impact[r[p], j[p]] = True
+    cars.crashed[i[touching]] = True
+    cars.crashed[j[touching]] = True
+    order = np.lexsort((cars.rank[j], cars.rank[i], r))
+    p = order[will[order]]
+    if len(p):  # later pairs overwrite earlier impacts, as in road order: each car keeps its last one
+        hit = np.stack([i[p], j[p]], axis=1).reshape(-1)
+        impact = np.stack([translation[p] / 2, -translation[p] / 2], axis=1).reshape(-1, 2)
+        car, last_from_end = np.unique(hit[::-1], return_index=True)
+        cars.impact[car] = impact[len(hit) - 1 - last_from_end]
+        cars.has_impact[car] = True
 
 
-def frame(state: TwinState, s: np.ndarray, lat: np.ndarray, dt: float, max_speed: float,
-          pairs: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """One frame of every row, in place; ``(s, lat)`` is the lane table of the frame's start, the new one is returned.
-
-    ``pairs`` is ``road_pairs(state)``, which a caller running several frames of one decision step computes once."""
-    pairs = road_pairs(state) if pairs is None else pairs
-    steer, acc = act(state, s, lat)
+def frame(state: TwinState, cars: Cars, s: np.ndarray, lat: np.ndarray, dt: float, max_speed: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """One frame of every row, in place; ``(s, lat)`` is the cars' (M, L) lane table of the frame's start, the new
+    one is returned. ``state`` only keeps the road's clock here (``run_frames`` takes the cars out and back)."""
+    steer, acc = act(cars, s, lat)
     state.road_steps = state.road_steps + 1
     due = state.road_steps % int(1 / dt / REGULATION_FREQUENCY) == 0
     if due.any():
-        regulate(state, s, due, pairs)
-    move(state, steer, acc, dt, max_speed)
-    s, lat = lane_table(state)
-    b, i = np.nonzero(state.alive)
-    state.lane[b, i] = closest_lanes(state.heading[b, i], s[b, i], lat[b, i])
-    collide(state, dt, pairs)
+        regulate(cars, s, due)
+    move(cars, steer, acc, dt, max_speed)
+    s, lat = ROAD.coordinates(cars.x, cars.y)
+    cars.lane = closest_lanes(cars.heading, s, lat)
+    collide(cars, dt)
     return s, lat
 
 
 def run_frames(state: TwinState, frames: int, dt: float, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
-    """``frames`` frames of every row (in place), on the slots in use only; the lane table after the last one."""
-    used = state.used_slots()
-    head = state.head(used)
-    s, lat = lane_table(head)
-    pairs = road_pairs(head)
+    """``frames`` frames of every row (in place), on the slots in use only; the (B, N, L) lane table after the
+    last one (zeros in empty slots)."""
+    head = state.head(state.used_slots())
+    cars = Cars.take(head)
+    s, lat = ROAD.coordinates(cars.x, cars.y)
+    settle_empty_slots(head, frames, dt)
     for _ in range(frames):
-        s, lat = frame(head, s, lat, dt, max_speed, pairs)
+        s, lat = frame(head, cars, s, lat, dt, max_speed)
+    cars.put(head)
     state.set_head(head)
-    full = np.zeros(state.alive.shape + (ROAD.count,))
+    full = np.zeros(state.alive.shape + (LANES,))
     full_lat = np.zeros_like(full)
-    full[:, :used], full_lat[:, :used] = s, lat
+    full[cars.row, cars.slot], full_lat[cars.row, cars.slot] = s, lat
     return full, full_lat
