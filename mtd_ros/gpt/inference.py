@@ -11,85 +11,86 @@ output and MLP for the last token only, the one whose logits are asked for.
 Dropout is off: this is the eval-mode forward of ``GPT``, checked against it in
 ``tests/test_gpt.py``.
 
-Why NumPy: at batch 1 and d = 128 a step is ~100 tiny operations, and their
+Why NumPy: at batch 1 and d = 128 a step is a few dozen tiny operations, and their
 dispatch, not their arithmetic, is the cost. NumPy's matrix products and views cost
-a microsecond or two each where a torch op costs several. The LayerNorm gains and
-biases and the attention scale are folded into the linear maps that follow them
-(once, in float64), and GELU's erf is a polynomial accurate to float32 rounding, so
-the logits match ``GPT.forward`` to ~1e-6. Runs on the CPU whatever device the
-model is on.
+a microsecond or two each where a torch op costs several. So the one-token step
+(``_step``, the decision's latency) is written for the fewest operations, into
+buffers made once: the LayerNorm gains and biases and the attention scale are folded
+into the linear maps that follow them (once, in float64), every bias is the last row
+of its map (the input carries a trailing 1), each token's q, k and v are one row of
+the cache, written by the product itself, the heads' scores come from one product
+with a block-diagonal query, and GELU's erf is torch's (one call on the buffer's
+memory, no copy), its factor 1/2 folded into the map after it. The logits match
+``GPT.forward`` to ~1e-6. Runs on the CPU whatever device the model is on.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
 
 from mtd_ros.gpt.model import GPT
 
-# erf by Abramowitz & Stegun 7.1.26 (absolute error <= 1.5e-7, float32's own rounding): GELU within 5e-7 of torch's
-_ERF = tuple(np.float32(a) for a in (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429))
-_ERF_P, _SQRT_HALF = np.float32(0.3275911), np.float32(np.sqrt(0.5))
-
-
-def gelu(x: np.ndarray) -> np.ndarray:
-    """GELU, x * Phi(x), as torch's exact (erf) form: one polynomial and one exp, in place where it can be."""
-    z = np.abs(x)
-    z *= _SQRT_HALF
-    t = _ERF_P * z
-    t += 1.0
-    np.reciprocal(t, out=t)
-    a1, a2, a3, a4, a5 = _ERF
-    p = t * a5
-    for a in (a4, a3, a2, a1):
-        p += a
-        p *= t
-    np.square(z, out=z)
-    np.negative(z, out=z)
-    np.exp(z, out=z)
-    p *= z  # erfc(|x| / sqrt 2)
-    p *= -0.5
-    p += 0.5  # erf(|x| / sqrt 2) / 2 = Phi(|x|) - 1/2
-    np.copysign(p, x, out=p)  # Phi(x) - 1/2 has the sign of x
-    p += 0.5
-    return x * p
+_SQRT_HALF = np.float32(math.sqrt(0.5))
 
 
 def _np(p: torch.Tensor | None) -> np.ndarray | None:
     return None if p is None else p.detach().to("cpu", torch.float64).numpy()
 
 
-def _folded(linear: torch.nn.Linear, ln: torch.nn.LayerNorm | None = None, scale: np.ndarray | None = None) -> tuple:
-    """``linear(ln(x))`` as ``normalised(x) @ w + b`` (``linear(x)`` as ``x @ w + b`` without ``ln``): the
-    LayerNorm's gain and bias, and ``scale`` (per output), folded into the map (in float64, stored as float32)."""
+def _folded(linear: torch.nn.Linear, ln: torch.nn.LayerNorm | None = None, scale: np.ndarray | float = 1.0,
+            gain: float = 1.0) -> np.ndarray:
+    """``linear(ln(x))`` as ``[normalised(x), 1] @ w`` (``linear(gain * x)`` as ``[x, 1] @ w`` without ``ln``): the
+    LayerNorm's gain and bias, ``scale`` (per output) and ``gain`` folded into the map, the bias its last row, in
+    float64, stored as float32."""
     w = _np(linear.weight).T
     b = np.zeros(w.shape[1]) if linear.bias is None else _np(linear.bias)
     if ln is not None:
         b = b + (0.0 if ln.bias is None else _np(ln.bias) @ w)
         w = w * _np(ln.weight)[:, None]
-    if scale is not None:
-        w, b = w * scale, b * scale
-    return np.ascontiguousarray(w, np.float32), np.asarray(b, np.float32)
+    return np.ascontiguousarray(np.concatenate([w * gain * scale, (b * scale)[None]]), np.float32)
+
+
+def _with_ones(x: np.ndarray) -> np.ndarray:
+    """``x`` (n, k) with a column of ones after it, (n, k + 1): the input of a map whose last row is its bias."""
+    out = np.empty((x.shape[0], x.shape[1] + 1), np.float32)
+    out[:, :-1] = x
+    out[:, -1] = 1.0
+    return out
 
 
 class FastDecoder:
     def __init__(self, model: GPT) -> None:
         c = model.config
         self.config = c
-        self.d, self.n_head = c.n_embd, c.n_head
-        self.hd = c.n_embd // c.n_head
-        self.eps = np.float32(model.ln_f.eps)
-        self.mean = np.full(c.n_embd, 1.0 / c.n_embd, np.float32)
-        q_scale = np.concatenate([np.full(c.n_embd, 1.0 / np.sqrt(self.hd)), np.ones(2 * c.n_embd)])
+        d = self.d = c.n_embd
+        H = self.n_head = c.n_head
+        hd = self.hd = d // H
+        self.eps = float(model.ln_f.eps)
+        self.mean = np.full(d, 1.0 / d, np.float32)
+        q_scale = np.concatenate([np.full(d, 1.0 / np.sqrt(hd)), np.ones(2 * d)])
 
-        # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out
-        self.layers = [(*_folded(b.attn.c_attn, b.ln_1, q_scale), *_folded(b.attn.c_proj),
-                        *_folded(b.mlp.c_fc, b.ln_2), *_folded(b.mlp.c_proj)) for b in model.h]
-        heads = [_folded(head, model.ln_f) for head in model.output_heads()]
-        self.out = (np.concatenate([w for w, _ in heads], axis=1), np.concatenate([b for _, b in heads]))
+        # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out (with
+        # GELU's 1/2)
+        self.layers = [(_folded(b.attn.c_attn, b.ln_1, q_scale), _folded(b.attn.c_proj),
+                        _folded(b.mlp.c_fc, b.ln_2), _folded(b.mlp.c_proj, gain=0.5)) for b in model.h]
+        self.out = np.concatenate([_folded(head, model.ln_f) for head in model.output_heads()], axis=1)
         self.max_tokens = c.context * c.tokens_per_step
-        self.kv = np.zeros((len(self.layers), 2, self.n_head, self.max_tokens, self.hd), np.float32)
+        # each token's q, k, v (the query kept too, so that the product writes the row in one go)
+        self.cache = np.zeros((len(self.layers), self.max_tokens, 3 * d), np.float32)
         self.n = 0  # tokens in the cache
+
+        # the one-token step's buffers: each input of a map with bias ends in a 1
+        self._u = np.ones(d + 1, np.float32)  # a normalised hidden state
+        self._y = np.ones(d + 1, np.float32)  # the heads' attention output
+        self._g = np.ones(4 * d + 1, np.float32)  # GELU's output, times 2
+        self._h = np.empty(4 * d, np.float32)
+        self._erf = torch.from_numpy(self._g[:-1])  # the same memory
+        self._blocks = np.kron(np.eye(H, dtype=np.float32), np.ones((hd, 1), np.float32))  # (d, H): dim -> head
+        self._qb = np.empty((d, H), np.float32)
+        self._diag = np.arange(d) * H + np.arange(d) // hd  # the (d, H) product's entry of each dim's own head
 
     def reset(self) -> None:
         self.n = 0
@@ -98,6 +99,8 @@ class FastDecoder:
         """Append ``x`` (n, d) after the cached tokens; logits (every output head's, concatenated) of the last one."""
         if self.n + x.shape[0] > self.max_tokens:
             raise ValueError(f"the cache holds {self.max_tokens} tokens; recompute the window instead")
+        if x.shape[0] == 1:
+            return self._step(x[0])
         return self._forward(x, self.n)
 
     def recompute(self, x: np.ndarray) -> np.ndarray:
@@ -105,42 +108,70 @@ class FastDecoder:
         return self._forward(x, 0)
 
     def _normalised(self, x: np.ndarray) -> np.ndarray:
-        """LayerNorm without its gain and bias (those are folded into the next linear map)."""
-        if x.shape[0] == 1:  # the cached step: scalars cost less than (1,) arrays
-            xc = x - float(x[0] @ self.mean)
-            xc *= 1.0 / np.sqrt(float(xc[0] @ xc[0]) / self.d + self.eps)
-            return xc
-        xc = x - (x @ self.mean)[:, None]
-        return xc * ((xc * xc) @ self.mean + self.eps)[:, None] ** -0.5
+        """LayerNorm of one hidden state without its gain and bias (folded into the next map), into ``_u``."""
+        u = self._u[:-1]
+        np.subtract(x, float(np.dot(x, self.mean)), out=u)
+        np.multiply(u, 1.0 / math.sqrt(float(np.dot(u, u)) / self.d + self.eps), out=u)
+        return self._u
+
+    def _step(self, token: np.ndarray) -> np.ndarray:
+        """One token after the ``n`` cached ones: its logits, its q, k, v left in the cache."""
+        d, p = self.d, self.n
+        end = p + 1
+        x = np.array(token, np.float32)
+        y, h, g, qb = self._y[:-1], self._h, self._g[:-1], self._qb
+        for i, (wa, wp, wf, wf2) in enumerate(self.layers):
+            rows = self.cache[i]
+            np.dot(self._normalised(x), wa, out=rows[p])
+            np.multiply(rows[p, :d, None], self._blocks, out=qb)
+            scores = np.dot(rows[:end, d:2 * d], qb)  # (end, H), already scaled by 1 / sqrt(hd)
+            scores -= np.maximum.reduce(scores, axis=0)
+            np.exp(scores, out=scores)
+            scores /= np.add.reduce(scores, axis=0)
+            np.dot(rows[:end, 2 * d:].T, scores).take(self._diag, out=y, mode="clip")
+            x += np.dot(self._y, wp)
+            np.dot(self._normalised(x), wf, out=h)
+            np.multiply(h, _SQRT_HALF, out=g)
+            self._erf.erf_()
+            g += 1.0
+            g *= h  # 2 GELU(h): the 1/2 is in wf2
+            x += np.dot(self._g, wf2)
+        self.n = end
+        return np.dot(self._normalised(x), self.out)
 
     def _forward(self, x: np.ndarray, p: int) -> np.ndarray:
-        x = np.asarray(x, np.float32)
+        """Tokens ``x`` (n, d) from position ``p`` on, as ``_step`` computes one."""
+        x = np.array(x, np.float32)
         n, d, H, hd = x.shape[0], self.d, self.n_head, self.hd
         end = p + n
         # query i (at position p + i) sees keys 0 .. p + i
         hidden = None if n == 1 else np.arange(end)[None, :] > (p + np.arange(n))[:, None]
         last = len(self.layers) - 1
-        for i, (wa, ba, wp, bp, wf, bf, wf2, bf2) in enumerate(self.layers):
-            qkv = self._normalised(x) @ wa
-            qkv += ba
-            qkv = qkv.reshape(n, 3, H, hd).transpose(1, 2, 0, 3)  # (3, H, n, hd)
-            self.kv[i, :, :, p:end] = qkv[1:]
-            q = qkv[0]
+        for i, (wa, wp, wf, wf2) in enumerate(self.layers):
+            rows = self.cache[i]
+            rows[p:end] = _with_ones(self._normalised_rows(x)) @ wa
+            q = rows[p:end, :d].reshape(n, H, hd).transpose(1, 0, 2)
             if i == last and n > 1:
                 q, x = q[:, -1:], x[-1:]
                 hidden = None
-            scores = q @ self.kv[i, 0, :, :end].transpose(0, 2, 1)  # (H, n, end), already scaled by 1 / sqrt(hd)
+            keys = rows[:end, d:2 * d].reshape(end, H, hd).transpose(1, 2, 0)
+            scores = q @ keys  # (H, n, end)
             if hidden is not None:
                 scores[:, hidden] = -np.inf
             scores -= scores.max(-1, keepdims=True)
             np.exp(scores, out=scores)
             scores /= scores.sum(-1, keepdims=True)
-            x = x + (scores @ self.kv[i, 1, :, :end]).transpose(1, 0, 2).reshape(-1, d) @ wp
-            x += bp
-            h = self._normalised(x) @ wf
-            h += bf
-            x += gelu(h) @ wf2
-            x += bf2
+            values = rows[:end, 2 * d:].reshape(end, H, hd).transpose(1, 0, 2)
+            x = x + _with_ones((scores @ values).transpose(1, 0, 2).reshape(-1, d)) @ wp
+            h = _with_ones(self._normalised_rows(x)) @ wf
+            erf = h * _SQRT_HALF
+            torch.from_numpy(erf).erf_()
+            erf += 1.0
+            erf *= h
+            x += _with_ones(erf) @ wf2
         self.n = end
-        w, b = self.out
-        return self._normalised(x[-1:])[0] @ w + b
+        return np.dot(self._normalised(x[-1]), self.out)
+
+    def _normalised_rows(self, x: np.ndarray) -> np.ndarray:
+        xc = x - (x @ self.mean)[:, None]
+        return xc * ((xc * xc) @ self.mean + np.float32(self.eps))[:, None] ** -0.5
