@@ -33,6 +33,36 @@ def evaluation_row(path: str | Path, task: str) -> dict[str, Any]:
     raise ValueError(f"{path} has no row for task {task}")
 
 
+def _evaluation_lines(e: dict[str, Any]) -> list[str]:
+    return [f"- evaluation: {e['episodes']} episodes, seeds {e['seeds'][0]}..{e['seeds'][1]}: "
+            f"success {100 * e['success']:.0f} % [95 % CI {100 * e['success_ci95'][0]:.0f}, "
+            f"{100 * e['success_ci95'][1]:.0f}], crash {100 * e['crash']:.0f} %, "
+            f"timeout {100 * e['timeout']:.0f} %, mean return {e['mean_return']:.2f}",
+            f"  (`{e['command']}`)"]
+
+
+def _twin_provenance(task: str, name: str, c: dict[str, Any]) -> list[str]:
+    """An expert of the twin's PPO loop (``mtd_ros.experts.twin_ppo``): its config, and its warm start's origin."""
+    t = c["training"]
+    lines = [f"## {task}: `{name}` + `{c['weights']}`", "",
+             f"- algorithm: {c['algo']} on the array twin (`mtd train-expert --backend twin`), seed {t['seed']}, "
+             f"{t['env_steps_done']} env steps ({t['episodes']} episodes) in {t['wall_s']:.0f} s wall "
+             f"({t['steps_per_s']} steps/s, {t['n_envs']} twin rows, {t['device']}, shared 2-core CPU), "
+             f"started {t['started_utc']}",
+             f"- command: `{t['command']}`",
+             f"- copied from: `{c.get('shipped_from', '?')}` (run status: {t['status']})",
+             f"- code: git {t['git_commit']}",
+             f"- config: `{json.dumps(t['config'])}`",
+             f"- scenario: `{json.dumps(t['scenario'])}`"]
+    init = t.get("init")
+    if init:
+        lines.append(f"- warm start: `{init['path']}` (weights sha256 {init['weights_sha256'][:16]}), itself "
+                     f"trained by `{init['command']}` and copied from `{init['shipped_from']}`")
+    if c.get("evaluation"):
+        lines += _evaluation_lines(c["evaluation"])
+    return lines
+
+
 def provenance_markdown(shipped: Path = SHIPPED) -> str:
     lines = ["# Shipped RL experts: provenance", "",
              "Written by `python -m mtd_ros.experts.ship` from the JSON files beside this one; "
@@ -43,6 +73,9 @@ def provenance_markdown(shipped: Path = SHIPPED) -> str:
             continue
         c = json.loads(p.read_text())
         t = c["training"]
+        if t.get("trainer") == "twin_ppo":
+            lines += _twin_provenance(task, p.name, c) + [""]
+            continue
         lines += [f"## {task}: `{p.name}` + `{c['weights']}`", "",
                   f"- algorithm: {c['algo']}, seed {t['seed']}, {t['env_steps_done']} env steps "
                   f"({t['episodes']} episodes) in {t['wall_s']:.0f} s wall ({t['steps_per_s']} steps/s, "
@@ -64,13 +97,8 @@ def provenance_markdown(shipped: Path = SHIPPED) -> str:
                          f"PPO steps above: {t['env_steps_total']} env steps in all")
         if t.get("provenance_note"):
             lines.append(f"- note: {t['provenance_note']}")
-        e = c.get("evaluation")
-        if e:
-            lines += [f"- evaluation: {e['episodes']} episodes, seeds {e['seeds'][0]}..{e['seeds'][1]}: "
-                      f"success {100 * e['success']:.0f} % [95 % CI {100 * e['success_ci95'][0]:.0f}, "
-                      f"{100 * e['success_ci95'][1]:.0f}], crash {100 * e['crash']:.0f} %, "
-                      f"timeout {100 * e['timeout']:.0f} %, mean return {e['mean_return']:.2f}",
-                      f"  (`{e['command']}`)"]
+        if c.get("evaluation"):
+            lines += _evaluation_lines(c["evaluation"])
         lines.append("")
     return "\n".join(lines)
 

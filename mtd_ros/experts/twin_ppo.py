@@ -17,6 +17,7 @@ killed (``tests/test_twin_ppo.py``). Each checkpoint also exports the policy to 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -151,8 +152,10 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
     device = _device(cfg.device)
     torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
     env = TwinVectorEnv(cfg.envs, cfg.task, scenario, normalise=True)
+    init: dict[str, Any] | None = None
     if cfg.init:
         policy = load_expert(cfg.init, vehicles_count=scenario.vehicles_count).network
+        init = _init_provenance(cfg.init)
     else:
         torch.manual_seed(cfg.seed)
         policy = build_network(cfg.algo, scenario.vehicles_count)
@@ -198,8 +201,19 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
         os.replace(run.out / "checkpoint_env.tmp.npz", run.env_file)
         os.replace(run.out / "checkpoint.tmp.pt", run.checkpoint)
         export(policy, run.out / "checkpoints" / f"step_{state['env_step']}.json", algo=cfg.algo, task=cfg.task,
-               meta={"training": {"trainer": "twin_ppo", "env_steps_done": state["env_step"], "config": asdict(cfg),
-                                  "command": command, "wall_s": round(state["wall_s"], 1)}})
+               meta={"training": describe(f"checkpoint at {state['env_step']} env steps")})
+
+    def describe(status: str) -> dict[str, Any]:
+        wall = wall_before + time.time() - t_start
+        return {"command": command, "trainer": "twin_ppo", "status": status, "backend": "twin", "task": cfg.task,
+                "algo": cfg.algo, "seed": cfg.seed, "n_envs": cfg.envs, "config": asdict(cfg),
+                "scenario": scenario.to_dict(), "init": init,
+                "architecture": ARCHITECTURES[cfg.algo], "env_steps_done": state["env_step"],
+                "episodes": state["episodes"],
+                "train_success_last100": float(np.mean(state["successes"])) if state["successes"] else None,
+                "wall_s": round(wall, 1), "steps_per_s": round(state["env_step"] / max(wall, 1e-9), 1),
+                "device": str(device), "started_utc": state["started_utc"], "git_commit": git_commit(),
+                "versions": versions()}
 
     shape = (cfg.rollout, cfg.envs)
     done_here = 0
@@ -264,19 +278,26 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
     finally:
         bar.close()
         run.close()
-    wall = wall_before + time.time() - t_start
-    doc = {"command": command, "trainer": "twin_ppo", "status": "done" if state["update"] >= cfg.updates else
-           f"stopped after {state['update']} of {cfg.updates} updates (run it again to resume)", "backend": "twin", "task": cfg.task, "algo": cfg.algo,
-           "config": asdict(cfg), "scenario": scenario.to_dict(), "architecture": ARCHITECTURES[cfg.algo],
-           "env_steps_done": state["env_step"], "episodes": state["episodes"],
-           "train_success_last100": float(np.mean(state["successes"])) if state["successes"] else None,
-           "wall_s": round(wall, 1), "steps_per_s": round(state["env_step"] / max(wall, 1e-9), 1),
-           "device": str(device), "started_utc": state["started_utc"], "git_commit": git_commit(),
-           "versions": versions()}
+    doc = describe("done" if state["update"] >= cfg.updates else
+                   f"stopped after {state['update']} of {cfg.updates} updates (run it again to resume)")
     (run.out / "run.json").write_text(json.dumps(doc, indent=1) + "\n")
     policy.set_training_mode(False)
     export(policy.cpu(), run.out / "expert.json", algo=cfg.algo, task=cfg.task, meta={"training": doc})
     return doc
+
+
+def _init_provenance(path: str) -> dict[str, Any]:
+    """Where a warm start came from: its path and sha256, and its own training's command and status."""
+    from mtd_ros.experts.model import resolve
+
+    src = resolve(path)
+    config = json.loads(src.read_text())
+    weights = src.with_name(config.get("weights", src.with_suffix(".safetensors").name))
+    training = config.get("training", {})
+    return {"path": str(path), "weights_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+            "command": training.get("command"), "status": training.get("status"),
+            "shipped_from": config.get("shipped_from"), "env_steps_total": training.get("env_steps_total"),
+            "evaluation": config.get("evaluation")}
 
 
 def _update(policy: Any, optimizer: torch.optim.Optimizer, shuffle: np.random.Generator, cfg: PPOConfig,
