@@ -11,6 +11,7 @@ from stack_helpers import TIMEOUT, NodeRun, Probe
 
 from mtd_ros import bag
 from mtd_ros.eval.evaluation import evaluate
+from mtd_ros.experts.policy import SHIPPED
 
 POLICY = "random:seed=1"
 TASKS = ["left", "straight", "right"]
@@ -112,3 +113,21 @@ def test_params_file_values_win_over_the_launcher_defaults_but_not_over_its_opti
     assert {a["policy"] for a in recorded(folder, "/mtd/action")} == {"constant-cruise"}
     table = run.stdout[run.stdout.index("success %"):]
     assert "constant-cruise" in table and "right" in table and "left" not in table and "straight" not in table
+
+
+def test_a_drive_with_the_shipped_experts_gives_the_episodes_of_mtd_evaluate(tmp_path):
+    """The experts under ``mtd_ros/experts/shipped/`` (trained on the twin or not) drive the stack as in-process."""
+    folder = tmp_path / "bag"
+    cmd = [sys.executable, "-m", "mtd_ros_nodes.launcher", "drive", "--policy", "expert", "--tasks", *TASKS,
+           "--episodes", "1", "--seed", "5", "--bag-dir", str(folder)]
+    run = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=4 * TIMEOUT)
+    assert run.returncode == 0, run.stdout + run.stderr
+    expected = evaluate("expert", TASKS, 1, 5, progress=False)
+    ends = [e for e in bag.episode_events(folder) if e["event"] == "end"]
+    assert [(e["task"], e["outcome"], e["length"]) for e in ends] == [(r.task, r.outcome, r.length) for r in expected]
+    actions = recorded(folder, "/mtd/action")
+    for result in expected:
+        assert [a["action"] for a in actions if a["episode"] == result.episode] == list(result.actions)
+    (policy,) = recorded(folder, "/mtd/policy")
+    shipped = {str((SHIPPED / f"{task}.json").resolve()) for task in TASKS}
+    assert shipped <= set(policy["checkpoints"]), policy["checkpoints"]
