@@ -33,9 +33,22 @@ def test_a_stopped_run_resumes_to_the_same_weights_and_log(tmp_path):
 
 
 def test_a_resume_with_another_config_is_refused(tmp_path):
-    train_twin_ppo(PPOConfig(steps=256, **SMALL), tmp_path, progress=False)
+    train_twin_ppo(PPOConfig(steps=512, **SMALL), tmp_path, progress=False)
     with pytest.raises(ValueError, match="another config"):
-        train_twin_ppo(PPOConfig(steps=512, **SMALL), tmp_path, progress=False)
+        train_twin_ppo(PPOConfig(steps=512, **{**SMALL, "ent_coef": 0.02}), tmp_path, progress=False)
+    with pytest.raises(ValueError, match="another config"):
+        train_twin_ppo(PPOConfig(steps=256, **SMALL), tmp_path, progress=False)
+
+
+@pytest.mark.slow
+def test_a_finished_run_given_more_steps_goes_on_as_the_longer_run(tmp_path):
+    longer, extended = tmp_path / "longer", tmp_path / "extended"
+    train_twin_ppo(PPOConfig(steps=2 * 256, **SMALL), longer, progress=False)
+    train_twin_ppo(PPOConfig(steps=256, **SMALL), extended, progress=False)
+    doc = train_twin_ppo(PPOConfig(steps=2 * 256, **SMALL), extended, progress=False)
+    assert doc["status"] == "done" and doc["env_steps_done"] == 2 * 256
+    a, b = weights(longer), weights(extended)
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 @pytest.mark.slow

@@ -167,8 +167,9 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
              "started_utc": datetime.now(UTC).isoformat(timespec="seconds")}
     if run.checkpoint.exists():
         saved = torch.load(run.checkpoint, map_location=device, weights_only=True)
-        if saved["config"] != asdict(cfg) or saved["scenario"] != scenario.to_dict():
-            raise ValueError(f"{run.checkpoint}: a checkpoint of another config; remove it or use another folder")
+        if not _continues(saved["config"], asdict(cfg)) or saved["scenario"] != scenario.to_dict():
+            raise ValueError(f"{run.checkpoint}: a checkpoint of another config (only a larger --steps may continue "
+                             "it); remove it or use another folder")
         policy.load_state_dict(saved["policy"])
         optimizer.load_state_dict(saved["optimizer"])
         torch.set_rng_state(saved["torch_rng"])
@@ -284,6 +285,12 @@ def train_twin_ppo(cfg: PPOConfig, out: str | Path, scenario: ScenarioConfig | N
     policy.set_training_mode(False)
     export(policy.cpu(), run.out / "expert.json", algo=cfg.algo, task=cfg.task, meta={"training": doc})
     return doc
+
+
+def _continues(saved: dict[str, Any], config: dict[str, Any]) -> bool:
+    """Whether ``config`` goes on from a checkpoint of ``saved``: the same, or the same with more steps. The
+    learning rate is constant, so a run extended after it ended equals the longer run from the start."""
+    return {**saved, "steps": 0} == {**config, "steps": 0} and config["steps"] >= saved["steps"]
 
 
 def _init_provenance(path: str) -> dict[str, Any]:
