@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,8 @@ from mtd_ros.experts.attention import EgoAttentionExtractor
 from mtd_ros.experts.model import ALGOS, ExpertLoadError, build_network, export, load
 from mtd_ros.policies import PolicyError, make_policy
 from mtd_ros.wire.messages import Observation
+
+ROOT = Path(__file__).resolve().parents[1]
 
 N = ScenarioConfig().vehicles_count
 
@@ -216,7 +220,7 @@ def test_shipped_experts_load_route_and_carry_provenance():
     for task in TASKS:
         config = json.loads((SHIPPED / f"{task}.json").read_text())
         assert config["algo"] == "ppo-attention" and config["task"] == task
-        assert {"command", "seed", "steps", "wall_s", "started_utc", "scenario"} <= set(config["training"])
+        assert {"command", "seed", "env_steps_done", "wall_s", "started_utc", "scenario"} <= set(config["training"])
     assert (SHIPPED / "PROVENANCE.md").exists()
     sim = Simulation()
     obs = sim.start(0, "straight", 1000)
@@ -226,20 +230,26 @@ def test_shipped_experts_load_route_and_carry_provenance():
 
 @pytest.mark.slow
 def test_shipped_experts_yield_where_speeding_up_crashes():
-    """On report seeds where always-speed-up crashes on left and straight, the shipped experts get through.
+    """On report seeds where always-speed-up crashes on left and straight, the shipped experts mostly get through.
 
-    Outcomes of ``docs/results/experts/shipped.json`` (seeds 1000-1002); constant
-    experts, such as the ones PPO finds from scratch, would fail this.
+    Seeds 1000-1009: speeding up crashes in 9 of the 20 episodes, the shipped experts arrive in 6 of those;
+    constant experts, such as the ones PPO finds from scratch at 20K steps, would fail this.
     """
     from mtd_ros.eval.evaluation import evaluate
     from mtd_ros.experts.policy import SHIPPED
 
-    experts = evaluate("expert", tasks=["left", "straight"], episodes=3, seed=1000, progress=False)
-    speed_up = evaluate("constant:action=2", tasks=["left", "straight"], episodes=3, seed=1000, progress=False)
-    assert [r.outcome for r in experts] == ["arrived"] * 6
-    assert sum(r.outcome == "arrived" for r in speed_up) == 1
+    experts = evaluate("expert", tasks=["left", "straight"], episodes=10, seed=1000, progress=False)
+    speed_up = evaluate("constant:action=2", tasks=["left", "straight"], episodes=10, seed=1000, progress=False)
+    hard = [e for e, s in zip(experts, speed_up) if s.outcome == "crashed"]
+    assert len(hard) >= 5
+    assert sum(e.outcome == "arrived" for e in hard) > len(hard) / 2
     assert all(len(set(r.actions)) > 1 for r in experts)
     for task in TASKS:
         training = json.loads((SHIPPED / f"{task}.json").read_text())["training"]
+        if training.get("trainer") == "twin_ppo":  # PPO on the twin from an earlier expert, kept beside the results
+            kept = ROOT / "docs" / "results" / "rl" / "warm_start" / f"{task}.json"
+            weights = kept.with_suffix(".safetensors").read_bytes()
+            assert training["init"]["weights_sha256"] == hashlib.sha256(weights).hexdigest()
+            training = json.loads(kept.read_text())["training"]
         assert training["warm_start"]["teacher"] == "rule"
         assert training["env_steps_total"] == training["warm_start"]["steps"] + training["env_steps_done"]

@@ -58,6 +58,8 @@ def _twin_provenance(task: str, name: str, c: dict[str, Any]) -> list[str]:
     if init:
         lines.append(f"- warm start: `{init['path']}` (weights sha256 {init['weights_sha256'][:16]}), itself "
                      f"trained by `{init['command']}` and copied from `{init['shipped_from']}`")
+    if t.get("provenance_note"):
+        lines.append(f"- note: {t['provenance_note']}")
     if c.get("evaluation"):
         lines += _evaluation_lines(c["evaluation"])
     return lines

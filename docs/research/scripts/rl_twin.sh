@@ -1,27 +1,31 @@
 #!/bin/bash
 # [rl] PPO-Attention on the twin, scored on highway-env (docs/experts.md, "Experts trained on the twin").
 # Each stage skips what is done and resumes a killed training from its checkpoint.
-#   train TASK warm|scratch   1M env steps on the twin (256 rows, one thread), a snapshot every 49,152 steps
-#   select TASK RUN            every snapshot screened on the twin (seeds 41000-41499, 500 each), then the twin's
-#                              best 3 on highway-env, tuning seeds 41000-41099 (100 each): the best of those is chosen
-#   curve TASK RUN             the scaling points (about 1e5 and 1e6 steps) on seeds 43000-43099 (100 each)
+#   train TASK warm|scratch   3M env steps on the twin (256 rows, one thread), a snapshot every 49,152 steps
+#                              (STEPS=1000000 for a shorter run; running again with a larger STEPS goes on from it)
+#   select TASK RUN            every 4th snapshot and the last screened on the twin (seeds 41000-41499, 500 each),
+#                              then the twin's best 3 on highway-env, tuning seeds 41000-41099 (100 each): the best
+#                              of those is chosen
+#   curve TASK RUN             the scaling points (about 1e5, 1e6 and 3e6 steps) on seeds 43000-43099 (100 each)
 #   score TASK RUN STEP        the chosen snapshot on the reported seeds 5000-5199 (200), beside the shipped policies
 # usage: docs/research/scripts/rl_twin.sh train left warm   (writes runs/rl/, docs/results/rl/)
 set -euo pipefail
 cd "$(dirname "$0")/../../.."  # the repository root
 M=.venv/bin/mtd; R=runs/rl; O=docs/results/rl
-STEPS=${STEPS:-1000000}; EVERY=49152; HP="rollout=32 learning_rate=1e-4 ent_coef=0.005 threads=1"
+STEPS=${STEPS:-3000000}; EVERY=49152; HP="rollout=32 learning_rate=1e-4 ent_coef=0.005 threads=1"
 mkdir -p $R/screen $R/select $O
 snapshot() { echo "expert:$1=$R/$2/checkpoints/step_$3.json,tasks=$1"; }
 case $1 in
   train)
-    init=(); [ "$3" = warm ] && init=(--init mtd_ros/experts/shipped/$2.json)
+    init=(); [ "$3" = warm ] && init=(--init docs/results/rl/warm_start/$2.json)  # the experts shipped before [rl]
     seed=1; [ "$3" = scratch ] && HP="$HP learning_rate=5e-4 ent_coef=0.01"
     $M train-expert --backend twin --task $2 --steps $STEPS --envs 256 --seed $seed "${init[@]}" \
       --checkpoint-every $EVERY --hp $HP --quiet -o $R/$2_$3 ;;
   select)
+    last=$(ls $R/$2_$3/checkpoints/step_*.json | sed 's/.*step_//; s/.json//' | sort -n | tail -1)
     for f in $R/$2_$3/checkpoints/step_*.json; do
       n=$(basename $f .json); n=${n#step_}
+      [ $((n % (4 * EVERY))) = 0 ] || [ $n = $last ] || continue
       [ -f $R/screen/$2_$3_$n.json ] || $M evaluate --backend twin --batch 250 --policy "$(snapshot $2 $2_$3 $n)" \
         --tasks $2 --episodes 500 --seed 41000 --quiet --json $R/screen/$2_$3_$n.json
     done
@@ -31,7 +35,7 @@ case $1 in
     done
     .venv/bin/python docs/research/scripts/rl_select.py $2 $R/select/$2_$3_*.json ;;
   curve)
-    for n in 98304 1007616; do
+    for n in 98304 983040 3006464; do
       [ -f $R/$2_$3/checkpoints/step_$n.json ] || continue
       [ -f $O/curve_$2_$3_$n.json ] || $M evaluate --policy "$(snapshot $2 $2_$3 $n)" --tasks $2 --episodes 100 \
         --seed 43000 --workers ${WORKERS:-1} --quiet --json $O/curve_$2_$3_$n.json
