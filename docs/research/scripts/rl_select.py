@@ -1,7 +1,8 @@
 """Choose a twin-PPO snapshot: the most successful on the tuning seeds, fewer crashes breaking a tie.
 
-usage: python docs/research/scripts/rl_select.py TASK runs/rl/select/left_warm_*.json [--top K]
-Prints one line per snapshot (best first), or with --top K only the K best snapshots' step numbers.
+usage: python docs/research/scripts/rl_select.py TASK runs/rl/select/left_warm_*.json [--top K] [--json OUT]
+Prints one line per snapshot (best first), or with --top K only the K best snapshots' step numbers; --json also
+writes the ranking (step, success, crash, episodes) to OUT.
 """
 
 from __future__ import annotations
@@ -24,12 +25,16 @@ def main() -> None:
     parser.add_argument("task")
     parser.add_argument("results", nargs="+", type=Path)
     parser.add_argument("--top", type=int, default=0)
+    parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     rows = []
     for path in args.results:
         step = int(re.search(r"_(\d+)\.json$", path.name).group(1))
         rows.append((*rates(path, args.task), step, path))
     rows.sort(key=lambda r: (-r[0], r[1], r[3]))
+    if args.json:
+        args.json.write_text(json.dumps([{"env_steps": step, "success": success, "crash": crash, "episodes": n}
+                                         for success, crash, n, step, _ in rows], indent=1) + "\n")
     if args.top:
         print(" ".join(str(r[3]) for r in rows[:args.top]))
         return

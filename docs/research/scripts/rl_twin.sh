@@ -29,11 +29,12 @@ case $1 in
       [ -f $R/screen/$2_$3_$n.json ] || $M evaluate --backend twin --batch 250 --policy "$(snapshot $2 $2_$3 $n)" \
         --tasks $2 --episodes 500 --seed 41000 --quiet --json $R/screen/$2_$3_$n.json
     done
+    .venv/bin/python docs/research/scripts/rl_select.py $2 $R/screen/$2_$3_*.json --json $O/screen_$2_$3.json >/dev/null
     for n in $(.venv/bin/python docs/research/scripts/rl_select.py $2 $R/screen/$2_$3_*.json --top 3); do
       [ -f $R/select/$2_$3_$n.json ] || $M evaluate --policy "$(snapshot $2 $2_$3 $n)" --tasks $2 --episodes 100 \
         --seed 41000 --workers ${WORKERS:-1} --quiet --json $R/select/$2_$3_$n.json
     done
-    .venv/bin/python docs/research/scripts/rl_select.py $2 $R/select/$2_$3_*.json ;;
+    .venv/bin/python docs/research/scripts/rl_select.py $2 $R/select/$2_$3_*.json --json $O/select_$2_$3.json ;;
   curve)
     for n in 98304 983040 3006464; do
       [ -f $R/$2_$3/checkpoints/step_$n.json ] || continue
