@@ -67,9 +67,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{spec:<40} {w['n']:>6} {w['p50']:>8.3f} {w['p99']:>8.3f} {w['mean']:>8.3f} {c['p50']:>8.3f} "
               f"{c['p99']:>8.3f} {w['p50'] / base:>7.2f}")
     if args.json:
+        command = "bench/decision_latency.py " + " ".join(sys.argv[1:] if argv is None else argv)
         with open(args.json, "w") as f:
-            json.dump({"command": "bench/decision_latency.py " + " ".join(sys.argv[1:] if argv is None else argv), "seed": args.seed,
-                       "episodes": args.episodes, "threads": args.threads, "rows": rows}, f, indent=1)
+            json.dump({"command": command, "seed": args.seed, "episodes": args.episodes, "threads": args.threads,
+                       "rows": rows}, f, indent=1)
     return 0
 
 

@@ -32,7 +32,9 @@ def points(results: Path, runs: Path) -> list[dict]:
         (summary,) = json.loads(path.read_text())["summary"].values()
         row = summary[task]
         snapshot = runs / f"{task}_{run}" / "checkpoints" / f"step_{step}.json"
-        wall = json.loads(snapshot.read_text())["training"]["wall_s"] if snapshot.exists() else None
+        wall = 0.0 if step == 0 else None
+        if snapshot.exists():
+            wall = json.loads(snapshot.read_text())["training"]["wall_s"]
         rows.append({"task": task, "run": run, "env_steps": step, "episodes": row["n"],
                      "success": row["arrived"]["rate"], "success_ci95": row["arrived"]["ci95"],
                      "crash": row["crashed"]["rate"], "train_wall_s": wall, "result": path.name})
@@ -50,12 +52,19 @@ def main() -> None:
     if old.exists():  # keep the wall times of snapshots whose run folder is gone
         walls = {(r["task"], r["run"], r["env_steps"]): r["train_wall_s"] for r in json.loads(old.read_text())}
         for r in rows:
-            r["train_wall_s"] = r["train_wall_s"] or walls.get((r["task"], r["run"], r["env_steps"]))
+            if r["train_wall_s"] is None:
+                r["train_wall_s"] = walls.get((r["task"], r["run"], r["env_steps"]))
     old.write_text(json.dumps(rows, indent=1) + "\n")
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
-    for ax, task in zip(axes, TASKS):
+    tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.6), sharey=True, squeeze=False)
+    axes = axes[0]
+    for ax, task in zip(axes, tasks):
         for run, style in (("scratch", "o--"), ("warm", "s-")):
             rs = sorted((r for r in rows if r["task"] == task and r["run"] == run), key=lambda r: r["env_steps"])
+            start = [r for r in rs if r["env_steps"] == 0]  # the warm start itself: a line, the x axis is log
+            if start:
+                ax.axhline(100 * start[0]["success"], color="grey", ls=":", label="warm start (0 twin steps)")
+            rs = [r for r in rs if r["env_steps"] > 0]
             if not rs:
                 continue
             x = [r["env_steps"] for r in rs]
@@ -68,7 +77,7 @@ def main() -> None:
         ax.set_xlabel("twin env steps")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("highway-env success % (seeds 43000-43099)")
-    axes[0].legend()
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(args.png, dpi=110)
     for r in rows:

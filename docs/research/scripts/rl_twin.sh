@@ -36,6 +36,8 @@ case $1 in
     done
     .venv/bin/python docs/research/scripts/rl_select.py $2 $R/select/$2_$3_*.json --json $O/select_$2_$3.json ;;
   curve)
+    [ "$3" = warm ] && { [ -f $O/curve_$2_warm_0.json ] || $M evaluate --policy "expert:$2=$O/warm_start/$2.json,tasks=$2" \
+      --tasks $2 --episodes 100 --seed 43000 --workers ${WORKERS:-1} --quiet --json $O/curve_$2_warm_0.json; }
     for n in 98304 983040 3006464; do
       [ -f $R/$2_$3/checkpoints/step_$n.json ] || continue
       [ -f $O/curve_$2_$3_$n.json ] || $M evaluate --policy "$(snapshot $2 $2_$3 $n)" --tasks $2 --episodes 100 \
