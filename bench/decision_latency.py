@@ -14,19 +14,16 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
-import numpy as np
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mtd_ros.core.scenario import ScenarioConfig
-from mtd_ros.core.tasks import TASKS
-from mtd_ros.policies.base import PolicySpec, set_torch_threads
-from mtd_ros.sim.simulation import Simulation, episode_plan
-
-
-def stats(x: list[float]) -> dict[str, float]:
-    a = np.asarray(x)
-    return {"n": int(len(a)), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "mean": float(a.mean())}
+from bench.gpt_latency import stats  # noqa: E402
+from mtd_ros.core.scenario import ScenarioConfig  # noqa: E402
+from mtd_ros.core.tasks import TASKS  # noqa: E402
+from mtd_ros.policies.base import PolicySpec, set_torch_threads  # noqa: E402
+from mtd_ros.sim.simulation import Simulation, episode_plan  # noqa: E402
 
 
 def drive(policy, sim: Simulation, spec, wall: list[float], cpu: list[float]) -> None:

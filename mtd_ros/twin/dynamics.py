@@ -43,8 +43,6 @@ REGULATION_FREQUENCY = 2  # RegulatedRoad's: the road rules every int(1 / dt / 2
 PREDICTION_TIMES = np.arange(0.25, 3, 0.25)
 NEIGHBOUR_MARGIN = 1.0
 
-
-
 LANES = ROAD.count
 ON_LANE_END = ROAD.length + VEHICLE_LENGTH
 SWITCH_AT = ROAD.length - VEHICLE_LENGTH / 2  # follow_road switches lanes past this longitudinal coordinate
@@ -340,11 +338,9 @@ def settle_empty_slots(state: TwinState, frames: int, dt: float) -> None:
     b, i = np.nonzero(~state.alive)
     if frames == 0 or len(b) == 0:
         return
-    v, heading = state.speed[b, i], state.heading[b, i]
-    beta = np.arctan(1 / 2 * np.tan(np.zeros(len(b))))
-    state.x[b, i] = state.x[b, i] + v * np.cos(heading + beta) * dt
-    state.y[b, i] = state.y[b, i] + v * np.sin(heading + beta) * dt
-    state.heading[b, i] = heading + v * np.sin(beta) / (VEHICLE_LENGTH / 2) * dt
+    v, heading = state.speed[b, i], state.heading[b, i]  # steering 0: no slip, the heading stays
+    state.x[b, i] = state.x[b, i] + v * np.cos(heading) * dt
+    state.y[b, i] = state.y[b, i] + v * np.sin(heading) * dt
     state.speed[b, i] = 0.0
     period = int(1 / dt / REGULATION_FREQUENCY)
     due = ((state.road_steps[:, None] + np.arange(1, frames + 1)) % period == 0).any(axis=1)
