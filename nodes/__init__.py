@@ -23,6 +23,9 @@ def loopback_profile() -> str:
 def configure_dds(environ: MutableMapping[str, str] = os.environ) -> None:
     """Keep DDS on this machine unless the user chose otherwise.
 
+    - ``MTD_DDS_ADDRESS`` (and ``MTD_DDS_PEERS``): the hosts mode (``mtd_ros_nodes.dds``),
+      a profile for this host's address and its peers'.
+
     - The user's own Fast DDS profile, a discovery range other than LOCALHOST
       (SUBNET: several hosts), or another RMW: only ``ROS_AUTOMATIC_DISCOVERY_RANGE``
       defaults to LOCALHOST, as before.
@@ -32,6 +35,11 @@ def configure_dds(environ: MutableMapping[str, str] = os.environ) -> None:
       sockets on 0.0.0.0 and the host's address), while the profile binds only
       127.0.0.1 and discovers only there (tests/test_stack_loopback.py).
     """
+    if environ.get("MTD_DDS_ADDRESS"):
+        from mtd_ros_nodes.dds import use_hosts
+
+        use_hosts(environ["MTD_DDS_ADDRESS"], environ.get("MTD_DDS_PEERS", ""), environ)
+        return
     chosen = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"
     own_profile = any(environ.get(name) for name in PROFILE_VARIABLES)
     if chosen != "LOCALHOST" or own_profile or environ.get("RMW_IMPLEMENTATION", "") not in FASTDDS_RMWS:

@@ -64,6 +64,7 @@ from mtd_ros.core.tasks import TASKS
 from mtd_ros.eval.bag_outcomes import outcome_table, render_hint
 from mtd_ros.sim.simulation import split_episodes
 from mtd_ros.views.live import DEFAULT_HOST, DEFAULT_PORT
+from mtd_ros_nodes.dds import use_hosts
 from mtd_ros_nodes.launch_params import (  # noqa: F401
     PROFILES,
     check,
@@ -117,6 +118,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "episodes (contiguous seed ranges: together they are the seeds one set would run)")
     parser.add_argument("--params-file", help="ROS parameters YAML handed to every node (keys: simulator, decision, "
                         "recorder); it overrides the profile's defaults, options given here override it")
+    several = parser.add_argument_group("several hosts (docs/hosts.md)")
+    several.add_argument("--dds-address", help="DDS hosts mode: this host's address; every node binds there and on "
+                         "127.0.0.1 only, and discovers its peers by unicast (default: loopback only)")
+    several.add_argument("--dds-peers", default="", help="--dds-address: the other hosts' addresses, IP,IP,...")
+    several.add_argument("--roles", default=",".join(ROLE_NAMES), type=roles,
+                         help="the nodes to start here, of sim,decide,record (default: all); the others run on "
+                              "other hosts, launched with the same options and --run-id")
+    several.add_argument("--run-id", help="join the run of this identity (printed by the launch that started it; "
+                                          "default: a new one)")
+    several.add_argument("--hosts", type=int, default=1, help="collect: the hosts sharing the seeds")
+    several.add_argument("--host-index", type=int, default=0,
+                         help="--hosts: this host's share of the seeds, 0..hosts-1 (contiguous ranges: together "
+                              "they are the seeds one host would run)")
     args = parser.parse_args(argv)
     profile = PROFILES[args.profile]
     if profile.lockstep_only and args.mode not in (None, "lockstep"):
@@ -133,7 +147,31 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error("--live-port, --live-address and --live-wait go with --live")
     if not 0 <= args.live_port <= 65535:
         parser.error(f"--live-port must be a port number, got {args.live_port}")
+    if args.dds_peers and not args.dds_address:
+        parser.error("--dds-peers goes with --dds-address (this host's own address)")
+    if args.run_id is not None and not re.fullmatch(r"[A-Za-z0-9]+", args.run_id):
+        parser.error(f"--run-id must be letters and digits (it ends the node names), got {args.run_id!r}")
+    if args.hosts < 1 or not 0 <= args.host_index < args.hosts:
+        parser.error(f"--host-index must be in 0..{args.hosts - 1} (--hosts {args.hosts}), got {args.host_index}")
+    if args.hosts > 1 and args.profile != "collect":
+        parser.error("--hosts is for collect: a drive across hosts splits roles (--roles), not seeds")
+    if args.live and "recorder" not in args.roles:
+        parser.error("--live is served by the recorder: add record to --roles")
+    if args.shadow and "decision" not in args.roles:
+        parser.error("--shadow starts decision nodes: add decide to --roles")
     return args
+
+
+ROLE_NAMES = {"sim": "simulator", "decide": "decision", "record": "recorder"}
+
+
+def roles(text: str) -> tuple[str, ...]:
+    """``sim,decide,record`` (any of them, any order) as node roles."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    unknown = [n for n in names if n not in ROLE_NAMES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"roles are {','.join(ROLE_NAMES)}; got {text!r}")
+    return tuple(ROLE_NAMES[n] for n in ROLE_NAMES if n in names)
 
 
 EPISODE_LINE = re.compile(r"\]: episode (\d+) \((\w+), seed (\d+)\): (arrived|crashed|timeout|decision_timeout), "
@@ -196,7 +234,13 @@ def node_parameters(args: argparse.Namespace, run_id: str) -> tuple[dict[str, An
                                            else [])]
     if decision_scenario:
         decision_params["scenario"] = decision_scenario
+    if "simulator" not in args.roles:  # it runs on another host: end when its publishers are gone
+        decision_params["peer_timeout"] = PEER_TIMEOUT
     return sim_params, decision_params
+
+
+PEER_TIMEOUT = 5.0
+"""s without a publisher before a node whose simulator runs on another host finishes (a DDS lease is 4 s)"""
 
 
 def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id: str, names: dict[str, str],
@@ -220,29 +264,45 @@ def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id:
         if shadows:
             recorder_params["topics"] = shadow_topics(shadows)
         pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
-        recorder = NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
-                               node_name=names["recorder"])
-        decision = NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
-                               {"policy": profile.policy}, work, names["decision"])
+        if "simulator" not in args.roles:
+            recorder_params["peer_timeout"] = PEER_TIMEOUT
+        here = args.roles
+        recorder = (NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
+                                node_name=names["recorder"]) if "recorder" in here else None)
+        decision = (NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
+                                {"policy": profile.policy}, work, names["decision"]) if "decision" in here else None)
         observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
         shadow_nodes = [
             NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
                         shadow_namespace(ns, name), node_name=names["decision"],
                         remaps={"mtd/observation": observations})
             for name, spec in shadows.items()]
-        simulator = NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
-                                {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
+        simulator = (NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
+                                 {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
+                     if "simulator" in here else None)
         pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
     return pairs
 
 
 def supervise(pairs: list[Pair], stop: threading.Event) -> NodeProcess | None:
-    """Wait for the simulators to finish; the node that failed before them, if one did (a shadow may go)."""
+    """Wait for the simulators to finish; the node that failed before them, if one did (a shadow may go).
+
+    Where the simulators run on other hosts, wait for this host's nodes instead: they
+    finish once the simulator's publishers are gone (``PEER_TIMEOUT``).
+    """
     gone: set[str] = set()
-    while any(p.simulator.poll() is None for p in pairs) and not stop.is_set():
+
+    def running(p: Pair) -> bool:
+        if p.simulator is not None:
+            return p.simulator.poll() is None
+        return any(n.poll() is None for n in (p.decision, p.recorder) if n is not None)
+
+    while any(running(p) for p in pairs) and not stop.is_set():
         failed_early = None
         for p in pairs:
             for node in (p.decision, p.recorder):
+                if node is None or p.simulator is None:
+                    continue
                 if node.poll() is not None and p.simulator.poll() is None:
                     failed_early = node
             for node in p.shadows:  # the car does not need a shadow: the run goes on without it
@@ -260,9 +320,9 @@ def supervise(pairs: list[Pair], stop: threading.Event) -> NodeProcess | None:
 
 def stop_in_order(pairs: list[Pair]) -> dict[str, int]:
     """Simulators, then decision nodes, then recorders (so the bag holds every answer); their exit codes."""
-    codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs}
+    codes = {p.simulator.name: p.simulator.stop(30.0) for p in pairs if p.simulator is not None}
     codes.update({node.name: node.stop(15.0) for p in pairs for node in p.deciders})
-    codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs})
+    codes.update({p.recorder.name: p.recorder.stop(30.0) for p in pairs if p.recorder is not None})
     return codes
 
 
@@ -286,7 +346,7 @@ def report(args: argparse.Namespace, pairs: list[Pair], shadows: dict[str, str])
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     stamp = time.strftime("%Y%m%d_%H%M%S")
-    run_id = uuid.uuid4().hex[:8]
+    run_id = args.run_id or uuid.uuid4().hex[:8]
     names = {role: f"{role}_{run_id}" for role in ROLES}
     sim_params, decision_params = node_parameters(args, run_id)
     temp = Path(tempfile.mkdtemp(prefix="mtd_launch_"))  # parameter files, the bag of --no-record
@@ -297,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
         params_file, file_values = (read_params_file(args.params_file, names, temp) if args.params_file
                                     else (None, {role: {} for role in ROLES}))
         sim, shadows = check(args, sim_params, decision_params, file_values)
+        if args.dds_address:  # the nodes started below inherit the hosts profile
+            use_hosts(args.dds_address, args.dds_peers)
         if args.live and not port_free(args.live_address, args.live_port):
             raise UsageError(f"--live: cannot listen on {args.live_address}:{args.live_port} (taken, or not an "
                              "address of this machine): choose another --live-port")
@@ -305,6 +367,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mtd-launch: {exc}", file=sys.stderr)
         return 2
     bag = bag or temp / "bag"
+    if args.hosts > 1:  # this host's share of the seeds; within it, pairs as on one host
+        share = dict(enumerate(split_episodes(sim["episodes"], sim["seed"], args.hosts))).get(args.host_index)
+        if share is None:
+            shutil.rmtree(temp, ignore_errors=True)
+            print(f"mtd-launch: --host-index {args.host_index} has no episodes ({sim['episodes']} per task over "
+                  f"{args.hosts} hosts)", file=sys.stderr)
+            return 2
+        sim["episodes"], sim["seed"] = sim_params["episodes"], sim_params["seed"] = share
     shares = split_episodes(sim["episodes"], sim["seed"], args.pairs)
     total = sum(n for n, _ in shares) * len(sim["tasks"])
     bar = (tqdm(total=total, unit="ep", desc=f"{args.profile}, {len(shares)} pair(s)", smoothing=0.1)
@@ -329,7 +399,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    print(f"[launch] run {run_id}: nodes {', '.join(names.values())}"
+    here = [names[r] for r in ROLES if r in args.roles]
+    print(f"[launch] run {run_id}: nodes {', '.join(here)}"
+          + ("" if len(here) == len(ROLES) else f" here (the others on other hosts, launched with --run-id {run_id})")
           + (f", {len(shares)} pairs in namespaces {args.namespace.rstrip('/')}/pair<i>" if len(shares) > 1 else ""),
           flush=True)
     if shadows:

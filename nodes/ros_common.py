@@ -25,6 +25,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
+from mtd_ros_nodes.dds import HostsError, pop_dds_options, use_hosts
+
 OBSERVATION_TOPIC = "mtd/observation"
 ACTION_TOPIC = "mtd/action"
 EPISODE_TOPIC = "mtd/episode"
@@ -126,7 +128,9 @@ def help_text(prog: str, doc: str, params: list[Param]) -> str:
     for p in params:
         lines.append(f"  {p.name} ({p.type_name}, default: {shown(p.default)})")
         lines += textwrap.wrap(p.description, 100, initial_indent=" " * 6, subsequent_indent=" " * 6)
-    lines += ["", "Namespaces and remapping work as for any ROS 2 node: -r __ns:=/car1, -r mtd/action:=/other."]
+    lines += ["", "Namespaces and remapping work as for any ROS 2 node: -r __ns:=/car1, -r mtd/action:=/other.",
+              "Several hosts: --dds-address IP --dds-peers IP,... (before --ros-args) puts DDS on this host's "
+              "address and 127.0.0.1 only, with unicast discovery of the peers (docs/hosts.md)."]
     return "\n".join(lines)
 
 
@@ -242,6 +246,15 @@ def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name:
     if help is not None and wants_help(args):
         print(help())
         return 0
+    try:
+        args, address, peers = pop_dds_options(args)
+        if address:
+            use_hosts(address, peers or "")
+        elif peers:
+            raise HostsError("--dds-peers goes with --dds-address (this host's own address)")
+    except HostsError as exc:
+        rclpy.logging.get_logger(name).error(str(exc))
+        return 2
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

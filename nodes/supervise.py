@@ -66,12 +66,13 @@ class NodeProcess:
 class Pair:
     """One simulator / decision / recorder set of a launch."""
 
-    simulator: NodeProcess
-    decision: NodeProcess
-    recorder: NodeProcess
+    simulator: NodeProcess | None
+    decision: NodeProcess | None
+    recorder: NodeProcess | None
+    """None: that role runs on another host (``mtd-launch --roles``)"""
     bag: Path
     shadows: list[NodeProcess]
 
     @property
     def deciders(self) -> list[NodeProcess]:
-        return [self.decision, *self.shadows]
+        return [n for n in (self.decision, *self.shadows) if n is not None]

@@ -92,6 +92,15 @@ BAD_LAUNCHES = {
     "live with pairs": (["--live", "--pairs", "2"], "--live serves one simulator: use --pairs 1"),
     "live port out of range": (["--live", "--live-port", "70000"], "--live-port must be a port number, got 70000"),
     "live address not here": (["--live", "--live-address", "192.0.2.1"], "cannot listen on 192.0.2.1:8765"),
+    "unknown role": (["--roles", "sim,drive"], "roles are sim,decide,record; got 'sim,drive'"),
+    "run id with a dash": (["--run-id", "a-b"], "--run-id must be letters and digits"),
+    "hosts for drive": (["--hosts", "2"], "--hosts is for collect"),
+    "host index out of range": (["--hosts", "2", "--host-index", "2"], "--host-index must be in 0..1"),
+    "peers without an address": (["--dds-peers", "10.0.0.2"], "--dds-peers goes with --dds-address"),
+    "dds address not here": (["--dds-address", "192.0.2.1"], "--dds-address: 192.0.2.1 is not an address of this"),
+    "dds address loopback": (["--dds-address", "127.0.0.1"], "is not a host's address"),
+    "dds peer not an address": (["--dds-address", "192.0.2.1", "--dds-peers", "hostb"], "'hostb' is not an IPv4"),
+    "shadow without decide": (["--roles", "sim", "--shadow", "rule"], "--shadow starts decision nodes"),
 }
 
 

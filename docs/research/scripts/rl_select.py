@@ -1,5 +1,6 @@
-"""Choose a twin-PPO snapshot: the most successful on the tuning seeds, fewer crashes breaking a tie.
+"""Choose a snapshot (twin PPO, or a GPT's): the most successful on the tuning seeds, fewer crashes breaking a tie.
 
+TASK "mean" ranks by the mean over the tasks in each result.
 usage: python docs/research/scripts/rl_select.py TASK runs/rl/select/left_warm_*.json [--top K] [--json OUT]
 Prints one line per snapshot (best first), or with --top K only the K best snapshots' step numbers; --json also
 writes the ranking (step, success, crash, episodes) to OUT.
@@ -16,8 +17,9 @@ from pathlib import Path
 def rates(path: Path, task: str) -> tuple[float, float, int]:
     doc = json.loads(path.read_text())
     (summary,) = doc["summary"].values()
-    row = summary[task]
-    return row["arrived"]["rate"], row["crashed"]["rate"], row["n"]
+    rows = list(summary.values()) if task == "mean" else [summary[task]]
+    return (sum(r["arrived"]["rate"] for r in rows) / len(rows), sum(r["crashed"]["rate"] for r in rows) / len(rows),
+            sum(r["n"] for r in rows))
 
 
 def main() -> None:
