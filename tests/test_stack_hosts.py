@@ -107,3 +107,35 @@ def test_collect_over_two_hosts_builds_the_dataset_of_one_in_process_record(host
     for g, w in zip(got, sorted(expected, key=key)):
         assert (g.outcome, g.length, g.actions.tolist()) == (w.outcome, w.length, w.actions.tolist())
         assert np.array_equal(g.obs, w.obs)
+
+
+def test_a_dask_scheduler_and_workers_on_two_hosts_record_the_local_pools_dataset(hosts, tmp_path):
+    """Scheduler and a worker on host 0, a worker on host 1, each bound to its host's address."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    scheduler = f"tcp://{hosts.addresses[0]}:8786"
+    procs = [hosts.popen(0, [dask, "scheduler", "--host", hosts.addresses[0], "--port", "8786", "--no-dashboard"],
+                         tmp_path / "scheduler.log")]
+    procs += [hosts.popen(i, [dask, "worker", scheduler, "--host", hosts.addresses[i], "--nthreads", "1",
+                              "--nworkers", "1", "--no-dashboard"], tmp_path / f"worker{i}.log") for i in range(2)]
+    record = ["mtd_ros.cli", "dataset", "record", "--policy", "random:seed=3", "--tasks", "left", "right",
+              "--episodes", "4", "--chunk", "2", "--seed", "40", "--quiet"]
+    try:
+        wait = f"from distributed import Client; Client('{scheduler}', timeout=60).wait_for_workers(2, timeout=60)"
+        ready = subprocess.run(hosts.command(0, [sys.executable, "-c", wait]), capture_output=True, text=True,
+                               timeout=2 * TIMEOUT)
+        assert ready.returncode == 0, ready.stderr[-2000:] + (tmp_path / "worker1.log").read_text()[-2000:]
+        run = subprocess.run(hosts.command(0, [sys.executable, "-m", *record, "--engine", "dask", "--address",
+                                               scheduler, "-o", str(tmp_path / "dask")]),
+                             capture_output=True, text=True, timeout=4 * TIMEOUT)
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
+    local = subprocess.run([sys.executable, "-m", *record, "--workers", "2", "-o", str(tmp_path / "local")],
+                           capture_output=True, text=True, timeout=4 * TIMEOUT)
+    assert local.returncode == 0, local.stderr[-2000:]
+    files = [tmp_path / name / "data.safetensors" for name in ("dask", "local")]
+    assert files[0].read_bytes() == files[1].read_bytes()
+    log = (tmp_path / "worker1.log").read_text()
+    assert hosts.addresses[1] in log, log[-2000:]  # the worker on host 1 served at its own address

@@ -141,7 +141,8 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     run = run_from_arguments(args, scenario_from_args(args.scenario), " ".join(["mtd", *sys.argv[1:]]))
     start = time.perf_counter()
-    data = record(run, Path(args.output), args.workers, progress=not args.quiet)
+    data = record(run, Path(args.output), args.workers, progress=not args.quiet, engine=args.engine,
+                  address=args.address)
     return print_written(data.manifest, args.output, time.perf_counter() - start)
 
 

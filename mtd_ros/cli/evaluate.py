@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from mtd_ros.cli.common import HelpFormatter, scenario_from_args, write_json
+from mtd_ros.core.engines import add_engine_arguments
 from mtd_ros.core.tasks import TASKS
 
 BACKENDS = ("highway", "twin")
@@ -31,7 +32,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     summaries, episodes = {}, {}
     for spec in specs:
         results = evaluate(spec, args.tasks, args.episodes, args.seed, config, args.workers, progress=not args.quiet,
-                           backend=args.backend, batch=args.batch)
+                           backend=args.backend, batch=args.batch, engine=args.engine, address=args.address)
         summaries[spec.label] = summarise(results)
         episodes[spec.label] = results_to_json(results)
     ceiling = next((label for label in summaries if label.startswith("oracle")), None)
@@ -80,6 +81,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--episodes", type=int, default=20, help="episodes per task")
     ev.add_argument("--seed", type=int, default=0, help="first episode seed; episode i uses seed+i")
     ev.add_argument("--workers", type=int, default=1, help="processes to run episodes in (highway backend)")
+    add_engine_arguments(ev)
     ev.add_argument("--backend", choices=BACKENDS, default="highway",
                     help="highway: highway-env, the reported tables; twin: the array twin (mtd_ros.twin), --batch "
                     "episodes at once in one process (its own traffic: other episodes than highway's of the same seeds)")

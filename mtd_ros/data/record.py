@@ -17,12 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
+from mtd_ros.core.engines import add_engine_arguments, check_engine, executor
 from mtd_ros.core.provenance import provenance
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset, read_manifest
@@ -30,7 +31,8 @@ from mtd_ros.data.dataset import Dataset, read_manifest
 RUN_FILE = "record.json"
 
 
-def _record_chunk(job: dict[str, Any]) -> str:
+def _record_chunk(job: dict[str, Any]) -> list:
+    """The chunk's episodes, played wherever the engine runs it; they travel back as data."""
     from mtd_ros.core.scenario import ScenarioConfig
     from mtd_ros.data.inprocess import labels_from_spec, record_episodes
     from mtd_ros.policies.base import set_torch_threads
@@ -43,6 +45,10 @@ def _record_chunk(job: dict[str, Any]) -> str:
     where = "twin" if job.get("backend") == "twin" else "in-process"
     for e in episodes:
         e.source = f"{where} seeds {job['seed']}..{job['seed'] + job['episodes'] - 1}"
+    return episodes
+
+
+def _save_chunk(job: dict[str, Any], episodes: list) -> None:
     folder = Path(job["folder"])
     tmp = folder.with_name(folder.name + ".tmp")
     recorded = {k: job.get(k) for k in ("policy", "teacher", "beta", "seed", "backend")}
@@ -50,11 +56,15 @@ def _record_chunk(job: dict[str, Any]) -> str:
         recorded["labels"] = job["labels"]
     Dataset.from_episodes(episodes, {"recorded": recorded}).save(tmp)
     tmp.rename(folder)
-    return str(folder)
 
 
-def record(run: dict[str, Any], output: Path, workers: int, progress: bool = True) -> Dataset:
-    """Record (or finish recording) the chunks ``run`` describes, then join them into ``output``."""
+def record(run: dict[str, Any], output: Path, workers: int, progress: bool = True, engine: str = "local",
+           address: str | None = None) -> Dataset:
+    """Record (or finish recording) the chunks ``run`` describes, then join them into ``output``.
+
+    The chunks run on ``engine`` (``mtd_ros.core.engines``); each comes back as data
+    and is written here, so the dataset is the same on every engine.
+    """
     run = json.loads(json.dumps(run))  # as record.json holds it (lists, not tuples)
     if run.get("backend") == "twin" and run.get("labels"):
         raise ValueError("state labels (counterfactual outcomes, shield labels) play on copies of highway-env's "
@@ -86,10 +96,10 @@ def record(run: dict[str, Any], output: Path, workers: int, progress: bool = Tru
     bar = tqdm(total=run["episodes"] * per_episode, initial=done_episodes * per_episode, unit="ep",
                disable=not progress, desc="record", dynamic_ncols=True)
     if jobs:
-        with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-            futures = {pool.submit(_record_chunk, j): j for j in jobs}
+        with executor(engine, workers, address) as pool:
+            futures = {pool.submit(_record_chunk, {k: v for k, v in j.items() if k != "folder"}): j for j in jobs}
             for done in as_completed(futures):
-                done.result()
+                _save_chunk(futures[done], done.result())
                 bar.update(futures[done]["episodes"] * per_episode)
     bar.close()
     parts = [Dataset.load(chunks_dir / f"{k:05d}") for k in range(n_chunks)]
@@ -111,7 +121,8 @@ def add_record_arguments(r: argparse.ArgumentParser) -> None:
     r.add_argument("--episodes", type=int, required=True, help="episodes per task")
     r.add_argument("--seed", type=int, required=True, help="first seed (keep clear of tuning and reported seeds)")
     r.add_argument("--chunk", type=int, default=50, help="episodes per task in one resumable chunk")
-    r.add_argument("--workers", type=int, default=2, help="processes")
+    r.add_argument("--workers", type=int, default=2, help="processes (--engine local, or the cluster it starts)")
+    add_engine_arguments(r)
     r.add_argument("--backend", choices=("highway", "twin"), default="highway",
                    help="highway: highway-env; twin: the array twin (mtd_ros.twin), --batch episodes at once per "
                    "process (its own traffic; a teacher or labels that read highway-env's state are refused)")
@@ -130,6 +141,7 @@ def run_from_arguments(args: argparse.Namespace, scenario: Any, command: str,
     from mtd_ros.sim.simulation import Simulation
 
     backend = getattr(args, "backend", "highway")
+    check_engine(getattr(args, "engine", "local"), getattr(args, "address", None))
     sim = Simulation(scenario)
     for role, spec in (("policy", args.policy), ("teacher", args.teacher), *(("policy", c) for c in check)):
         if spec and backend == "twin":

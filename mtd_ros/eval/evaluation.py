@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 from tqdm import tqdm
 
+from mtd_ros.core.engines import check_engine, executor
 from mtd_ros.core.scenario import ScenarioConfig
 from mtd_ros.core.tasks import OUTCOMES, TASKS
 from mtd_ros.policies.base import Policy, PolicySpec, set_torch_threads
@@ -48,20 +49,21 @@ def run_episode(policy: Policy, sim: Simulation, spec: EpisodeSpec,
                          tuple(actions), sim.background_crashes)
 
 
-_WORKER: tuple[Policy, Simulation] | None = None
+_WORKER: dict[str, tuple[Policy, Simulation]] = {}
+"""per worker process: the policy and simulation of a job, built once (loading a checkpoint per chunk would
+repeat it), by the job's key"""
 
 
-def _init_worker(policy_spec: PolicySpec, config: ScenarioConfig, threads: int) -> None:
-    """Build the worker's simulation and policy once (loading a checkpoint per chunk would repeat it)."""
-    global _WORKER
-    set_torch_threads(threads)
-    sim = Simulation(config)
-    _WORKER = (policy_spec.build(sim), sim)
-
-
-def _run_chunk(specs: list[EpisodeSpec]) -> list[EpisodeResult]:
-    assert _WORKER is not None, "the pool's initializer builds the policy"
-    policy, sim = _WORKER
+def _run_chunk(policy_spec: PolicySpec, config: ScenarioConfig, threads: int,
+               specs: list[EpisodeSpec]) -> list[EpisodeResult]:
+    """A chunk of episodes, wherever the engine runs it (a local process, a Dask or Ray worker)."""
+    key = json.dumps([repr(policy_spec), config.to_dict(), threads], sort_keys=True, default=str)
+    if key not in _WORKER:
+        _WORKER.clear()
+        set_torch_threads(threads)
+        sim = Simulation(config)
+        _WORKER[key] = (policy_spec.build(sim), sim)
+    policy, sim = _WORKER[key]
     return [run_episode(policy, sim, spec) for spec in specs]
 
 
@@ -76,6 +78,8 @@ def evaluate(
     threads: int = 1,
     backend: str = "highway",
     batch: int | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> list[EpisodeResult]:
     """Episodes ``seed .. seed+episodes-1`` of every task; same outcomes for any ``workers``.
 
@@ -83,9 +87,11 @@ def evaluate(
     parameter, where it has one, wins). ``backend="twin"`` plays the plan on the twin
     (``mtd_ros.eval.twin_eval``), ``batch`` episodes at once (default ``min(64, episodes in the plan)``)
     in one process; ``workers`` is then unused, and the outcomes are the same for any ``batch``.
+    ``engine`` (``mtd_ros.core.engines``): where the chunks run, with the same outcomes on each.
     """
     policy = PolicySpec.parse(policy) if isinstance(policy, str) else policy
     config = config or ScenarioConfig()
+    check_engine(engine, address)
     plan = episode_plan(tuple(tasks), episodes, seed)
     if backend != "highway":
         return _evaluate_twin(policy, plan, config, backend, batch, progress, threads)
@@ -94,17 +100,17 @@ def evaluate(
     built = policy.build(sim)  # fails fast on a bad name or parameter, before any worker starts
     bar = tqdm(total=len(plan), desc=policy.label, unit="ep", disable=not progress, leave=False)
     results: list[EpisodeResult] = []
-    if workers <= 1:
+    if workers <= 1 and engine == "local":
         for spec in plan:
             results.append(run_episode(built, sim, spec))
             bar.update()
     else:
         chunks = [plan[i::workers * 4] for i in range(workers * 4)]
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                                 initargs=(policy, config, threads)) as pool:
-            for chunk in pool.map(_run_chunk, [c for c in chunks if c]):
-                results.extend(chunk)
-                bar.update(len(chunk))
+        with executor(engine, workers, address) as pool:
+            futures = [pool.submit(_run_chunk, policy, config, threads, c) for c in chunks if c]
+            for done in as_completed(futures):
+                results.extend(done.result())
+                bar.update(len(done.result()))
     bar.close()
     return sorted(results, key=lambda r: r.episode)
 

@@ -49,7 +49,8 @@ def cmd_record(args: argparse.Namespace) -> int:
     run["labels"] = ([counterfactual_labels(args.counterfactual)] if args.counterfactual else []) + (
         [shield_labels(args.shield, args.shielded)] if args.shield is not None else [])
     start = time.perf_counter()
-    data = record(run, Path(args.output), args.workers, progress=not args.quiet)
+    data = record(run, Path(args.output), args.workers, progress=not args.quiet, engine=args.engine,
+                  address=args.address)
     return _wrote(args.output, data, time.perf_counter() - start)
 
 
