@@ -13,6 +13,8 @@ def cmd_train_gpt(args: argparse.Namespace) -> int:
 
     config = from_arguments(args)
     run = train(config, command="mtd " + " ".join(sys.argv[1:]), progress=not args.quiet)
+    if "rank" in run:  # torchrun: a rank other than 0, which writes nothing
+        return 0
     print(json.dumps({k: run[k] for k in ("steps", "wall_s", "steps_per_s", "parameters", "target_returns", "best")}))
     print(f"wrote {run['checkpoint']} (+ .safetensors), log.csv, run.json in {config.output}")
     return 0

@@ -78,7 +78,8 @@ class TrainConfig:
     checkpoint_every: int = _f(200, "steps between writes of OUT/last/ (what --resume continues from)")
     seed: int = _f(0, "seed of the initialisation, the held-out split, the sampling and dropout")
     device: str = _f("auto", "auto (CUDA when present), cpu, cuda, cuda:N")
-    threads: int = _f(0, "torch threads (0: all cores); on a machine other jobs load, 1 can be much faster "
+    threads: int = _f(0, "torch threads (0: OMP_NUM_THREADS if set, else the cores per local rank: all of them "
+                    "without torchrun); on a machine other jobs load, 1 can be much faster "
                     "(measured here under load 10: 0.55 steps/s on 1 thread, 0.06 on 2)")
     resume: bool = _f(False, "continue the run in OUT from OUT/last/")
     init: str = _f("", "start from the weights of this GPT checkpoint instead of a random initialisation "

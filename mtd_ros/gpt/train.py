@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ from tqdm import tqdm
 from mtd_ros.core.provenance import provenance
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.data.dataset import Dataset
-from mtd_ros.gpt import checkpoint
+from mtd_ros.gpt import checkpoint, distributed
 from mtd_ros.gpt.config import (  # noqa: F401 (the names `mtd_ros.gpt.train` has always given)
     LABELS,
     SCHEDULES,
@@ -138,14 +137,27 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     ext = extension or Extension()
     out = Path(config.output)
     last = out / "last"
-    if last.exists() and not config.resume:
-        raise ValueError(f"{out} holds a run (last/): pass --resume to continue it, or choose another --output")
-    if config.resume and not last.exists():
-        raise ValueError(f"--resume: {last} does not exist, nothing to continue")
     device = config.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
-    torch.set_num_threads(config.threads or os.cpu_count() or 1)
+    ranks, device = distributed.start(device)
+    try:
+        return _train(config, command, progress and ranks.main, stop_at, ext, out, last, device, ranks)
+    finally:
+        distributed.stop(ranks)
+
+
+def _train(config: TrainConfig, command: str | None, progress: bool, stop_at: int | None, ext: Extension,
+           out: Path, last: Path, device: str, ranks: distributed.Ranks) -> dict[str, Any]:
+    problem = None
+    if ranks.main and last.exists() and not config.resume:
+        problem = f"{out} holds a run (last/): pass --resume to continue it, or choose another --output"
+    if ranks.main and config.resume and not last.exists():
+        problem = f"--resume: {last} does not exist, nothing to continue"
+    problem = distributed.from_main(problem, ranks)
+    if problem:
+        raise ValueError(problem)
+    torch.set_num_threads(config.threads or distributed.default_threads(ranks))
     data, sources = load_datasets(config.data)
     windows = ext.windows(data, config, progress, ext.step_targets(data))
     targets, stats, notes = target_returns(data, config.target)
@@ -168,12 +180,26 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     run_config = config.run_settings()
     state: dict[str, Any] = {"step": 0, "loss_sum": 0.0, "loss_count": 0, "best": None, "wall_s": 0.0}
     if config.resume:
-        state = load_last(last, model, opt, device)
+        state = load_last(last, model, opt, device) if ranks.main else None
+        if ranks.distributed:  # the other hosts need no copy of OUT
+            state, weights, moments, torch_rng = distributed.from_main(
+                (state, model.state_dict(), opt.state_dict(), torch.get_rng_state()) if ranks.main else None, ranks)
+            if not ranks.main:
+                model.load_state_dict(weights)
+                opt.load_state_dict(moments)
+                torch.set_rng_state(torch_rng)
         changed = resume_changes(state["config"], run_config, type(config))
         if changed:
             raise ValueError(f"--resume: the run in {out} was started with other settings ({', '.join(changed)}); "
                              "resume with the same flags")
         rng.bit_generator.state = state["rng_numpy"]
+    trained = model
+    if ranks.distributed:
+        from torch.nn.parallel import DistributedDataParallel
+
+        trained = DistributedDataParallel(model, find_unused_parameters=True)
+    if not ranks.main:
+        return _follow(config, trained, opt, windows, rng, state, ranks, device, stop_at)
     out.mkdir(parents=True, exist_ok=True)
     meta_common = {"target_returns": targets, "return_stats": stats, "target_rule": f"{config.target} of the "
                    "returns of the data's arrived episodes per task", "target_notes": notes, "data": sources,
@@ -197,16 +223,7 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
     model.train()
     for step in range(state["step"], total):
         lr = lr_at(step, config)
-        for group in opt.param_groups:
-            group["lr"] = lr
-        batch = _tensors(windows.sample(rng, config.batch_size), device)
-        _, loss = model(**batch)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if config.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-        opt.step()
-        state["loss_sum"] += float(loss.detach())
+        state["loss_sum"] += _step(config, trained, opt, windows, rng, ranks, device, lr)
         state["loss_count"] += 1
         state["step"] = done = step + 1
         window_steps += 1
@@ -251,10 +268,43 @@ def train(config: TrainConfig, command: str | None = None, progress: bool = True
                             meta={**meta_common, "step": total, "provenance": provenance(command)})
     run = {"config": run_config, "steps": total, "warmup_steps": config.warmup, "wall_s": round(wall, 1),
            "steps_per_s": round(total / max(wall, 1e-9), 3), "device": device, "threads": torch.get_num_threads(),
+           "ranks": ranks.world,
            "parameters": model.num_params(), "data": sources, "target_returns": targets, "best": state["best"],
            "checkpoint": str(final), "provenance": provenance(command)}
     (out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
     return run
+
+
+def _step(config: TrainConfig, model: torch.nn.Module, opt: torch.optim.Optimizer, windows: Windows,
+          rng: np.random.Generator, ranks: distributed.Ranks, device: str, lr: float) -> float:
+    """One optimiser step on the global batch (this rank's slice of it); the batch's loss, as one process's."""
+    for group in opt.param_groups:
+        group["lr"] = lr
+    batch = _tensors(distributed.share(windows.sample(rng, config.batch_size), ranks), device)
+    _, loss = model(**batch)
+    if ranks.distributed:  # weight by this slice's share of the labelled steps: the all-reduced mean is the batch's
+        labelled = float((batch["targets"] != IGNORE).sum())
+        (total,) = distributed.all_sum([labelled], ranks)
+        weight = labelled / max(total, 1.0)
+        loss = loss * (weight * ranks.world)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if config.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+    opt.step()
+    value = float(loss.detach())
+    if ranks.distributed:
+        (value,) = distributed.all_sum([value / ranks.world], ranks)
+    return value
+
+
+def _follow(config: TrainConfig, model: torch.nn.Module, opt: torch.optim.Optimizer, windows: Windows,
+            rng: np.random.Generator, state: dict[str, Any], ranks: distributed.Ranks, device: str,
+            stop_at: int | None) -> dict[str, Any]:
+    """A rank other than 0: the same steps, nothing written (rank 0 logs, evaluates and checkpoints)."""
+    for step in range(state["step"], min(config.total_steps, stop_at or config.total_steps)):
+        _step(config, model, opt, windows, rng, ranks, device, lr_at(step, config))
+    return {"rank": ranks.rank, "steps": config.total_steps}
 
 
 def _round(x: float | None) -> float | str:
