@@ -38,3 +38,9 @@ def test_engine_mistakes_fail_before_any_work():
 def test_the_dask_executor_is_a_concurrent_futures_executor():
     with executor("dask", workers=1) as pool:
         assert pool.submit(sum, [1, 2, 3]).result() == 6
+
+
+def test_a_ray_cluster_evaluates_the_episodes_of_one_process():
+    pytest.importorskip("ray", reason="--engine ray is the optional extra ray (pip install -e '.[ray]')")
+    one = evaluate("rule", ["left"], 2, 7, workers=1, progress=False)
+    assert evaluate("rule", ["left"], 2, 7, workers=2, progress=False, engine="ray") == one

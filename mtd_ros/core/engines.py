@@ -16,6 +16,7 @@ engine and for any number of workers.
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
@@ -78,6 +79,7 @@ def executor(engine: str = "local", workers: int = 2, address: str | None = None
             if cluster is not None:
                 cluster.close()
     else:
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # it would report to a public address
         import ray
 
         started = not ray.is_initialized()

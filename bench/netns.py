@@ -1,4 +1,4 @@
-"""Simulated hosts for the hosts-mode tests: network namespaces joined by veth pairs to a bridge.
+"""Simulated hosts for the hosts-mode tests and bench/hosts.py: network namespaces joined by a bridge.
 
 Each "host" is a namespace with its own loopback and one address on a private
 /24 that exists only inside these namespaces; the bridge lives in a namespace of
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 
@@ -77,18 +76,16 @@ class Hosts:
         return ["--dds-address", self.addresses[host], "--dds-peers", ",".join(peers)]
 
     def popen(self, host: int, args: list[str], log: Path, **kwargs) -> subprocess.Popen:
+        """``args`` started inside host ``host``, its output to ``log``."""
         out = open(log, "w")
         return subprocess.Popen(self.command(host, args), stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True, **kwargs)
 
     def close(self) -> None:
         for name in reversed(self._made):  # deleting a namespace deletes the veth ends inside it
-            subprocess.run(["ip", "netns", "pids", name], capture_output=True)
             for pid in subprocess.run(["ip", "netns", "pids", name], capture_output=True,
                                       text=True).stdout.split():
                 subprocess.run(["kill", "-9", pid], capture_output=True)
             _ip("netns", "del", name, check=False)
         self._made.clear()
 
-
-PYTHON = sys.executable
