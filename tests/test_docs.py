@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-GUIDES = ["gpt.md", "scenario.md", "data.md", "experts.md", "stack.md", "swap.md", "views.md", "twin.md", "rl.md"]
+GUIDES = ["gpt.md", "scenario.md", "data.md", "experts.md", "stack.md", "swap.md", "views.md", "twin.md", "rl.md", "hosts.md"]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "research").glob("*.md"))]
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 

@@ -5,6 +5,7 @@
 #   record            the shipped experts' drives on the twin, 1000 episodes per task, seeds 60000+ (no tuning or
 #                     reported seed)
 #   train RUN [TASK]  RUN=multi: one GPT for the three tasks; RUN=TASK with TASK: one GPT for that task alone
+#                     (STEPS=2000, EVERY=500 steps between snapshots by default)
 #   select RUN [TASK] every snapshot on highway-env tuning seeds 41000-41049 (50 per task): the best mean success
 #   score RUN STEP [TASK] the chosen snapshot on the reported seeds 5000-5199 (200 per task)
 # usage: docs/research/scripts/rl_gpt.sh record   (writes runs/rl_gpt/, docs/results/rl/)
@@ -20,7 +21,7 @@ case $1 in
   train)
     tasks=(); [ -n "${3:-}" ] && tasks=(--tasks $3)
     resume=(); [ -e $R/$2/last ] && resume=(--resume)
-    $M train-gpt --data $D --preset 1.2M --labels executed --steps ${STEPS:-2000} --snapshot-every 500 \
+    $M train-gpt --data $D --preset 1.2M --labels executed --steps ${STEPS:-2000} --snapshot-every ${EVERY:-500} \
       --eval-every 0 --threads 1 --seed 0 "${tasks[@]}" "${resume[@]}" --quiet -o $R/$2 ;;
   select)
     tasks=${3:-left straight right}
