@@ -105,7 +105,7 @@ def main() -> None:
     refused = netns_refused()
     if refused:
         raise SystemExit(f"bench/hosts.py needs network namespaces: {refused}")
-    episodes, rec_episodes, steps = (2, 2, 10) if args.quick else (6, 10, 80)
+    episodes, rec_episodes, steps = (2, 2, 10) if args.quick else (20, 30, 80)
     rows, details = [], {}
     with tempfile.TemporaryDirectory(prefix="mtd_hosts_") as tmp:
         work = Path(tmp)
