@@ -13,17 +13,27 @@ RUN = {"policy": "random:seed=3", "teacher": "rule", "beta": 0.5, "tasks": ["lef
        "seed": 40, "chunk": 2, "scenario": ScenarioConfig().to_dict(), "command": "test"}
 
 
-def test_a_dask_cluster_records_the_dataset_of_the_local_pool(tmp_path):
+@pytest.fixture(scope="module")
+def scheduler():
+    """A Dask cluster of two single-threaded worker processes on 127.0.0.1, reached by its address."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+def test_a_dask_cluster_records_the_dataset_of_the_local_pool(scheduler, tmp_path):
     local = record(RUN, tmp_path / "local", workers=2, progress=False)
-    dask = record(RUN, tmp_path / "dask", workers=2, progress=False, engine="dask")
+    dask = record(RUN, tmp_path / "dask", workers=2, progress=False, engine="dask", address=scheduler)
     files = [tmp_path / name / "data.safetensors" for name in ("dask", "local")]
     assert files[0].read_bytes() == files[1].read_bytes()
     assert dask.episodes == local.episodes == 6
 
 
-def test_a_dask_cluster_evaluates_the_episodes_of_one_process():
+def test_a_dask_cluster_evaluates_the_episodes_of_one_process(scheduler):
     one = evaluate("rule", ["left", "right"], 2, 7, workers=1, progress=False)
-    assert evaluate("rule", ["left", "right"], 2, 7, workers=2, progress=False, engine="dask") == one
+    assert evaluate("rule", ["left", "right"], 2, 7, workers=2, progress=False, engine="dask",
+                    address=scheduler) == one
 
 
 def test_engine_mistakes_fail_before_any_work():
@@ -35,7 +45,7 @@ def test_engine_mistakes_fail_before_any_work():
         evaluate("rule", ["left"], 1, 0, engine="spark", progress=False)
 
 
-def test_the_dask_executor_is_a_concurrent_futures_executor():
+def test_without_an_address_dask_starts_a_local_cluster_a_concurrent_futures_executor():
     with executor("dask", workers=1) as pool:
         assert pool.submit(sum, [1, 2, 3]).result() == 6
 
