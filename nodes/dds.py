@@ -149,3 +149,13 @@ def use_hosts(address: str, peers: str | Sequence[str], environ: MutableMapping[
         environ[name] = str(path)
     environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     return path
+
+
+def apply_dds_options(args: list[str]) -> list[str]:
+    """A node's command line without its ``--dds-address`` / ``--dds-peers``, the hosts mode switched on if given."""
+    args, address, peers = pop_dds_options(args)
+    if address:
+        use_hosts(address, peers or "")
+    elif peers:
+        raise HostsError("--dds-peers goes with --dds-address (this host's own address)")
+    return args

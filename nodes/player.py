@@ -26,6 +26,7 @@ from std_msgs.msg import String
 from mtd_ros.bag import STRING_TYPE, BagError, bag_files, read_messages, topic_names
 from mtd_ros.bag.replay import parse_remaps, schedule
 from mtd_ros.cli import HelpFormatter, OneLineParser, plain
+from mtd_ros_nodes.dds import HostsError, apply_dds_options
 from mtd_ros_nodes.ros_common import reliable_qos, wants_help
 
 
@@ -102,6 +103,11 @@ class Player:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
+    try:
+        argv = apply_dds_options(argv)
+    except HostsError as exc:
+        print(f"mtd-play: {exc}", file=sys.stderr)
+        return 2
     split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     if wants_help(argv[:1] + argv[split:]):  # rcl does not know --help
         parse_args(["--help"])

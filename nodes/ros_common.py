@@ -25,7 +25,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-from mtd_ros_nodes.dds import HostsError, pop_dds_options, use_hosts
+from mtd_ros_nodes.dds import HostsError, apply_dds_options
 
 OBSERVATION_TOPIC = "mtd/observation"
 ACTION_TOPIC = "mtd/action"
@@ -247,11 +247,7 @@ def run(make_node: Callable[[], StackNode], args: list[str] | None = None, name:
         print(help())
         return 0
     try:
-        args, address, peers = pop_dds_options(args)
-        if address:
-            use_hosts(address, peers or "")
-        elif peers:
-            raise HostsError("--dds-peers goes with --dds-address (this host's own address)")
+        args = apply_dds_options(args)
     except HostsError as exc:
         rclpy.logging.get_logger(name).error(str(exc))
         return 2

@@ -66,3 +66,12 @@ def test_a_node_process_in_hosts_mode_uses_the_hosts_profile():
     env.update(MTD_DDS_ADDRESS="127.0.0.2", MTD_DDS_PEERS="")  # 127/8 but not 127.0.0.1: refused as loopback
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode != 0 and "is not a host's address" in out.stderr
+
+
+@pytest.mark.parametrize("entry", ["mtd-decide", "mtd-sim", "mtd-record", "mtd-play"])
+def test_a_node_given_an_address_of_no_interface_here_exits_2_saying_so(entry):
+    exe = os.path.join(os.path.dirname(sys.executable), entry)
+    out = subprocess.run([exe, "--dds-address", "192.0.2.1", "--dds-peers", "192.0.2.2"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "192.0.2.1 is not an address of this host" in out.stdout + out.stderr
