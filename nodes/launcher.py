@@ -40,6 +40,11 @@ episode only once one watches.
 
 Each finished episode prints a line: its task, outcome and steps, and the running
 success per task.
+
+Several hosts (docs/hosts.md): ``--dds-address IP --dds-peers IP,...`` puts every
+node's DDS on this host's address and 127.0.0.1 only; ``--roles sim,decide,record``
+starts only those nodes here, the others on other hosts with the same options and
+``--run-id``; ``collect --hosts N --host-index i`` runs host i's share of the seeds.
 """
 
 from __future__ import annotations

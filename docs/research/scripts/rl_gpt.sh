@@ -6,7 +6,8 @@
 #                     reported seed)
 #   train RUN [TASK]  RUN=multi: one GPT for the three tasks; RUN=TASK with TASK: one GPT for that task alone
 #                     (STEPS=2000, EVERY=500 steps between snapshots by default)
-#   select RUN [TASK] every snapshot on highway-env tuning seeds 41000-41049 (50 per task): the best mean success
+#   select RUN [TASK] every snapshot (SEL=N: every Nth step's) on highway-env tuning seeds 41000-41049
+#                     (50 per task): the best mean success
 #   score RUN STEP [TASK] the chosen snapshot on the reported seeds 5000-5199 (200 per task)
 # usage: docs/research/scripts/rl_gpt.sh record   (writes runs/rl_gpt/, docs/results/rl/)
 set -euo pipefail
@@ -27,6 +28,7 @@ case $1 in
     tasks=${3:-left straight right}
     for f in $R/$2/steps/*/gpt.json; do
       n=$(basename $(dirname $f))
+      [ $((n % ${SEL:-1})) = 0 ] || continue  # SEL=2000: every 2000th step's snapshot only
       [ -f $R/select/$2_$n.json ] || $M evaluate --policy "$(policy $2 $n)" --tasks $tasks --episodes 50 \
         --seed 41000 --workers ${WORKERS:-1} --quiet --json $R/select/$2_$n.json
     done
