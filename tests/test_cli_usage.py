@@ -97,9 +97,9 @@ BAD_LAUNCHES = {
     "hosts for drive": (["--hosts", "2"], "--hosts is for collect"),
     "host index out of range": (["--hosts", "2", "--host-index", "2"], "--host-index must be in 0..1"),
     "peers without an address": (["--dds-peers", "10.0.0.2"], "--dds-peers goes with --dds-address"),
-    "dds address not here": (["--dds-address", "192.0.2.1"], "--dds-address: 192.0.2.1 is not an address of this"),
+    "dds address not here": (["--dds-address", "203.0.113.77"], "--dds-address: 203.0.113.77 is not an address of this"),
     "dds address loopback": (["--dds-address", "127.0.0.1"], "is not a host's address"),
-    "dds peer not an address": (["--dds-address", "192.0.2.1", "--dds-peers", "hostb"], "'hostb' is not an IPv4"),
+    "dds peer not an address": (["--dds-address", "203.0.113.77", "--dds-peers", "hostb"], "'hostb' is not an IPv4"),
     "shadow without decide": (["--roles", "sim", "--shadow", "rule"], "--shadow starts decision nodes"),
 }
 

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from mtd_ros_nodes.dds import NS, HostsError, hosts_profile, parse_hosts, pop_dds_options, write_hosts_profile
+from mtd_ros_nodes.dds import NS, HostsError, check_local, hosts_profile, parse_hosts, pop_dds_options, write_hosts_profile
 
 
 def texts(root: ET.Element, path: str) -> list[str]:
@@ -70,8 +70,11 @@ def test_a_node_process_in_hosts_mode_uses_the_hosts_profile():
 
 @pytest.mark.parametrize("entry", ["mtd-decide", "mtd-sim", "mtd-record", "mtd-play"])
 def test_a_node_given_an_address_of_no_interface_here_exits_2_saying_so(entry):
+    address = "203.0.113.77"  # TEST-NET-3: on no interface of a test machine (checked, so nothing is sent)
+    with pytest.raises(HostsError):
+        check_local(address)
     exe = os.path.join(os.path.dirname(sys.executable), entry)
-    out = subprocess.run([exe, "--dds-address", "192.0.2.1", "--dds-peers", "192.0.2.2"], capture_output=True,
+    out = subprocess.run([exe, "--dds-address", address, "--dds-peers", "203.0.113.78"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 2, out.stdout + out.stderr
-    assert "192.0.2.1 is not an address of this host" in out.stdout + out.stderr
+    assert f"{address} is not an address of this host" in out.stdout + out.stderr

@@ -59,7 +59,8 @@ def run_two_ranks(data: Path, out: Path, *extra: str) -> subprocess.CompletedPro
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--rdzv-backend", "c10d",
            "--rdzv-endpoint", "127.0.0.1:0", "-m", "mtd_ros.cli", "train-gpt", "--data", str(data), *TRAIN,
            "-o", str(out), *extra]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo"}  # the ranks talk over loopback only
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
 
 
 def test_two_ranks_train_the_single_process_model_at_the_same_global_batch(data, single, tmp_path):

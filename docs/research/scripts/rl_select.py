@@ -35,8 +35,9 @@ def main() -> None:
         rows.append((*rates(path, args.task), step, path))
     rows.sort(key=lambda r: (-r[0], r[1], r[3]))
     if args.json:
-        args.json.write_text(json.dumps([{"env_steps": step, "success": success, "crash": crash, "episodes": n}
-                                         for success, crash, n, step, _ in rows], indent=1) + "\n")
+        args.json.write_text(json.dumps([{"env_steps": step, "success": success, "crash": crash, "episodes": n,
+                                          "result": str(path)} for success, crash, n, step, path in rows],
+                                        indent=1) + "\n")
     if args.top:
         print(" ".join(str(r[3]) for r in rows[:args.top]))
         return
