@@ -2,7 +2,7 @@
 
     sudo .venv/bin/python bench/hosts.py [--quick] [--json docs/results/hosts.json]
 
-Each "host" is a network namespace (bench/netns.py): traffic between them is UDP or
+Each "host" is a network namespace (tests/netns_helpers.py): traffic between them is UDP or
 TCP over a veth, as between machines, but they share this machine's cores, so two
 hosts here can reach 2x only with two idle cores. Every figure is one host's time
 against two hosts' for the same work, measured one after the other, the one-host
@@ -31,7 +31,9 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.common import Row, child_env, write_rows  # noqa: E402
-from bench.netns import Hosts, netns_refused  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the simulated hosts of the tests
+from netns_helpers import Hosts, netns_refused  # noqa: E402
 
 PY = sys.executable
 DASK = str(Path(PY).with_name("dask"))

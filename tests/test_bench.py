@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = ["codec.py", "roundtrip.py", "stack_overhead.py", "collect_throughput.py", "recorder_throughput.py",
            "startup.py", "fast_road.py", "dataset_build.py", "soak.py", "check_latency.py", "gpt_latency.py",
-           "live_overhead.py"]
+           "live_overhead.py", "hosts.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

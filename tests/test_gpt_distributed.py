@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from netns_helpers import Hosts, netns_refused
 from safetensors.torch import load_file
 
-from bench.netns import Hosts, netns_refused
 from mtd_ros.data.dataset import Dataset
 from mtd_ros.data.inprocess import record_episodes
 from mtd_ros.gpt.train import TrainConfig, train

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netns_helpers import Hosts, netns_refused
 from stack_helpers import TIMEOUT
 
-from bench.netns import Hosts, netns_refused
 from mtd_ros import bag
 from mtd_ros.core.procstat import inet_sockets
 from mtd_ros.data.build import BuildOptions, build

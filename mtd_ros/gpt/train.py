@@ -197,7 +197,8 @@ def _train(config: TrainConfig, command: str | None, progress: bool, stop_at: in
     if ranks.distributed:
         from torch.nn.parallel import DistributedDataParallel
 
-        trained = DistributedDataParallel(model, find_unused_parameters=True)
+        # an experiment's extra heads may sit out a step; the plain GPT uses every parameter
+        trained = DistributedDataParallel(model, find_unused_parameters=ext.model is not GPT)
     if not ranks.main:
         return _follow(config, trained, opt, windows, rng, state, ranks, device, stop_at)
     out.mkdir(parents=True, exist_ok=True)

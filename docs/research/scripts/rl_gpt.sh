@@ -36,7 +36,8 @@ case $1 in
     done
     .venv/bin/python docs/research/scripts/rl_select.py ${3:-mean} $R/select/$2_*.json --json $O/select_gpt_$2.json ;;
   score)
-    [ -f $O/table_gpt_$2_seeds5000.json ] || $M evaluate --policy "$(policy $2 $3)" --tasks ${4:-left straight right} --episodes 200 --seed 5000 \
+    [ -f $O/table_gpt_$2_seeds5000.json ] || $M evaluate --policy "$(policy $2 $3)" --tasks ${4:-left straight right} \
+      --episodes 200 --seed 5000 \
       --workers ${WORKERS:-1} --quiet --json $O/table_gpt_$2_seeds5000.json ;;
   *) echo "usage: $0 record|train|select|score RUN [STEP|TASK]" >&2; exit 2 ;;
 esac

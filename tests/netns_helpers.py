@@ -1,4 +1,4 @@
-"""Simulated hosts for the hosts-mode tests and bench/hosts.py: network namespaces joined by a bridge.
+"""Simulated hosts for the hosts-mode tests (and bench/hosts.py): network namespaces joined by a bridge.
 
 Each "host" is a namespace with its own loopback and one address on a private
 /24 that exists only inside these namespaces; the bridge lives in a namespace of
