@@ -109,8 +109,9 @@ def evaluate(
         with executor(engine, workers, address) as pool:
             futures = [pool.submit(_run_chunk, policy, config, threads, c) for c in chunks if c]
             for done in as_completed(futures):
-                results.extend(done.result())
-                bar.update(len(done.result()))
+                chunk = done.result()
+                results.extend(chunk)
+                bar.update(len(chunk))
     bar.close()
     return sorted(results, key=lambda r: r.episode)
 
