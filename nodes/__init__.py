@@ -35,10 +35,10 @@ def configure_dds(environ: MutableMapping[str, str] = os.environ) -> None:
       sockets on 0.0.0.0 and the host's address), while the profile binds only
       127.0.0.1 and discovers only there (tests/test_stack_loopback.py).
     """
-    if environ.get("MTD_DDS_ADDRESS"):
-        from mtd_ros_nodes.dds import use_hosts
+    from mtd_ros_nodes.dds import ADDRESS_VARIABLE, PEERS_VARIABLE, use_hosts
 
-        use_hosts(environ["MTD_DDS_ADDRESS"], environ.get("MTD_DDS_PEERS", ""), environ)
+    if environ.get(ADDRESS_VARIABLE):
+        use_hosts(environ[ADDRESS_VARIABLE], environ.get(PEERS_VARIABLE, ""), environ)
         return
     chosen = environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"
     own_profile = any(environ.get(name) for name in PROFILE_VARIABLES)

@@ -69,9 +69,14 @@ def _locator(parent: ET.Element, address: str) -> None:
     ET.SubElement(ET.SubElement(loc, f"{{{NS}}}udpv4"), f"{{{NS}}}address").text = address
 
 
-def _set_locators(parent: ET.Element, addresses: Sequence[str]) -> None:
+def _clear(parent: ET.Element) -> ET.Element:
     for child in list(parent):
         parent.remove(child)
+    return parent
+
+
+def _set_locators(parent: ET.Element, addresses: Sequence[str]) -> None:
+    _clear(parent)
     for address in addresses:
         _locator(parent, address)
 
@@ -85,9 +90,7 @@ def hosts_profile(address: str, peers: Sequence[str]) -> str:
     root = tree.getroot()
     udp = next(t for t in root.iter(f"{{{NS}}}transport_descriptor")
                if t.findtext(f"{{{NS}}}transport_id") == "mtd_udp_loopback")
-    whitelist = udp.find(f"{{{NS}}}interfaceWhiteList")
-    for child in list(whitelist):
-        whitelist.remove(child)
+    whitelist = _clear(udp.find(f"{{{NS}}}interfaceWhiteList"))
     for a in ("127.0.0.1", address):
         ET.SubElement(whitelist, f"{{{NS}}}address").text = a
     for t in root.iter(f"{{{NS}}}transport_id"):

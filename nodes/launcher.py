@@ -271,11 +271,11 @@ def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id:
         pair_sim = {**sim_params, **({} if one else {"episodes": episodes, "seed": seed})}
         if "simulator" not in args.roles:
             recorder_params["peer_timeout"] = PEER_TIMEOUT
-        here = args.roles
         recorder = (NodeProcess(f"recorder{tag}", "recorder", recorder_params, ns, params_file, workdir=work,
-                                node_name=names["recorder"]) if "recorder" in here else None)
+                                node_name=names["recorder"]) if "recorder" in args.roles else None)
         decision = (NodeProcess(f"decision{tag}", "decision", decision_params, ns, params_file,
-                                {"policy": profile.policy}, work, names["decision"]) if "decision" in here else None)
+                                {"policy": profile.policy}, work, names["decision"])
+                    if "decision" in args.roles else None)
         observations = "/".join(("", *filter(None, ns.split("/")), "mtd", "observation"))
         shadow_nodes = [
             NodeProcess(f"shadow {name}{tag}", "decision", {**shadow_params, "policy": spec},
@@ -284,7 +284,7 @@ def start_pairs(args: argparse.Namespace, shares: list[tuple[int, int]], run_id:
             for name, spec in shadows.items()]
         simulator = (NodeProcess(f"simulator{tag}", "simulator", pair_sim, ns, params_file,
                                  {"episodes": profile.episodes}, work, names["simulator"], on_line=simulator_line)
-                     if "simulator" in here else None)
+                     if "simulator" in args.roles else None)
         pairs.append(Pair(simulator, decision, recorder, pair_bag, shadow_nodes))
     return pairs
 
