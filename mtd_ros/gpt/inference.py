@@ -11,16 +11,12 @@ output and MLP for the last token only, the one whose logits are asked for.
 Dropout is off: this is the eval-mode forward of ``GPT``, checked against it in
 ``tests/test_gpt.py``.
 
-Why NumPy: at batch 1 and d = 128 a step is a few dozen tiny operations, and their
-dispatch, not their arithmetic, is the cost. NumPy's matrix products and views cost
-a microsecond or two each where a torch op costs several. So the one-token step
-(``_step``, the decision's latency) is written for the fewest operations, into
-buffers made once: the LayerNorm gains and biases and the attention scale are folded
-into the linear maps that follow them (once, in float64), every bias is the last row
-of its map (the input carries a trailing 1), each token's q, k and v are one row of
-the cache, written by the product itself, the heads' scores come from one product
-with a block-diagonal query, and GELU's erf is torch's (one call on the buffer's
-memory, no copy), its factor 1/2 folded into the map after it. The logits match
+The one-token step (``_step``, the decision's latency) is one compiled call (``mtd_ros.gpt.kernel``: at batch 1
+and d = 128 NumPy's dispatch of ~150 tiny operations, not their arithmetic, was the cost); the window's recompute
+(``_forward``, off the decision's latency: ``GPTPolicy.prepare``) stays NumPy matrix products. Both read the same
+maps, made once: the LayerNorm gains and biases and the attention scale folded into the linear maps that follow
+them (in float64, stored as float32), every bias the last row of its map (the input carries a trailing 1), GELU's
+factor 1/2 folded into the map after it; each token's q, k and v are one row of the cache. The logits match
 ``GPT.forward`` to ~1e-6. Runs on the CPU whatever device the model is on.
 """
 
@@ -31,6 +27,7 @@ import math
 import numpy as np
 import torch
 
+from mtd_ros.gpt import kernel
 from mtd_ros.gpt.model import GPT
 
 _SQRT_HALF = np.float32(math.sqrt(0.5))
@@ -82,15 +79,7 @@ class FastDecoder:
         self.cache = np.zeros((len(self.layers), self.max_tokens, 3 * d), np.float32)
         self.n = 0  # tokens in the cache
 
-        # the one-token step's buffers: each input of a map with bias ends in a 1
-        self._u = np.ones(d + 1, np.float32)  # a normalised hidden state
-        self._y = np.ones(d + 1, np.float32)  # the heads' attention output
-        self._g = np.ones(4 * d + 1, np.float32)  # GELU's output, times 2
-        self._h = np.empty(4 * d, np.float32)
-        self._erf = torch.from_numpy(self._g[:-1])  # the same memory
-        self._blocks = np.kron(np.eye(H, dtype=np.float32), np.ones((hd, 1), np.float32))  # (d, H): dim -> head
-        self._qb = np.empty((d, H), np.float32)
-        self._diag = np.arange(d) * H + np.arange(d) // hd  # the (d, H) product's entry of each dim's own head
+        self._wa, self._wp, self._wf, self._wf2 = (np.ascontiguousarray(np.stack(maps)) for maps in zip(*self.layers))
 
     def reset(self) -> None:
         self.n = 0
@@ -107,37 +96,12 @@ class FastDecoder:
         """Forget the cache and run the whole window ``x`` (N, d); logits (every output head's, concatenated) of its last token."""
         return self._forward(x, 0)
 
-    def _normalised(self, x: np.ndarray) -> np.ndarray:
-        """LayerNorm of one hidden state without its gain and bias (folded into the next map), into ``_u``."""
-        u = self._u[:-1]
-        np.subtract(x, float(np.dot(x, self.mean)), out=u)
-        np.multiply(u, 1.0 / math.sqrt(float(np.dot(u, u)) / self.d + self.eps), out=u)
-        return self._u
-
     def _step(self, token: np.ndarray) -> np.ndarray:
-        """One token after the ``n`` cached ones: its logits, its q, k, v left in the cache."""
-        d, p = self.d, self.n
-        end = p + 1
-        x = np.array(token, np.float32)
-        y, h, g, qb = self._y[:-1], self._h, self._g[:-1], self._qb
-        for i, (wa, wp, wf, wf2) in enumerate(self.layers):
-            rows = self.cache[i]
-            np.dot(self._normalised(x), wa, out=rows[p])
-            np.multiply(rows[p, :d, None], self._blocks, out=qb)
-            scores = np.dot(rows[:end, d:2 * d], qb)  # (end, H), already scaled by 1 / sqrt(hd)
-            scores -= np.maximum.reduce(scores, axis=0)
-            np.exp(scores, out=scores)
-            scores /= np.add.reduce(scores, axis=0)
-            np.dot(rows[:end, 2 * d:].T, scores).take(self._diag, out=y, mode="clip")
-            x += np.dot(self._y, wp)
-            np.dot(self._normalised(x), wf, out=h)
-            np.multiply(h, _SQRT_HALF, out=g)
-            self._erf.erf_()
-            g += 1.0
-            g *= h  # 2 GELU(h): the 1/2 is in wf2
-            x += np.dot(self._g, wf2)
-        self.n = end
-        return np.dot(self._normalised(x), self.out)
+        """One token after the ``n`` cached ones: its logits, its q, k, v left in the cache (``kernel.step``)."""
+        logits = kernel.step(np.asarray(token, np.float32), self.n, self._wa, self._wp, self._wf, self._wf2, self.out,
+                             self.cache, self.n_head, self.eps)
+        self.n += 1
+        return logits
 
     def _forward(self, x: np.ndarray, p: int) -> np.ndarray:
         """Tokens ``x`` (n, d) from position ``p`` on, as ``_step`` computes one."""
@@ -170,7 +134,7 @@ class FastDecoder:
             erf *= h
             x += _with_ones(erf) @ wf2
         self.n = end
-        return np.dot(self._normalised(x[-1]), self.out)
+        return (_with_ones(self._normalised_rows(x[-1:])) @ self.out)[0]
 
     def _normalised_rows(self, x: np.ndarray) -> np.ndarray:
         xc = x - (x @ self.mean)[:, None]

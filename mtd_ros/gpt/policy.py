@@ -106,6 +106,7 @@ class GPTPolicy(RealtimeHooks):
         self.device = device
         self._torch = torch
         self._decoder = FastDecoder(self.model)
+        self._decoder.extend(np.zeros((1, c.n_embd), np.float32))  # loads the compiled step now, not at the first act
         self._encoder = StateEncoder(c.inputs)
         self._prepare_embedding()
         self._episode: int | None = None

@@ -48,14 +48,16 @@ the decision period) come from the ``ScenarioConfig`` the policy is built with
 (``make_policy("rule", scenario=config)``; the evaluator and the decision node pass
 the one they run), so ``--scenario max_speed=...`` changes the rule's predictions too.
 
-Every step is array code over all the cars, their paths and the ego's profiles at once (no loop over the cars):
-what does not change between steps (the lanes' paths as flat arrays, which part of each path comes near the route,
-a grid of the route's samples, the profiles' times) is made once per process. The one-car-at-a-time code it
-replaced is kept as the tests' reference (``tests/rule_reference.py``, ``tests/test_rule_arrays.py``).
+A step's loops over the cars, their paths and the ego's profiles are compiled (``kernels``, Numba: ~0.2 ms a
+step where NumPy array code took ~0.8 ms); what does not change between steps (the lanes' paths as flat arrays,
+which part of each path comes near the route, a grid of the route's samples, the profiles' times) is made once per
+process. The one-car-at-a-time code they replaced is kept as the tests' reference (``tests/rule_reference.py``,
+``tests/test_rule_arrays.py``).
 
 The package, one job a module: ``ego`` (the ego model: its speed profiles and whether it can still stop),
 ``predict`` (the predictor: the other cars' conflict points and the lead car), ``decide`` (the decision:
-``RulePolicy`` and ``MapRulePolicy``) and ``assess`` (``ASSESSMENT``, the decision's quantities for a learner).
+``RulePolicy`` and ``MapRulePolicy``), ``assess`` (``ASSESSMENT``, the decision's quantities for a learner) and
+``kernels`` (the compiled loops of the other three).
 """
 
 from mtd_ros.policies.rule.assess import ASSESSMENT

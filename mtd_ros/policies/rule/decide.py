@@ -53,6 +53,7 @@ class RulePolicy(EgoModel, Predictor):
         self.lanes = lane_map() if predict == "map" else None
         self.route = None
         self._prepare_tables()
+        _load_kernels()
 
     def reset(self, task: str, seed: int) -> None:
         self.route = ego_route(task)
@@ -134,6 +135,25 @@ class RulePolicy(EgoModel, Predictor):
         always allows it here (``mtd_ros.research.commit_check`` checks it on ``far``, the points up to
         ``_lookahead()``)."""
         return True
+
+
+_KERNELS_LOADED = False
+
+
+def _load_kernels() -> None:
+    """Assess one made-up scene (the ego on its left-turn approach, a car on the right turn's exit) with the map, once
+    per process, so that the compiled kernels (``kernels``) are loaded now and the first decision costs what every
+    other does."""
+    global _KERNELS_LOADED
+    if _KERNELS_LOADED:
+        return
+    _KERNELS_LOADED = True
+    m = np.zeros((2, len(FEATURES)))
+    m[:, FEATURES.index("presence")] = 1.0
+    m[0, [_X, _Y]] = ego_route("left").xy[40]
+    m[1, [_X, _Y]] = ego_route("right").xy[-40]
+    m[:, FEATURES.index("vx")] = 5.0
+    RulePolicy(predict="map").assess(m, "left")
 
 
 MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}

@@ -7,6 +7,7 @@ import functools
 
 import numpy as np
 
+import mtd_ros.policies.rule.kernels as kernels
 from mtd_ros.core.tasks import SLOW_DOWN, SPEED_UP
 from mtd_ros.sim.env import ACCELERATIONS, FEATURES, ego_route
 
@@ -35,27 +36,11 @@ def ego_profiles(s0: float, v0: float, firsts: tuple[float, ...] | np.ndarray, t
     """Times ``(n,)`` and route positions ``(len(firsts), n)`` of the ego holding each of ``firsts`` for one period,
     then ``then``, on the env's integration: ``s += v dt``, then ``v = min(max(v + acc dt, 0), vmax)``.
 
-    Array code that gives the step-by-step integration's numbers bit for bit: within a period of one acceleration
-    the speeds are a running sum (``np.cumsum`` adds in order), clipped where they pass a bound, which they then
-    keep (they start inside the bounds and move one way); the positions are the running sum of ``v dt``."""
+    The step-by-step integration (``kernels.profiles``): speeds summed in order from each period's start, clipped
+    where they pass a bound (which they then keep: they start inside the bounds and move one way)."""
     t, n1 = _times(horizon, dt, period)
-    n = len(t)
-    incs = np.asarray(firsts, dtype=float) * dt
-    steps = np.empty((len(incs), n))
-    steps[:, 0] = s0
-    if n > 1:
-        v = np.empty((len(incs), n - 1))  # the speeds at t[0] .. t[n - 2], the ones that move the ego
-        v[:, 0] = v0
-        first = min(n1, n - 2)  # speeds after a step of the first period
-        for lo, count, inc, start in ((1, first, incs, v0), (1 + first, n - 2 - first, then * dt, None)):
-            if count <= 0:
-                continue
-            run = v[:, lo:lo + count]
-            run[:, 0] = np.minimum(np.maximum((v[:, lo - 1] if start is None else start) + inc, 0.0), vmax)
-            run[:, 1:] = np.reshape(inc, (-1, 1))
-            np.minimum(np.maximum(np.cumsum(run, axis=1), 0.0), vmax, out=run)
-        np.multiply(v, dt, out=steps[:, 1:])
-    return t, np.cumsum(steps, axis=1)
+    return t, kernels.profiles(float(s0), float(v0), np.asarray(firsts, dtype=float), float(then), t, n1, float(dt),
+                               float(vmax))
 
 
 def ego_profile(s0: float, v0: float, first: float, then: float, horizon: float, dt: float,

@@ -2,10 +2,12 @@
 route position, gap asked) where it will be on the ego's route, and the lead car; a straight line at constant
 velocity (``predict=line``) or along every path the map leaves it (``predict=map``, ``mtd_ros.policies.paths``).
 
-Array code over all cars, paths and speed profiles at once: one step's prediction is a few dozen NumPy operations
-whatever the traffic. What does not change between steps is made once: the lanes' paths packed into flat arrays
-(``paths.PathTable``) and, for each route, a grid of the route samples that can lie within ``corridor`` of a point
-(``RouteGrid``), so that each predicted point is measured against a handful of samples, not the whole route.
+The loops over the cars, their paths and speed profiles are compiled (``kernels``: ``route_view``, ``locate``,
+``map_points``, ``margins``); the straight line's prediction stays array code (``_predict``, which also gives one
+car's predictions along the map, ``_predictions``). What does not change between steps is made once: the lanes'
+paths packed into flat arrays (``paths.PathTable``) and, for each route, a grid of the route samples that can lie
+within ``corridor`` of a point (``RouteGrid``), so that each predicted point is measured against a handful of
+samples, not the whole route.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ import functools
 
 import numpy as np
 
+import mtd_ros.policies.rule.kernels as kernels
 from mtd_ros.policies.paths import PathTable
 from mtd_ros.policies.rule.ego import _H, _P, _VX, _VY, _X, _Y, EGO_LENGTH
 
 OFFSETS = np.array([0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2])
 """a predicted car's centre and both ends, along its direction"""
+_COS_ALONG = float(np.cos(np.radians(30)))
+"""a predicted point whose direction is within 30 degrees of the route's drives along it (without merges)"""
 
 
 def sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -135,74 +140,63 @@ class Predictor:
         measured against the route; a car standing across the route ahead is an obstacle to stop behind."""
         route = self.route
         rows = others[others[:, _P] >= 0.5]
-        n = len(rows)
-        if n == 0:
+        if len(rows) == 0:
             return np.zeros((0, 3)), None
-        corridor2 = self.corridor ** 2
-        p0, vel, h = rows[:, [_X, _Y]], rows[:, [_VX, _VY]], rows[:, _H]
-        d2 = sq_dist(p0, route.xy)
-        i0 = np.argmin(d2, axis=1)
-        cars = np.arange(n)
-        on_path = d2[cars, i0] < corridor2
-        along = np.cos(h - route.heading[i0]) > np.cos(np.radians(self.lead_angle))
-        speed = np.hypot(vel[:, 0], vel[:, 1])
-        # lead candidates in the order a loop over the cars meets them (each car's obstacle, then itself ahead):
-        # the first nearest one leads
-        lead_s, lead_v = np.full(2 * n, np.inf), np.zeros(2 * n)
-        standing = np.flatnonzero((speed < 1.0) & ~along)
-        if len(standing):
-            direction = np.stack([np.cos(h[standing]), np.sin(h[standing])], axis=-1)
-            ends = p0[standing, None, :] + OFFSETS[None, :, None] * direction[:, None, :]
-            e2 = sq_dist(ends.reshape(-1, 2), route.xy).reshape(len(standing), -1)
-            flat = np.argmin(e2, axis=1)
-            k = flat % len(route.xy)
-            blocks = (e2[np.arange(len(standing)), flat] < corridor2) & (route.s[k] > s0)
-            lead_s[2 * standing[blocks]] = route.s[k[blocks]]
-        follows = on_path & along
-        ahead = np.flatnonzero(follows & ~(route.s[i0] < s0))
-        if len(ahead):
-            hr = route.heading[i0[ahead]]
-            lead_s[2 * ahead + 1] = route.s[i0[ahead]]
-            lead_v[2 * ahead + 1] = np.maximum(0.0, vel[ahead, 0] * np.cos(hr) + vel[ahead, 1] * np.sin(hr))
-        first = int(np.argmin(lead_s))
-        lead = None if lead_s[first] == np.inf else (float(lead_s[first]), float(lead_v[first]))
-        predicted = np.flatnonzero(~follows)
-        if len(predicted) == 0:
+        columns = np.ascontiguousarray(rows.T)
+        x, y, vx, vy, h = columns[_X], columns[_Y], columns[_VX], columns[_VY], columns[_H]
+        lead_s, lead_v, predicted, speed = kernels.route_view(
+            x, y, vx, vy, h, s0, route.xy, route.heading, route.s, self.corridor ** 2,
+            float(np.cos(np.radians(self.lead_angle))), OFFSETS)
+        lead = None if lead_s == np.inf else (float(lead_s), float(lead_v))
+        if not predicted.any():
             return np.zeros((0, 3)), lead
-        taus = _taus(self._lookahead())
         if self.predict == "map":
-            # only where a path comes near the route can a prediction along it hit the route (``PathTable.reach``)
-            table = self.lanes.table()
-            path, profiles = self._along_paths(rows[predicted], speed[predicted], taus)
-            lo, hi = _path_reach(route.task, self.corridor)
-            combo, tau = np.nonzero((profiles >= lo[path][:, None]) & (profiles <= hi[path][:, None]))
-            placed = table.place(path[combo], profiles[combo, tau])
-            pos, direction = placed[:, :2], np.empty((len(placed), 2))
-            np.cos(placed[:, 2], out=direction[:, 0])
-            np.sin(placed[:, 2], out=direction[:, 1])
-            merge, times = self._merges(table)[path[combo]], taus[tau]
-        else:
-            pos, direction, merge = self._predict(rows[predicted], speed[predicted], taus)
-            pos, direction = pos.reshape(-1, 2), direction.reshape(-1, 2)
-            merge, times = np.repeat(merge, len(taus)), np.tile(taus, len(predicted))
+            return self._map_points(x[predicted], y[predicted], h[predicted], speed[predicted]), lead
+        return self._line_points(rows[predicted], speed[predicted]), lead
+
+    def _map_points(self, x: np.ndarray, y: np.ndarray, h: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """``predict=map``'s conflict points of the cars at ``x, y`` (heading ``h``, at ``speed``): every path the map
+        leaves each car, at its speed profiles, where it comes near the route (``PathTable.reach``)."""
+        task = self.route.task
+        lane, along = self._locate(x, y, h)
+        fast = speed < self.accel_below if self.accel > 0 else np.zeros(len(x), bool)
+        fast &= ~self._waits_for_ego(np.stack([x, y], axis=1), speed)
+        table, grid = self.lanes.table(), _route_grid(task, self.corridor)
+        lo, hi = _path_reach(task, self.corridor)
+        return kernels.map_points(
+            x, y, speed, lane, along, fast, _taus(self._lookahead()), self.accel, self.fast_speed, table.first,
+            table.count, table.start, table.size, table.s, table.values, table.slope, lo, hi, self._merges(table),
+            OFFSETS, grid.lo, grid.top, grid.shape[1], grid.table, grid.x, grid.y, _route_s(task),
+            _route_directions(task), self.corridor ** 2, self.pet, self.merge_pet, _COS_ALONG)
+
+    def _locate(self, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each car's lane and distance along it (``LaneMap.locate_many``: near ties are left to its own code)."""
+        from mtd_ros.sim.fast_road import SLACK
+
+        g = self.lanes._geometry()
+        lane, along, close = kernels.locate(x, y, h, g["start"], g["axes"], g["heading"], g["centre"], g["arc"],
+                                            g["length"], g["order"], SLACK)
+        if close.any():
+            lane[close], along[close] = self.lanes.locate_many(np.stack([x[close], y[close]], axis=1), h[close])
+        return lane, along
+
+    def _line_points(self, rows: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """``predict=line``'s conflict points of the cars ``rows``: each car in a straight line at its velocity."""
+        route = self.route
+        taus = _taus(self._lookahead())
+        pos, direction, _ = self._predict(rows, speed, taus)
+        pos, direction = pos.reshape(-1, 2), direction.reshape(-1, 2)
+        times = np.tile(taus, len(rows))
         # every predicted point, the car's centre and both ends, against the route at once
         points = (pos[:, None] + OFFSETS[None, :, None] * direction[:, None]).reshape(-1, 2)
         near2, nearest = _route_grid(route.task, self.corridor).nearest(points)
-        hit = near2 < corridor2
-        if self.predict == "map" and self.merge_pet > 0:  # a path that ends on the ego's exit lane merges in
-            gap = np.where(np.repeat(merge, len(OFFSETS)), self.merge_pet, self.pet)
-        else:
-            gap = np.full(len(points), self.pet)
-            if self.predict == "map":  # where it drives along the route it is a car to follow, not a crossing
-                along_route = _route_directions(route.task)[nearest]
-                directions = np.repeat(direction, len(OFFSETS), axis=0)
-                hit &= (directions[:, 0] * along_route[:, 0] + directions[:, 1] * along_route[:, 1]
-                        < np.cos(np.radians(30)))
+        hit = near2 < self.corridor ** 2
         out = np.empty((np.count_nonzero(hit), 3))
         out[:, 0] = np.repeat(times, len(OFFSETS))[hit]
         out[:, 1] = _route_s(route.task)[nearest[hit]]
-        out[:, 2] = gap[hit]
-        return out, lead
+        out[:, 2] = self.pet
+        return out
+
     def _predict(self, rows: np.ndarray, speed: np.ndarray,
                  taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted positions ``(k, len(taus), 2)`` of the cars ``rows`` (speeds ``speed``), their unit
@@ -293,14 +287,5 @@ class Predictor:
         predicted car within ``reach`` of the same route position (``horizon`` where there is none), less what
         that point's gap asks beyond ``pet`` (``merge_pet`` where the car merges along the route): a profile
         conflicts where it is under ``pet``."""
-        out = np.full(len(profiles), self.horizon)
-        if len(points):  # points out of every profile's reach, with a margin for rounding, cannot be near
-            keep = ((points[:, 1] > profiles.min() - self.reach - 1e-6)
-                    & (points[:, 1] < profiles.max() + self.reach + 1e-6))
-            points = points[keep]
-        if not len(points):
-            return out
-        near_space = np.abs(profiles[:, None, :] - points[None, :, 1:2]) < self.reach
-        slack = np.abs(t[None, :] - points[:, :1]) - points[:, 2:3] + self.pet
-        least = np.where(near_space, slack[None], np.inf).min(axis=(1, 2))
-        return np.where(least == np.inf, out, np.minimum(self.horizon, least))
+        return kernels.margins(t, np.ascontiguousarray(profiles), np.ascontiguousarray(points, dtype=float),
+                               self.reach, self.pet, self.horizon)

@@ -1,0 +1,251 @@
+"""The rule's hot loops as compiled functions (Numba): one call a step for what NumPy spends ~250 small operations on.
+
+A step of ``rule_map`` reads ten cars, a few paths each and a few dozen times along them: a few thousand numbers.
+In NumPy each of its steps is an array operation of a microsecond or more whatever its size, so the assessment cost
+~0.8 ms; here each is a loop over exactly the numbers it needs. Every formula is the array code's, term for term
+and in the same order, in float64, so the results are the same numbers (``tests/test_rule_arrays.py`` holds both
+to the one-car-at-a-time reference, ``tests/rule_reference.py``, within 1e-9):
+
+- ``route_view``: where each car is against the ego's route; the lead car; which cars are predicted;
+- ``locate``: ``LaneMap.locate_many``'s best lane per car, flagging the near ties it leaves to highway-env;
+- ``map_points``: ``predict=map``'s conflict points: every car along every path it can take, at its speed profiles,
+  placed as ``PathTable.place`` places it and measured against the route as ``RouteGrid.nearest`` measures it;
+- ``profiles`` and ``margins``: the ego's three speed profiles and how close each comes to the points.
+
+Compiled once per machine (``cache=True``, beside this file).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_TWO_PI = 2 * np.pi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _wrap(x: float) -> float:
+    return ((x + np.pi) % _TWO_PI) - np.pi
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _clip(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def route_view(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h: np.ndarray, s0: float,
+               route_xy: np.ndarray, route_heading: np.ndarray, route_s: np.ndarray, corridor2: float,
+               cos_lead: float, offsets: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The lead car (route position, speed along the route; inf, 0 where none), which cars are predicted (those
+    not driving along the route), and every car's speed: ``Predictor._conflict_points`` up to its prediction."""
+    n = x.shape[0]
+    nr = route_xy.shape[0]
+    predicted = np.zeros(n, np.bool_)
+    speed = np.empty(n)
+    lead_s, lead_v = np.inf, 0.0
+    for c in range(n):
+        best, i0 = np.inf, 0
+        for k in range(nr):
+            d2 = (x[c] - route_xy[k, 0]) ** 2 + (y[c] - route_xy[k, 1]) ** 2
+            if d2 < best:
+                best, i0 = d2, k
+        on_path = best < corridor2
+        along = math.cos(h[c] - route_heading[i0]) > cos_lead
+        speed[c] = math.hypot(vx[c], vy[c])
+        # candidates in the order a loop over the cars meets them: each car's obstacle, then itself ahead
+        if speed[c] < 1.0 and not along:  # standing across the route: its nearest end is an obstacle
+            dx, dy = math.cos(h[c]), math.sin(h[c])
+            best_e, k_e = np.inf, 0
+            for o in range(offsets.shape[0]):
+                ex, ey = x[c] + offsets[o] * dx, y[c] + offsets[o] * dy
+                for k in range(nr):
+                    d2 = (ex - route_xy[k, 0]) ** 2 + (ey - route_xy[k, 1]) ** 2
+                    if d2 < best_e:
+                        best_e, k_e = d2, k
+            if best_e < corridor2 and route_s[k_e] > s0 and route_s[k_e] < lead_s:
+                lead_s, lead_v = route_s[k_e], 0.0
+        follows = on_path and along
+        if follows and not route_s[i0] < s0:
+            if route_s[i0] < lead_s:
+                hr = route_heading[i0]
+                lead_s, lead_v = route_s[i0], max(0.0, vx[c] * math.cos(hr) + vy[c] * math.sin(hr))
+        predicted[c] = not follows
+    return lead_s, lead_v, predicted, speed
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def locate(x: np.ndarray, y: np.ndarray, h: np.ndarray, start: np.ndarray, axes: np.ndarray, heading: np.ndarray,
+           centre: np.ndarray, arc: np.ndarray, length: np.ndarray, order: np.ndarray,
+           slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each car's best lane (its number in the map), its distance along it, and whether another lane comes within
+    ``slack`` of the best (a near tie, for highway-env's own costs to decide): ``LaneMap.locate_many``."""
+    n = x.shape[0]
+    ns, nc = start.shape[0], centre.shape[0]
+    lane = np.empty(n, np.int64)
+    along = np.empty(n)
+    close = np.zeros(n, np.bool_)
+    s = np.empty(ns + nc)
+    costs = np.empty(ns + nc)
+    for c in range(n):
+        for i in range(ns):
+            dx, dy = x[c] - start[i, 0], y[c] - start[i, 1]
+            s[i] = dx * axes[i, 0] + dy * axes[i, 1]
+            costs[i] = abs(dx * axes[i, 2] + dy * axes[i, 3]) + abs(_wrap(h[c] - heading[i]))
+        for j in range(nc):
+            dx, dy = x[c] - centre[j, 0], y[c] - centre[j, 1]
+            radius, phase, direction = arc[0, j], arc[1, j], arc[2, j]
+            phi = phase + _wrap(math.atan2(dy, dx) - phase)
+            a = direction * (phi - phase) * radius
+            s[ns + j] = a
+            lat = abs(direction * (radius - math.hypot(dx, dy)))
+            costs[ns + j] = lat + abs(_wrap(h[c] - (direction * a / radius + phase + np.pi / 2 * direction)))
+        best = 0
+        for i in range(ns + nc):
+            costs[i] += max(s[i] - length[i], 0.0) + max(-s[i], 0.0)
+            if costs[i] < costs[best]:
+                best = i
+        near = 0
+        for i in range(ns + nc):
+            if costs[i] <= costs[best] + slack:
+                near += 1
+        lane[c] = order[best]
+        along[c] = s[best]
+        close[c] = near > 1
+    return lane, along, close
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _place(p: int, x: float, start: np.ndarray, size: np.ndarray, ts: np.ndarray, values: np.ndarray,
+           slope: np.ndarray) -> tuple[float, float, float]:
+    """x, y and heading of path ``p`` at ``x`` as ``np.interp`` gives them (held at the ends): ``PathTable.place``."""
+    first = start[p]
+    last = first + size[p] - 1
+    x = _clip(x, ts[first], ts[last])
+    lo, hi = first, last  # the last sample at or before x
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if ts[mid] <= x:
+            lo = mid
+        else:
+            hi = mid - 1
+    if lo >= last:
+        return values[last, 0], values[last, 1], values[last, 2]
+    d = x - ts[lo]
+    return (slope[lo, 0] * d + values[lo, 0], slope[lo, 1] * d + values[lo, 1], slope[lo, 2] * d + values[lo, 2])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _nearest(px: float, py: float, grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray,
+             gx: np.ndarray, gy: np.ndarray) -> tuple[float, int]:
+    """The squared distance to the nearest route sample and its index: ``RouteGrid.nearest`` (cells of 1 m)."""
+    cx = min(max(int(px - grid_lo[0]), 0), grid_top[0])
+    cy = min(max(int(py - grid_lo[1]), 0), grid_top[1])
+    row = cells[cx * columns + cy]
+    best, k = np.inf, 0
+    for i in range(row.shape[0]):
+        d2 = (px - gx[row[i]]) ** 2 + (py - gy[row[i]]) ** 2
+        if d2 < best:
+            best, k = d2, i
+    return best, min(row[k], gx.shape[0] - 2)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def map_points(x: np.ndarray, y: np.ndarray, speed: np.ndarray, lane: np.ndarray, along: np.ndarray,
+               fast: np.ndarray, taus: np.ndarray, accel: float, fast_speed: float, first: np.ndarray,
+               count: np.ndarray, start: np.ndarray, size: np.ndarray, ts: np.ndarray, values: np.ndarray,
+               slope: np.ndarray, reach_lo: np.ndarray, reach_hi: np.ndarray, merges: np.ndarray,
+               offsets: np.ndarray, grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray,
+               gx: np.ndarray, gy: np.ndarray, grid_s: np.ndarray, grid_dir: np.ndarray, corridor2: float,
+               pet: float, merge_pet: float, cos_along: float) -> np.ndarray:
+    """``predict=map``'s conflict points (time, route position, gap asked) of the cars ``x, y`` (at ``speed``, on
+    ``lane`` at ``along``; ``fast``: also predicted speeding up at ``accel`` to ``fast_speed``): car by car, path by
+    path, speed by speed, time by time, centre and both ends, as ``Predictor._conflict_points`` orders them.
+    ``merge_pet`` > 0: a path that ends on the ego's exit lane asks that gap, every other ``pet``; 0: every point
+    asks ``pet`` and a point where the car drives along the route (direction within ``cos_along``) is none."""
+    total = 0
+    for c in range(x.shape[0]):
+        total += count[lane[c]] * (2 if fast[c] else 1)
+    out = np.empty((total * taus.shape[0] * offsets.shape[0], 3))
+    n = 0
+    for c in range(x.shape[0]):
+        v = speed[c]
+        top = max(v, fast_speed)
+        t_top = (top - v) / accel
+        for p in range(first[lane[c]], first[lane[c]] + count[lane[c]]):
+            for profile in range(2 if fast[c] else 1):
+                for i in range(taus.shape[0]):
+                    tau = taus[i]
+                    if profile == 0:
+                        s = along[c] + v * tau
+                    elif tau < t_top:
+                        s = along[c] + (v * tau + 0.5 * accel * tau ** 2)
+                    else:
+                        s = along[c] + (v * t_top + 0.5 * accel * t_top ** 2 + top * (tau - t_top))
+                    if not (s >= reach_lo[p] and s <= reach_hi[p]):
+                        continue
+                    qx, qy, qh = _place(p, s, start, size, ts, values, slope)
+                    dx, dy = math.cos(qh), math.sin(qh)
+                    for o in range(offsets.shape[0]):
+                        d2, k = _nearest(qx + offsets[o] * dx, qy + offsets[o] * dy, grid_lo, grid_top, columns,
+                                         cells, gx, gy)
+                        if not d2 < corridor2:
+                            continue
+                        if merge_pet > 0:
+                            gap = merge_pet if merges[p] else pet
+                        else:
+                            gap = pet
+                            if not dx * grid_dir[k, 0] + dy * grid_dir[k, 1] < cos_along:
+                                continue
+                        out[n, 0], out[n, 1], out[n, 2] = tau, grid_s[k], gap
+                        n += 1
+    return out[:n]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def profiles(s0: float, v0: float, firsts: np.ndarray, then: float, t: np.ndarray, n1: int, dt: float,
+             vmax: float) -> np.ndarray:
+    """Route positions ``(len(firsts), len(t))`` of the ego holding each of ``firsts`` for the first ``n1`` samples,
+    then ``then``: ``ego.ego_profiles``' running sums, added in the same order."""
+    n = t.shape[0]
+    out = np.empty((firsts.shape[0], n))
+    first = min(n1, n - 2)
+    for r in range(firsts.shape[0]):
+        out[r, 0] = s0
+        v = v0
+        pos = s0
+        if n > 1:
+            pos += v * dt
+            out[r, 1] = pos
+        run = 0.0
+        for k in range(1, n - 1):  # the speed after step k, then the position it moves the ego to
+            inc = firsts[r] * dt if k <= first else then * dt
+            if k == 1 or k == 1 + first:
+                run = _clip(v + inc, 0.0, vmax)
+            else:
+                run += inc
+            v = _clip(run, 0.0, vmax)
+            pos += v * dt
+            out[r, k + 1] = pos
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def margins(t: np.ndarray, rows: np.ndarray, points: np.ndarray, reach: float, pet: float,
+            horizon: float) -> np.ndarray:
+    """For each profile, the smallest ``|t - t_point| - gap + pet`` where it comes within ``reach`` of a point's
+    route position (``horizon`` where it never does, at most ``horizon``): ``Predictor._margins``."""
+    out = np.full(rows.shape[0], horizon)
+    for r in range(rows.shape[0]):
+        least = np.inf
+        for k in range(points.shape[0]):
+            for i in range(t.shape[0]):
+                if abs(rows[r, i] - points[k, 1]) < reach:
+                    slack = abs(t[i] - points[k, 0]) - points[k, 2] + pet
+                    if slack < least:
+                        least = slack
+        if least != np.inf:
+            out[r] = min(horizon, least)
+    return out
