@@ -1,5 +1,6 @@
-"""The rule's assessment and decision as array code equal the one-car-at-a-time code they replaced
-(``tests/rule_reference.py``), on states recorded from every task.
+"""The rule's assessment and decision (compiled loops, ``mtd_ros.policies.rule.kernels``, and array code) equal the
+one-car-at-a-time code they replaced (``tests/rule_reference.py``), on states recorded from every task; the compiled
+lane lookup leaves near ties to highway-env's lanes as ``LaneMap.locate_many`` does.
 
 The states are recorded in-process, each episode driven by one of ``rule_map``, ``random`` and ``expert`` (so
 that they cover cautious and reckless drives), on seeds 700 onwards; nothing is cached on disk. Compared: the
@@ -16,6 +17,9 @@ import rule_reference as ref
 
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.policies import make_policy
+from mtd_ros.policies.paths import lane_map
+from mtd_ros.policies.rule import kernels
+from mtd_ros.sim.fast_road import SLACK
 from mtd_ros.sim.simulation import Simulation, episode_plan
 
 RULES = {
@@ -94,6 +98,27 @@ def test_the_array_code_equals_the_reference_on_150_states():
     states = record(range(700, 720), ("rule_map", "random"), 150)
     assert len(states) == 150 and {task for _, task in states} == set(TASKS)
     assert compare(states, line_every=3) == {**dict.fromkeys(RULES, 150), "rule": 50}
+
+
+def test_the_compiled_lane_lookup_leaves_near_ties_to_highway_env_as_locate_many_does():
+    """Where a lane ends another starts at the same heading: the two costs tie, and the lanes' own code decides.
+    Cars at every lane's start and end, and at random places and headings, get ``locate_many``'s lane and
+    distance."""
+    lanes = lane_map()
+    rng = np.random.default_rng(7)
+    points = [(lane.position(s, 0.0), lane.heading_at(s)) for _, lane in lanes.lanes for s in (0.0, lane.length)]
+    points += [(rng.uniform(-110, 110, 2), rng.uniform(-np.pi, np.pi)) for _ in range(300)]
+    xy = np.array([p for p, _ in points], dtype=float)
+    h = np.array([heading for _, heading in points], dtype=float)
+    rule = make_policy("rule_map")
+    lane, along = rule._locate(xy[:, 0].copy(), xy[:, 1].copy(), h)
+    want_lane, want_along = lanes.locate_many(xy, h)
+    np.testing.assert_array_equal(lane, want_lane)
+    np.testing.assert_allclose(along, want_along, rtol=0, atol=TOL)
+    g = lanes._geometry()
+    *_, close = kernels.locate(xy[:, 0].copy(), xy[:, 1].copy(), h, g["start"], g["axes"], g["heading"],
+                               g["centre"], g["arc"], g["length"], g["order"], SLACK)
+    assert close.sum() >= len(lanes.lanes) // 2  # the ties are there, and were decided by the lanes' own code
 
 
 def check_states(n: int) -> dict[str, int]:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import mtd_ros.twin.kernels as kernels
 from mtd_ros.twin.road import ROAD, VEHICLE_LENGTH, wrap_to_pi
 from mtd_ros.twin.state import EGO, TwinState
 
@@ -46,9 +47,6 @@ NEIGHBOUR_MARGIN = 1.0
 LANES = ROAD.count
 ON_LANE_END = ROAD.length + VEHICLE_LENGTH
 SWITCH_AT = ROAD.length - VEHICLE_LENGTH / 2  # follow_road switches lanes past this longitudinal coordinate
-SEARCH_COLUMNS = tuple((np.flatnonzero(ROAD.search[:, k] >= 0), ROAD.search[ROAD.search[:, k] >= 0, k],
-                        ROAD.search_offset[ROAD.search[:, k] >= 0, k]) for k in range(ROAD.search.shape[1]))
-"""for each column k of the neighbour search: the lanes that search a k-th lane, that lane, its offset"""
 
 
 def not_zero(x: np.ndarray, eps: float = 1e-2) -> np.ndarray:
@@ -74,11 +72,6 @@ def closest_lanes(heading: np.ndarray, s: np.ndarray, lat: np.ndarray) -> np.nda
     angle = np.abs(wrap_to_pi(heading[..., None] - ROAD.headings_all(s)))
     d = np.abs(lat) + np.maximum(s - ROAD.length, 0) + np.maximum(0 - s, 0) + 1.0 * angle
     return np.argmin(d, axis=-1)
-
-
-def on_lanes(s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """``lane.on_lane(position, margin=1)`` of every car on every lane, shaped as ``s``."""
-    return (np.abs(lat) <= 2.0 + NEIGHBOUR_MARGIN) & (s >= -VEHICLE_LENGTH) & (s < ON_LANE_END)
 
 
 @dataclass
@@ -147,32 +140,13 @@ def on_lane(table: np.ndarray, lanes: np.ndarray, cars: np.ndarray | None = None
     return table.reshape(-1)[cars * table.shape[1] + lanes]
 
 
-def search_table(cars: Cars, s: np.ndarray, lat: np.ndarray) -> np.ndarray:
-    """What a neighbour search from each lane sees of every slot, (B, N, L) flattened: the slot's longitudinal
-    coordinate on the first searched lane (the lane itself, its next, its previous lanes) it is on, plus that
-    lane's offset; inf where the slot is on none of them or empty."""
-    on = on_lanes(s, lat)
-    seen = np.full((cars.count, LANES), np.inf)
-    for lanes, searched, offset in reversed(SEARCH_COLUMNS):  # the first searched lane wins
-        seen[:, lanes] = np.where(on[:, searched], s[:, searched] + offset, seen[:, lanes])
-    table = np.full(cars.index.shape + (LANES,), np.inf)
-    table[cars.row, cars.slot] = seen
-    return table.reshape(-1)
-
-
-def leaders(cars: Cars, s: np.ndarray, table: np.ndarray, m: np.ndarray, lanes: np.ndarray) -> np.ndarray:
-    """The front vehicle of the cars ``m`` searched on ``lanes`` and their connected lanes (``search_table``):
-    an entry of ``cars``, or -1. On a tie the later one in road order."""
-    slots = cars.index.shape[1]
-    row = cars.row[m]
-    s_v = table[((row * slots) * LANES + lanes)[:, None] + np.arange(slots) * LANES]  # (F, N)
-    s_i = on_lane(s, lanes, m)
-    value = np.where(s_i[:, None] <= s_v, s_v, np.inf)
-    value[np.arange(len(m)), cars.slot[m]] = np.inf  # not itself
-    nearest = value.min(axis=1)
-    ties = value == nearest[:, None]
-    front = np.argmax(np.where(ties, cars.rank_table[row], -1), axis=1)
-    return np.where(nearest < np.inf, cars.index[row, front], -1)
+def leaders(cars: Cars, s: np.ndarray, lat: np.ndarray, m: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+    """The front vehicle of the cars ``m`` searched on ``lanes`` and their connected lanes (``Road.neighbour_vehicles``
+    on connected lanes): an entry of ``cars``, or -1. A car is seen at its coordinate on the first searched lane
+    (the lane, its next, its previous lanes) it is on (``lane.on_lane`` with a margin of 1 m), plus that lane's
+    offset; on a tie the later one in road order (``kernels.leaders``)."""
+    return kernels.leaders(m, lanes, cars.row, cars.slot, cars.index, cars.rank_table, s, lat, ROAD.search,
+                           ROAD.search_offset, ON_LANE_END, 2.0 + NEIGHBOUR_MARGIN, VEHICLE_LENGTH)
 
 
 def idm(cars: Cars, s: np.ndarray, m: np.ndarray, front: np.ndarray) -> np.ndarray:
@@ -222,13 +196,12 @@ def act(cars: Cars, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndar
     acc = np.where(cars.ego, cars.command, 0.0)
     m = np.flatnonzero(~cars.crashed & ~cars.ego)
     if len(m):
-        table = search_table(cars, s, lat)
         lane = cars.lane[m]
-        a = idm(cars, s, m, leaders(cars, s, table, m, lane))
+        a = idm(cars, s, m, leaders(cars, s, lat, m, lane))
         changing = np.flatnonzero(lane != target[m])
         if len(changing):
             mc = m[changing]
-            a_target = idm(cars, s, mc, leaders(cars, s, table, mc, target[mc]))
+            a_target = idm(cars, s, mc, leaders(cars, s, lat, mc, target[mc]))
             a[changing] = np.minimum(a[changing], a_target)
         acc[m] = np.clip(a, -ACC_MAX, ACC_MAX)
     return steer, acc
@@ -419,8 +392,7 @@ def frame(state: TwinState, cars: Cars, s: np.ndarray, lat: np.ndarray, dt: floa
     if due.any():
         regulate(cars, s, due)
     move(cars, steer, acc, dt, max_speed)
-    s, lat = ROAD.coordinates(cars.x, cars.y)
-    cars.lane = closest_lanes(cars.heading, s, lat)
+    s, lat, cars.lane = ROAD.locate(cars.x, cars.y, cars.heading)
     collide(cars, dt)
     return s, lat
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import mtd_ros.twin.kernels as kernels
 from mtd_ros.core.scenario import APPROACH_LENGTH
 
 LANE_WIDTH = 4.0  # highway-env's AbstractLane.DEFAULT_WIDTH
@@ -72,22 +73,17 @@ class Road:
         return s, lat
 
     def _all_coordinates(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The straight lanes by projection, the arcs by angle: only the arcs pay for ``arctan2``."""
-        x, y = x[..., None], y[..., None]
-        s = np.empty(x.shape[:-1] + (self.count,))
-        lat = np.empty_like(s)
-        k = self.straight
-        dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
-        axes = self.axes[k]
-        s[..., k] = dx * axes[:, 0] + dy * axes[:, 1]
-        lat[..., k] = dx * axes[:, 2] + dy * axes[:, 3]
-        k = self.circular
-        dx, dy = x - self.origin[k, 0], y - self.origin[k, 1]
-        phase, radius, turn = self.start_phase[k], self.radius[k], self.turn[k]
-        phi = phase + wrap_to_pi(np.arctan2(dy, dx) - phase)
-        s[..., k] = turn * (phi - phase) * radius
-        lat[..., k] = turn * (radius - np.hypot(dx, dy))
+        s, lat, _ = self.locate(x, y, np.zeros(np.shape(x)))
         return s, lat
+
+    def locate(self, x: np.ndarray, y: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Points' ``local_coordinates`` on every lane (``(..., L)`` each) and their closest lanes by position and
+        ``heading`` (``get_closest_lane_index``): one compiled pass (``kernels.coordinates``)."""
+        shape = np.shape(x)
+        flat = [np.ascontiguousarray(np.ravel(v), dtype=float) for v in (x, y, heading)]
+        s, lat, closest = kernels.coordinates(*flat, self.kind, self.origin, self.axes, self.radius,
+                                              self.start_phase, self.turn, self.length, self.heading)
+        return s.reshape(shape + (self.count,)), lat.reshape(shape + (self.count,)), closest.reshape(shape)
 
     def heading_at(self, lanes: np.ndarray, s: np.ndarray) -> np.ndarray:
         circular = self.kind[lanes] == CIRCULAR
