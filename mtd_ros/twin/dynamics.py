@@ -208,19 +208,11 @@ def act(cars: Cars, s: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def predict(cars: Cars, s: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``predict_trajectory_constant_speed`` of the cars ``m``: (x, y, heading) at ``PREDICTION_TIMES``, (M, T)."""
-    longitudinal = on_lane(s, cars.lane[m], m)[:, None] + cars.speed[m][:, None] * PREDICTION_TIMES
-    route = cars.route[m]
-    leg = np.broadcast_to(cars.leg[m][:, None], longitudinal.shape)
-    for _ in range(2):
-        lane = np.take_along_axis(route, leg, axis=1)
-        nxt = np.take_along_axis(route, np.minimum(leg + 1, 2), axis=1)
-        further = (leg < 2) & (nxt >= 0) & (longitudinal > ROAD.length[lane])
-        longitudinal = np.where(further, longitudinal - ROAD.length[lane], longitudinal)
-        leg = np.where(further, leg + 1, leg)
-    lane = np.take_along_axis(route, leg, axis=1)
-    x, y = ROAD.position(lane, longitudinal)
-    return x, y, ROAD.heading_at(lane, longitudinal)
+    """``predict_trajectory_constant_speed`` of the cars ``m``: (x, y, heading) at ``PREDICTION_TIMES``, (M, T)
+    (``kernels.predict``)."""
+    return kernels.predict(m, s, cars.lane, cars.speed, cars.route, cars.leg, PREDICTION_TIMES, ROAD.kind,
+                           ROAD.origin, ROAD.axes, ROAD.radius, ROAD.start_phase, ROAD.turn, ROAD.length,
+                           ROAD.heading)
 
 
 def road_pairs(state: TwinState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -229,27 +221,6 @@ def road_pairs(state: TwinState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     The vehicles on the road change only between decision steps, so a step computes its pairs once."""
     first = state.rank[:, :, None] < state.rank[:, None, :]
     return np.nonzero(state.alive[:, :, None] & state.alive[:, None, :] & first)
-
-
-def _corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
-             midpoints: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``rect_corners`` (with midpoints and centre: 9 points) or ``polygon`` (4 corners), points on the last axis."""
-    hl, hw = length / 2, width / 2
-    if midpoints:
-        local = np.array([[-hl, -hw], [-hl, hw], [hl, hw], [hl, -hw], [0, 0], [-hl, 0], [hl, 0], [0, -hw], [0, hw]])
-    else:
-        local = np.array([[-hl, -hw], [-hl, hw], [hl, hw], [hl, -hw]])
-    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    return c * local[:, 0] - s * local[:, 1] + x[..., None], s * local[:, 0] + c * local[:, 1] + y[..., None]
-
-
-def _corner_inside(a: tuple, b: tuple, length: float, width: float) -> np.ndarray:
-    """``has_corner_inside(a, b)`` for arrays of rectangles (x, y, heading); highway-env rotates by +angle."""
-    px, py = _corners(*a, length, width, midpoints=True)
-    c, s = np.cos(b[2])[..., None], np.sin(b[2])[..., None]
-    dx, dy = px - b[0][..., None], py - b[1][..., None]
-    u, w = c * dx - s * dy, s * dx + c * dy
-    return ((-length / 2 <= u) & (u <= length / 2) & (-width / 2 <= w) & (w <= width / 2)).any(axis=-1)
 
 
 def regulate(cars: Cars, s: np.ndarray, due: np.ndarray) -> None:
@@ -265,16 +236,11 @@ def regulate(cars: Cars, s: np.ndarray, due: np.ndarray) -> None:
     m = np.flatnonzero(due_car)
     px, py, ph = (np.zeros((cars.count, len(PREDICTION_TIMES))) for _ in range(3))
     px[m], py[m], ph[m] = predict(cars, s, m)
-    near = np.hypot(px[j] - px[i], py[j] - py[i]) <= VEHICLE_LENGTH  # (P, T)
-    p, t = np.nonzero(near)
-    if len(p) == 0:
+    # a pair conflicts where, at some time, the two come within a length and a corner of one (1.5 lengths by 0.9
+    # widths) is inside the other
+    conflict = np.flatnonzero(kernels.conflicts(i, j, px, py, ph, VEHICLE_LENGTH, 1.5 * VEHICLE_LENGTH, 0.9 * WIDTH))
+    if len(conflict) == 0:
         return
-    ip, jp = i[p], j[p]
-    a = (px[ip, t], py[ip, t], ph[ip, t])
-    c = (px[jp, t], py[jp, t], ph[jp, t])
-    size = (1.5 * VEHICLE_LENGTH, 0.9 * WIDTH)
-    hit = _corner_inside(a, c, *size) | _corner_inside(c, a, *size)
-    conflict = np.unique(p[hit])
     i, j = i[conflict], j[conflict]
     p1, p2 = ROAD.priority[cars.lane[i]], ROAD.priority[cars.lane[j]]
     dx, dy = cars.x[j] - cars.x[i], cars.y[j] - cars.y[i]
@@ -323,39 +289,6 @@ def settle_empty_slots(state: TwinState, frames: int, dt: float) -> None:
     state.yielding[b, i] = False
 
 
-def _separating_axes(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray, disp: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``utils.are_polygons_intersecting`` for P pairs of 4-corner polygons: (intersecting, will, translation)."""
-    normals = []
-    for px, py in ((ax, ay), (bx, by)):
-        nx = -np.roll(py, -1, axis=-1) + py
-        ny = np.roll(px, -1, axis=-1) - px
-        norm = np.hypot(nx, ny)
-        normals.append((nx / norm, ny / norm))
-    nx = np.concatenate([normals[0][0], normals[1][0]], axis=-1)[..., None]  # (P, 8, 1)
-    ny = np.concatenate([normals[0][1], normals[1][1]], axis=-1)[..., None]
-    pa = nx * ax[:, None, :] + ny * ay[:, None, :]
-    pb = nx * bx[:, None, :] + ny * by[:, None, :]
-    min_a, max_a, min_b, max_b = pa.min(-1), pa.max(-1), pb.min(-1), pb.max(-1)
-
-    def interval(lo_a, hi_a, lo_b, hi_b):
-        return np.where(lo_a < lo_b, lo_b - hi_a, lo_a - hi_b)
-
-    intersecting = (interval(min_a, max_a, min_b, max_b) <= 0).all(axis=-1)
-    projection = nx[..., 0] * disp[:, None, 0] + ny[..., 0] * disp[:, None, 1]
-    min_a = np.where(projection < 0, min_a + projection, min_a)
-    max_a = np.where(projection < 0, max_a, max_a + projection)
-    distance = interval(min_a, max_a, min_b, max_b)
-    will = (distance <= 0).all(axis=-1)
-    k = np.argmin(np.abs(distance), axis=-1)
-    rows = np.arange(len(k))
-    axis_x, axis_y = nx[rows, k, 0], ny[rows, k, 0]
-    cx, cy = ax.mean(-1) - bx.mean(-1), ay.mean(-1) - by.mean(-1)
-    sign = np.where(cx * axis_x + cy * axis_y > 0, 1.0, -1.0)
-    magnitude = np.abs(distance[rows, k])
-    return intersecting, will, np.stack([magnitude * sign * axis_x, magnitude * sign * axis_y], axis=-1)
-
-
 def collide(cars: Cars, dt: float) -> None:
     """``Road.step``'s collision pass: every pair in road order, ``handle_collisions`` (in place)."""
     r, i, j = cars.pairs
@@ -364,12 +297,8 @@ def collide(cars: Cars, dt: float) -> None:
     if len(near) == 0:
         return
     r, i, j = r[near], i[near], j[near]
-    ax, ay = _corners(cars.x[i], cars.y[i], cars.heading[i], VEHICLE_LENGTH, WIDTH, midpoints=False)
-    bx, by = _corners(cars.x[j], cars.y[j], cars.heading[j], VEHICLE_LENGTH, WIDTH, midpoints=False)
-    hi, hj = cars.heading[i], cars.heading[j]
-    vi, vj = cars.speed[i], cars.speed[j]
-    disp = np.stack([vi * np.cos(hi) * dt - vj * np.cos(hj) * dt, vi * np.sin(hi) * dt - vj * np.sin(hj) * dt], -1)
-    touching, will, translation = _separating_axes(ax, ay, bx, by, disp)
+    touching, will, translation = kernels.separating_axes(i, j, cars.x, cars.y, cars.heading, cars.speed, dt,
+                                                          VEHICLE_LENGTH, WIDTH)
     cars.crashed[i[touching]] = True
     cars.crashed[j[touching]] = True
     order = np.lexsort((cars.rank[j], cars.rank[i], r))
