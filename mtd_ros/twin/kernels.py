@@ -1,10 +1,12 @@
-"""The frame's two lane searches as compiled loops (Numba): where each car is on every lane, and whom it follows.
+"""The frame's heaviest steps as compiled loops (Numba): where each car is on every lane, whom it follows, the road
+rules' predictions and conflicts, and the collisions' separating axes.
 
-At B = 1024 these were about two thirds of a frame in NumPy: the (cars, 20 lanes) table of coordinates with the
-closest lane, and the leader search over the connected lanes, whose (followers, slots, lanes) intermediates are
-memory traffic, not arithmetic. Here each is one pass over exactly the numbers it needs, with the array code's
-formulas term for term (``Road.coordinates``, ``dynamics.closest_lanes``, ``dynamics.leaders``), so a frame gives
-the same numbers (``tests/test_twin_kernels.py``). Compiled once per machine (``cache=True``, beside this file).
+At B = 1024 these were about four fifths of a frame in NumPy: the (cars, 20 lanes) table of coordinates with the
+closest lane, the leader search over the connected lanes, the (pairs, times) predictions of the ``RegulatedRoad``
+and the (pairs, 8 axes, 4 corners) projections of the collision check, whose intermediates are memory traffic, not
+arithmetic. Here each is one pass over exactly the numbers it needs, with the array code's formulas term for term,
+so a frame gives the same numbers (``tests/test_twin_kernels.py`` keeps the array code and holds both equal).
+Compiled once per machine (``cache=True``, beside this file).
 """
 
 from __future__ import annotations

@@ -259,3 +259,39 @@ def margins(t: np.ndarray, rows: np.ndarray, points: np.ndarray, reach: float, p
         if least != np.inf:
             out[r] = min(horizon, least)
     return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def line_points(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h: np.ndarray, taus: np.ndarray,
+                offsets: np.ndarray, grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray,
+                gx: np.ndarray, gy: np.ndarray, grid_s: np.ndarray, corridor2: float, pet: float) -> np.ndarray:
+    """``predict=line``'s conflict points (time, route position, ``pet``) of the cars ``x, y``: each in a straight line
+    at its velocity, pointing along its step to the next time (its heading where it stands), centre and both ends,
+    car by car, time by time (``Predictor._predict``'s line, then ``RouteGrid.nearest``)."""
+    n_t = taus.shape[0]
+    out = np.empty((x.shape[0] * n_t * offsets.shape[0], 3))
+    n = 0
+    for c in range(x.shape[0]):
+        for i in range(n_t):
+            qx, qy = x[c] + taus[i] * vx[c], y[c] + taus[i] * vy[c]
+            if i + 1 < n_t:
+                sx = (x[c] + taus[i + 1] * vx[c]) - qx
+                sy = (y[c] + taus[i + 1] * vy[c]) - qy
+            elif n_t > 1:  # the last step repeats the one before it, as np.diff's appended point makes it
+                px, py = x[c] + taus[i - 1] * vx[c], y[c] + taus[i - 1] * vy[c]
+                sx = (qx + (qx - px)) - qx
+                sy = (qy + (qy - py)) - qy
+            else:
+                sx, sy = 0.0, 0.0
+            norm = math.sqrt(sx * sx + sy * sy)
+            if norm > 1e-6:
+                dx, dy = sx / max(norm, 1e-9), sy / max(norm, 1e-9)
+            else:
+                dx, dy = math.cos(h[c]), math.sin(h[c])
+            for o in range(offsets.shape[0]):
+                d2, k = _nearest(qx + offsets[o] * dx, qy + offsets[o] * dy, grid_lo, grid_top, columns, cells, gx,
+                                 gy)
+                if d2 < corridor2:
+                    out[n, 0], out[n, 1], out[n, 2] = taus[i], grid_s[k], pet
+                    n += 1
+    return out[:n]

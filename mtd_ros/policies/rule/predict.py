@@ -3,8 +3,8 @@ route position, gap asked) where it will be on the ego's route, and the lead car
 velocity (``predict=line``) or along every path the map leaves it (``predict=map``, ``mtd_ros.policies.paths``).
 
 The loops over the cars, their paths and speed profiles are compiled (``kernels``: ``route_view``, ``locate``,
-``map_points``, ``margins``); the straight line's prediction stays array code (``_predict``, which also gives one
-car's predictions along the map, ``_predictions``). What does not change between steps is made once: the lanes'
+``map_points``, ``line_points``, ``margins``); one car's predictions (``_predictions``, for tests and views) stay
+array code (``_predict``). What does not change between steps is made once: the lanes'
 paths packed into flat arrays (``paths.PathTable``) and, for each route, a grid of the route samples that can lie
 within ``corridor`` of a point (``RouteGrid``), so that each predicted point is measured against a handful of
 samples, not the whole route.
@@ -152,7 +152,7 @@ class Predictor:
             return np.zeros((0, 3)), lead
         if self.predict == "map":
             return self._map_points(x[predicted], y[predicted], h[predicted], speed[predicted]), lead
-        return self._line_points(rows[predicted], speed[predicted]), lead
+        return self._line_points(x[predicted], y[predicted], vx[predicted], vy[predicted], h[predicted]), lead
 
     def _map_points(self, x: np.ndarray, y: np.ndarray, h: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """``predict=map``'s conflict points of the cars at ``x, y`` (heading ``h``, at ``speed``): every path the map
@@ -180,22 +180,14 @@ class Predictor:
             lane[close], along[close] = self.lanes.locate_many(np.stack([x[close], y[close]], axis=1), h[close])
         return lane, along
 
-    def _line_points(self, rows: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """``predict=line``'s conflict points of the cars ``rows``: each car in a straight line at its velocity."""
-        route = self.route
-        taus = _taus(self._lookahead())
-        pos, direction, _ = self._predict(rows, speed, taus)
-        pos, direction = pos.reshape(-1, 2), direction.reshape(-1, 2)
-        times = np.tile(taus, len(rows))
-        # every predicted point, the car's centre and both ends, against the route at once
-        points = (pos[:, None] + OFFSETS[None, :, None] * direction[:, None]).reshape(-1, 2)
-        near2, nearest = _route_grid(route.task, self.corridor).nearest(points)
-        hit = near2 < self.corridor ** 2
-        out = np.empty((np.count_nonzero(hit), 3))
-        out[:, 0] = np.repeat(times, len(OFFSETS))[hit]
-        out[:, 1] = _route_s(route.task)[nearest[hit]]
-        out[:, 2] = self.pet
-        return out
+    def _line_points(self, x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+                     h: np.ndarray) -> np.ndarray:
+        """``predict=line``'s conflict points of the cars at ``x, y``: each in a straight line at its velocity."""
+        task = self.route.task
+        grid = _route_grid(task, self.corridor)
+        return kernels.line_points(x, y, vx, vy, h, _taus(self._lookahead()), OFFSETS, grid.lo, grid.top,
+                                   grid.shape[1], grid.table, grid.x, grid.y, _route_s(task), self.corridor ** 2,
+                                   self.pet)
 
     def _predict(self, rows: np.ndarray, speed: np.ndarray,
                  taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
