@@ -3,7 +3,8 @@ speed profile at a time. The reference ``tests/test_rule_arrays.py`` compares th
 ``mtd_ros.policies.rule`` with; nothing in the package uses it.
 
 Each function takes a ``RulePolicy`` for its parameters and its scalar helpers (``_ego_state``, ``_room``,
-``_stops_after``, ``_speed_after``, ``_following_cap``, ``_lookahead``, ``_clear_to_commit``), which did not change.
+``_stops_after``, ``_speed_after``, ``_lookahead``, ``_clear_to_commit``), which did not change; the following cap
+is here (``following_cap``), as the policy had it before its decision became a compiled kernel.
 """
 
 from __future__ import annotations
@@ -137,10 +138,24 @@ def reaches_line_soon(rule: Any, s0: float, v0: float) -> bool:
     return len(reaches_line) > 0 and t[reaches_line[0]] <= rule.commit_time
 
 
+def following_cap(rule: Any, s0: float, v0: float, lead: tuple[float, float] | None) -> int:
+    """The fastest action that keeps a stopping gap to the lead car on the route."""
+    if lead is None:
+        return SPEED_UP
+    s_lead, v_lead = lead
+    period = rule.period
+    for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
+        v1 = rule._speed_after(v0, acc)
+        gap = (s_lead + v_lead * period) - (s0 + (v0 + v1) / 2 * period) - EGO_LENGTH
+        if gap >= rule.jam_gap + 0.5 * v1 + max(0.0, v1 * v1 / 2 - v_lead * v_lead / 12):
+            return action
+    return SLOW_DOWN
+
+
 def decide(rule: Any, matrix: np.ndarray, task: str, seen: tuple | None = None) -> int:
     """The decision (``seen``: ``view``'s answer for this matrix, if already computed)."""
     s0, v0, far, lead = seen or view(rule, matrix, task)
-    cap = rule._following_cap(s0, v0, lead)
+    cap = following_cap(rule, s0, v0, lead)
     points = within_horizon(rule, far)
     room = rule._room(s0)
 
@@ -175,7 +190,7 @@ def assess(rule: Any, matrix: np.ndarray, task: str, seen: tuple | None = None) 
     stops = [rule._stops_after(room, v0, acc) for acc in (ACC, 0.0)]
     soon = reaches_line_soon(rule, s0, v0)
     margins = [margin(rule, *profile(rule, s0, v0, first, ACC), points) for first in (ACC, 0.0, -ACC)]
-    cap = rule._following_cap(s0, v0, lead)
+    cap = following_cap(rule, s0, v0, lead)
     gap, v_lead = (1.0, 1.0) if lead is None else ((lead[0] - s0 - EGO_LENGTH) / 50.0, lead[1] / rule.vmax)
     out = [room / 50.0, v0 / rule.vmax, float(room >= braking_distance(v0, rule.frame)), *map(float, stops),
            float(soon), *(m / rule.horizon for m in margins), *(float(m >= rule.pet) for m in margins),

@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 import rule_reference as ref
 
+from mtd_ros.core.scenario import FEATURES
 from mtd_ros.core.tasks import TASKS
 from mtd_ros.policies import make_policy
 from mtd_ros.policies.paths import lane_map
 from mtd_ros.policies.rule import kernels
+from mtd_ros.policies.rule.predict import _COLUMNS
 from mtd_ros.sim.fast_road import SLACK
 from mtd_ros.sim.simulation import Simulation, episode_plan
 
@@ -110,14 +112,18 @@ def test_the_compiled_lane_lookup_leaves_near_ties_to_highway_env_as_locate_many
     points += [(rng.uniform(-110, 110, 2), rng.uniform(-np.pi, np.pi)) for _ in range(300)]
     xy = np.array([p for p, _ in points], dtype=float)
     h = np.array([heading for _, heading in points], dtype=float)
-    rule = make_policy("rule_map")
-    lane, along = rule._locate(xy[:, 0].copy(), xy[:, 1].copy(), h)
+    others = np.zeros((len(xy), len(FEATURES)))
+    others[:, FEATURES.index("presence")] = 1.0
+    others[:, FEATURES.index("x")], others[:, FEATURES.index("y")] = xy[:, 0], xy[:, 1]
+    others[:, FEATURES.index("heading")] = h
+    rows = np.ones(len(xy), bool)
+    lane, along = make_policy("rule_map")._locate(others, rows)
     want_lane, want_along = lanes.locate_many(xy, h)
     np.testing.assert_array_equal(lane, want_lane)
     np.testing.assert_allclose(along, want_along, rtol=0, atol=TOL)
     g = lanes._geometry()
-    *_, close = kernels.locate(xy[:, 0].copy(), xy[:, 1].copy(), h, g["start"], g["axes"], g["heading"],
-                               g["centre"], g["arc"], g["length"], g["order"], SLACK)
+    *_, close = kernels.locate(others, _COLUMNS, rows, g["start"], g["axes"], g["heading"], g["centre"], g["arc"],
+                               g["length"], g["order"], SLACK)
     assert close.sum() >= len(lanes.lanes) // 2  # the ties are there, and were decided by the lanes' own code
 
 

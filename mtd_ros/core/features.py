@@ -12,8 +12,11 @@ whatever the env left in them.
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
+from numba import njit
 
 from mtd_ros.core.scenario import FEATURES
 
@@ -31,31 +34,46 @@ _I = {name: FEATURES.index(name) for name in FEATURES}
 def normalise(matrix: np.ndarray) -> np.ndarray:
     """``(vehicles, len(FEATURES))`` physical matrix -> ``(vehicles, len(NORM_FEATURES))`` float32.
 
-    Row 0 is the ego (as in the env); a batch ``(..., vehicles, features)`` works too.
+    Row 0 is the ego (as in the env); a batch ``(..., vehicles, features)`` works too. In float64, then rounded:
+    each feature scaled, clipped to +-``CLIP``, times the presence (one compiled pass, ``_normalise``).
     """
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape[-1] != len(FEATURES):
         raise ValueError(f"observation has {m.shape[-1]} features per vehicle, expected {len(FEATURES)} {FEATURES}")
-    presence = (m[..., _I["presence"]] > 0.5).astype(np.float64)
-    pos = m[..., [_I["x"], _I["y"]]]
-    vel = m[..., [_I["vx"], _I["vy"]]]
-    heading = m[..., _I["heading"]]
-    ego_pos = pos[..., :1, :]
-    ego_vel = vel[..., :1, :]
-    out = np.concatenate(
-        [
-            presence[..., None],
-            pos / POSITION_SCALE,
-            (pos - ego_pos) / POSITION_SCALE,
-            vel / VELOCITY_SCALE,
-            (vel - ego_vel) / VELOCITY_SCALE,
-            np.cos(heading)[..., None],
-            np.sin(heading)[..., None],
-        ],
-        axis=-1,
-    )
-    out = np.clip(out, -CLIP, CLIP) * presence[..., None]
-    return out.astype(np.float32)
+    rows = np.ascontiguousarray(m.reshape((-1,) + m.shape[-2:]))
+    return _normalise(rows, _COLUMNS).reshape(m.shape[:-1] + (len(NORM_FEATURES),))
+
+
+_COLUMNS = np.array([_I[name] for name in ("presence", "x", "y", "vx", "vy", "heading")])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _normalise(m: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``normalise`` of ``(matrices, vehicles, features)``: presence, x, y, dx, dy (to the ego, row 0), vx, vy, dvx,
+    dvy over their scales, cos and sin of the heading; clipped (NaN stays NaN, as ``np.clip`` leaves it), times the
+    presence, then float32."""
+    out = np.empty((m.shape[0], m.shape[1], 11), np.float32)
+    values = np.empty(11)
+    p, x, y, vx, vy, h = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+    for r in range(m.shape[0]):
+        for v in range(m.shape[1]):
+            presence = 1.0 if m[r, v, p] > 0.5 else 0.0
+            values[0] = presence
+            values[1], values[2] = m[r, v, x] / POSITION_SCALE, m[r, v, y] / POSITION_SCALE
+            values[3] = (m[r, v, x] - m[r, 0, x]) / POSITION_SCALE
+            values[4] = (m[r, v, y] - m[r, 0, y]) / POSITION_SCALE
+            values[5], values[6] = m[r, v, vx] / VELOCITY_SCALE, m[r, v, vy] / VELOCITY_SCALE
+            values[7] = (m[r, v, vx] - m[r, 0, vx]) / VELOCITY_SCALE
+            values[8] = (m[r, v, vy] - m[r, 0, vy]) / VELOCITY_SCALE
+            values[9], values[10] = math.cos(m[r, v, h]), math.sin(m[r, v, h])
+            for k in range(11):
+                c = values[k]
+                if c < -CLIP:
+                    c = -CLIP
+                elif c > CLIP:
+                    c = CLIP
+                out[r, v, k] = c * presence
+    return out
 
 
 def normalised_space(vehicles_count: int) -> gym.spaces.Box:

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
-from mtd_ros.policies.rule.ego import ACC, EGO_LENGTH, braking_distance
+from mtd_ros.policies.rule.ego import EGO_LENGTH
 
 ASSESSMENT: tuple[str, ...] = (
     "room", "speed", "can_stop", "stops_after_speed_up", "stops_after_cruise", "reaches_line_soon",
@@ -27,15 +27,9 @@ def assess(rule: Any, matrix: np.ndarray, task: str) -> np.ndarray:
     decision is made of, not the decision. A learner given these learns how they combine (and, from
     outcomes, where they mislead) instead of the map's geometry from raw positions."""
     s0, v0, far, lead = rule._view(matrix, task)
-    points = rule._within_horizon(far)
-    room = rule._room(s0)
-    stops = [rule._stops_after(room, v0, acc) for acc in (ACC, 0.0)]
-    t, profiles = rule._profiles(s0, v0)  # speed up; cruise, then speed up; slow down, then speed up
-    soon = rule._reaches_line_soon(s0, v0, t, profiles[0])
-    margins = rule._margins(t, profiles, points).tolist()
-    cap = rule._following_cap(s0, v0, lead)
+    room, can_stop, stops_up, stops_cruise, soon, *margins, cap = rule._quantities(s0, v0, far, lead).tolist()
     gap, v_lead = (1.0, 1.0) if lead is None else ((lead[0] - s0 - EGO_LENGTH) / 50.0, lead[1] / rule.vmax)
-    out = [room / 50.0, v0 / rule.vmax, float(room >= braking_distance(v0, rule.frame)), *map(float, stops),
-           float(soon), *(m / rule.horizon for m in margins), *(float(m >= rule.pet) for m in margins),
-           float(lead is not None), gap, v_lead, *(float(cap == a) for a in (SLOW_DOWN, CRUISE, SPEED_UP))]
-    return np.clip(np.asarray(out, dtype=np.float32), -1.0, 1.0)
+    out = [room / 50.0, v0 / rule.vmax, can_stop, stops_up, stops_cruise, soon, *(m / rule.horizon for m in margins),
+           *(float(m >= rule.pet) for m in margins), float(lead is not None), gap, v_lead,
+           *(float(cap == a) for a in (SLOW_DOWN, CRUISE, SPEED_UP))]
+    return np.array([min(max(v, -1.0), 1.0) for v in out], dtype=np.float32)  # np.clip's numbers, cheaper

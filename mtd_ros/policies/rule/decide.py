@@ -9,11 +9,12 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+import mtd_ros.policies.rule.kernels as kernels
 from mtd_ros.core.tasks import CRUISE, SLOW_DOWN, SPEED_UP
 from mtd_ros.policies.base import register
 from mtd_ros.policies.paths import lane_map
 from mtd_ros.policies.rule.assess import assess
-from mtd_ros.policies.rule.ego import _X, _Y, ACC, EGO_LENGTH, EgoModel, braking_distance
+from mtd_ros.policies.rule.ego import _PROFILES, _X, _Y, ACC, EGO_LENGTH, EgoModel, _times
 from mtd_ros.policies.rule.predict import Predictor
 from mtd_ros.sim.env import FEATURES, ScenarioConfig, ego_route
 from mtd_ros.wire.messages import Observation
@@ -66,8 +67,20 @@ class RulePolicy(EgoModel, Predictor):
     def decide(self, matrix: np.ndarray, task: str) -> int:
         """The action for one observation matrix (``FEATURES`` columns) on ``task``."""
         s0, v0, far, lead = self._view(matrix, task)
-        cap = self._following_cap(s0, v0, lead)
-        return min(cap, self._gap_acceptance(s0, v0, self._within_horizon(far), far))
+        q = self._quantities(s0, v0, far, lead)
+        return min(int(q[-1]), self._gap_acceptance(s0, v0, q, far))
+
+    def _quantities(self, s0: float, v0: float, far: np.ndarray, lead: tuple[float, float] | None) -> np.ndarray:
+        """What the decision (and ``assess``) is made of, ``kernels.QUANTITIES``: the room to the line, whether the
+        ego can still stop there (now, after speeding up, after cruising), whether speeding up reaches it within
+        ``commit_time``, the three profiles' margins to the points within the horizon, the following cap."""
+        t, n1 = _times(self.horizon, self.dt, self.period)
+        has_lead = lead is not None
+        lead_s, lead_v = lead if has_lead else (0.0, 0.0)
+        return kernels.quantities(s0, v0, far, has_lead, lead_s, lead_v, t, n1, _PROFILES, ACC, self.dt, self.vmax,
+                                  self.period, self.frame, self.route.stop_line, self.stop_margin, self.commit_time,
+                                  self.horizon, self.pet, self.reach, self.jam_gap, EGO_LENGTH, SLOW_DOWN, CRUISE,
+                                  SPEED_UP)
 
     def action_probs(self, task: str, matrices: np.ndarray) -> np.ndarray:
         """One-hot decisions for a batch of recorded observations (the rule is memoryless), so that
@@ -90,39 +103,18 @@ class RulePolicy(EgoModel, Predictor):
         points, lead = self._conflict_points(m[1:], s0)
         return s0, v0, points, lead
 
-    def _following_cap(self, s0: float, v0: float, lead: tuple[float, float] | None) -> int:
-        """The fastest action that keeps a stopping gap to the lead car on the route.
-
-        The ego brakes at only 1 m/s^2 while a human driver brakes at up to 6 (a yielding
-        IDM car: highway-env clips its acceleration to ACC_MAX), so the
-        gap covers the ego's braking distance less the lead's, plus a jam gap and a
-        short reaction time; the lead is predicted at constant speed for one period.
-        """
-        if lead is None:
-            return SPEED_UP
-        s_lead, v_lead = lead
-        period = self.period
-        for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
-            v1 = self._speed_after(v0, acc)
-            gap = (s_lead + v_lead * period) - (s0 + (v0 + v1) / 2 * period) - EGO_LENGTH
-            if gap >= self.jam_gap + 0.5 * v1 + max(0.0, v1 * v1 / 2 - v_lead * v_lead / 12):
-                return action
-        return SLOW_DOWN
-
-    def _gap_acceptance(self, s0: float, v0: float, points: np.ndarray, far: np.ndarray) -> int:
-        room = self._room(s0)
-        t, profiles = self._profiles(s0, v0)  # speed up; cruise, then speed up; slow down, then speed up
-        free = self._margins(t, profiles, points) >= self.pet
+    def _gap_acceptance(self, s0: float, v0: float, q: np.ndarray, far: np.ndarray) -> int:
+        """Gap acceptance on the ``_quantities`` ``q`` (the package docstring, step 3)."""
+        room, can_stop, stops_up, stops_cruise, soon = q[:5]
+        free = q[5:8] >= self.pet  # speed up; cruise, then speed up; slow down, then speed up
         go_free = bool(free[0])
-        if room >= braking_distance(v0, self.frame):  # it can still stop before the line
-            if go_free:
-                soon = self._reaches_line_soon(s0, v0, t, profiles[0])
-                if self._stops_after(room, v0, ACC) or (soon and self._clear_to_commit(s0, v0, far)):
-                    return SPEED_UP  # accept the gap: close enough to trust the prediction
+        if can_stop:  # it can still stop before the line
+            if go_free and (stops_up or (soon and self._clear_to_commit(s0, v0, far))):
+                return SPEED_UP  # accept the gap: close enough to trust the prediction
             # approach as fast as keeps it able to stop, to be near the line when a gap comes
             cap = np.inf if go_free else self.approach_speed
-            for action, acc in ((SPEED_UP, ACC), (CRUISE, 0.0)):
-                if min(v0 + acc * self.period, self.vmax) <= cap and self._stops_after(room, v0, acc):
+            for action, acc, stops in ((SPEED_UP, ACC, stops_up), (CRUISE, 0.0, stops_cruise)):
+                if min(v0 + acc * self.period, self.vmax) <= cap and stops:
                     return action
             return SLOW_DOWN
         for action, is_free in zip((SPEED_UP, CRUISE, SLOW_DOWN), free):

@@ -21,6 +21,7 @@ _P, _X, _Y, _VX, _VY, _H = (FEATURES.index(f) for f in ("presence", "x", "y", "v
 PROFILES = (ACC, 0.0, -ACC)
 """the first period's accelerations of the speed profiles the rule weighs, each followed by speeding up: speed up;
 cruise, then speed up; slow down, then speed up"""
+_PROFILES = np.array(PROFILES)
 
 
 @functools.lru_cache(maxsize=16)
@@ -65,11 +66,9 @@ class EgoModel:
         """The ego's position on ``task``'s route and its speed."""
         if self.route is None or self.route.task != task:
             self.route = ego_route(task)
-        ego, xy = m[0], self.route.xy
-        # Route.locate's argmin, its squared distances summed as np.sum sums them (bit for bit), without the
-        # reduction's overhead
-        d2 = (xy[:, 0] - ego[_X]) ** 2 + (xy[:, 1] - ego[_Y]) ** 2
-        return float(self.route.s[int(np.argmin(d2))]), float(np.hypot(ego[_VX], ego[_VY]))
+        ego = m[0]
+        s0 = kernels.route_position(float(ego[_X]), float(ego[_Y]), self.route.xy, self.route.s)
+        return float(s0), float(np.hypot(ego[_VX], ego[_VY]))
 
     def on_exit(self, matrix: np.ndarray, task: str) -> bool:
         """Whether the ego is past the junction, on its exit lane."""
@@ -94,9 +93,6 @@ class EgoModel:
         """The ego's speed after holding ``acc`` for one decision period."""
         return min(max(v0 + acc * self.period, 0.0), self.vmax)
 
-    def _profile(self, s0: float, v0: float, first: float, then: float) -> tuple[np.ndarray, np.ndarray]:
-        return ego_profile(s0, v0, first, then, self.horizon, self.dt, self.vmax, self.period)
-
     def _profiles(self, s0: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
         """The times and the three ``PROFILES`` (rows), each followed by speeding up."""
         return ego_profiles(s0, v0, PROFILES, ACC, self.horizon, self.dt, self.vmax, self.period)
@@ -110,11 +106,3 @@ class EgoModel:
         v1 = self._speed_after(v0, acc)
         return room - (v0 + v1) / 2 * self.period >= braking_distance(v1, self.frame)
 
-    def _reaches_line_soon(self, s0: float, v0: float, t: np.ndarray | None = None,
-                           s: np.ndarray | None = None) -> bool:
-        """Whether speeding up throughout (``t``, ``s``: that profile, if already computed) brings the ego's front
-        to the line within ``commit_time``."""
-        if t is None or s is None:
-            t, s = self._profile(s0, v0, ACC, ACC)
-        reaches_line = np.nonzero(s + EGO_LENGTH / 2 >= self.route.stop_line)[0]
-        return len(reaches_line) > 0 and t[reaches_line[0]] <= self.commit_time

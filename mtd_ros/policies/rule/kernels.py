@@ -10,7 +10,8 @@ to the one-car-at-a-time reference, ``tests/rule_reference.py``, within 1e-9):
 - ``locate``: ``LaneMap.locate_many``'s best lane per car, flagging the near ties it leaves to highway-env;
 - ``map_points``: ``predict=map``'s conflict points: every car along every path it can take, at its speed profiles,
   placed as ``PathTable.place`` places it and measured against the route as ``RouteGrid.nearest`` measures it;
-- ``profiles`` and ``margins``: the ego's three speed profiles and how close each comes to the points.
+- ``profiles`` and ``margins``: the ego's three speed profiles and how close each comes to the points;
+- ``quantities``: everything the decision and the assessment are made of, from the points and the lead car.
 
 Compiled once per machine (``cache=True``, beside this file).
 """
@@ -46,31 +47,47 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def route_view(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h: np.ndarray, s0: float,
-               route_xy: np.ndarray, route_heading: np.ndarray, route_s: np.ndarray, corridor2: float,
-               cos_lead: float, offsets: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """The lead car (route position, speed along the route; inf, 0 where none), which cars are predicted (those
-    not driving along the route), and every car's speed: ``Predictor._conflict_points`` up to its prediction."""
-    n = x.shape[0]
+def route_position(x: float, y: float, route_xy: np.ndarray, route_s: np.ndarray) -> float:
+    """The route position of the route sample nearest ``(x, y)`` (the first of equals, as ``np.argmin``)."""
+    best, k = np.inf, 0
+    for i in range(route_xy.shape[0]):
+        d2 = (route_xy[i, 0] - x) ** 2 + (route_xy[i, 1] - y) ** 2
+        if d2 < best:
+            best, k = d2, i
+    return route_s[k]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def route_view(others: np.ndarray, cols: np.ndarray, s0: float, route_xy: np.ndarray, route_heading: np.ndarray,
+               route_s: np.ndarray, corridor2: float, cos_lead: float,
+               offsets: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The lead car (route position, speed along the route; inf, 0 where none), which rows of ``others`` are cars
+    to predict (present, not driving along the route), and every row's speed: ``Predictor._conflict_points`` up to
+    its prediction. ``cols``: the presence, x, y, vx, vy and heading columns."""
+    n = others.shape[0]
     nr = route_xy.shape[0]
+    cp, cx, cy, cvx, cvy, ch = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     predicted = np.zeros(n, np.bool_)
-    speed = np.empty(n)
+    speed = np.zeros(n)
     lead_s, lead_v = np.inf, 0.0
     for c in range(n):
+        if not others[c, cp] >= 0.5:
+            continue
+        x, y, vx, vy, h = others[c, cx], others[c, cy], others[c, cvx], others[c, cvy], others[c, ch]
         best, i0 = np.inf, 0
         for k in range(nr):
-            d2 = (x[c] - route_xy[k, 0]) ** 2 + (y[c] - route_xy[k, 1]) ** 2
+            d2 = (x - route_xy[k, 0]) ** 2 + (y - route_xy[k, 1]) ** 2
             if d2 < best:
                 best, i0 = d2, k
         on_path = best < corridor2
-        along = math.cos(h[c] - route_heading[i0]) > cos_lead
-        speed[c] = math.hypot(vx[c], vy[c])
+        along = math.cos(h - route_heading[i0]) > cos_lead
+        speed[c] = math.hypot(vx, vy)
         # candidates in the order a loop over the cars meets them: each car's obstacle, then itself ahead
         if speed[c] < 1.0 and not along:  # standing across the route: its nearest end is an obstacle
-            dx, dy = math.cos(h[c]), math.sin(h[c])
+            dx, dy = math.cos(h), math.sin(h)
             best_e, k_e = np.inf, 0
             for o in range(offsets.shape[0]):
-                ex, ey = x[c] + offsets[o] * dx, y[c] + offsets[o] * dy
+                ex, ey = x + offsets[o] * dx, y + offsets[o] * dy
                 for k in range(nr):
                     d2 = (ex - route_xy[k, 0]) ** 2 + (ey - route_xy[k, 1]) ** 2
                     if d2 < best_e:
@@ -81,37 +98,41 @@ def route_view(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h: 
         if follows and not route_s[i0] < s0:
             if route_s[i0] < lead_s:
                 hr = route_heading[i0]
-                lead_s, lead_v = route_s[i0], max(0.0, vx[c] * math.cos(hr) + vy[c] * math.sin(hr))
+                lead_s, lead_v = route_s[i0], max(0.0, vx * math.cos(hr) + vy * math.sin(hr))
         predicted[c] = not follows
     return lead_s, lead_v, predicted, speed
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def locate(x: np.ndarray, y: np.ndarray, h: np.ndarray, start: np.ndarray, axes: np.ndarray, heading: np.ndarray,
-           centre: np.ndarray, arc: np.ndarray, length: np.ndarray, order: np.ndarray,
+def locate(others: np.ndarray, cols: np.ndarray, rows: np.ndarray, start: np.ndarray, axes: np.ndarray,
+           heading: np.ndarray, centre: np.ndarray, arc: np.ndarray, length: np.ndarray, order: np.ndarray,
            slack: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each car's best lane (its number in the map), its distance along it, and whether another lane comes within
-    ``slack`` of the best (a near tie, for highway-env's own costs to decide): ``LaneMap.locate_many``."""
-    n = x.shape[0]
+    """For the rows of ``others`` where ``rows`` is set: the best lane (its number in the map), the distance along
+    it, and whether another lane comes within ``slack`` of the best (a near tie, for highway-env's own costs to
+    decide): ``LaneMap.locate_many``. ``cols``: as ``route_view``'s."""
+    n = others.shape[0]
     ns, nc = start.shape[0], centre.shape[0]
-    lane = np.empty(n, np.int64)
-    along = np.empty(n)
+    lane = np.zeros(n, np.int64)
+    along = np.zeros(n)
     close = np.zeros(n, np.bool_)
     s = np.empty(ns + nc)
     costs = np.empty(ns + nc)
     for c in range(n):
+        if not rows[c]:
+            continue
+        x, y, h = others[c, cols[1]], others[c, cols[2]], others[c, cols[5]]
         for i in range(ns):
-            dx, dy = x[c] - start[i, 0], y[c] - start[i, 1]
+            dx, dy = x - start[i, 0], y - start[i, 1]
             s[i] = dx * axes[i, 0] + dy * axes[i, 1]
-            costs[i] = abs(dx * axes[i, 2] + dy * axes[i, 3]) + abs(_wrap(h[c] - heading[i]))
+            costs[i] = abs(dx * axes[i, 2] + dy * axes[i, 3]) + abs(_wrap(h - heading[i]))
         for j in range(nc):
-            dx, dy = x[c] - centre[j, 0], y[c] - centre[j, 1]
+            dx, dy = x - centre[j, 0], y - centre[j, 1]
             radius, phase, direction = arc[0, j], arc[1, j], arc[2, j]
             phi = phase + _wrap(math.atan2(dy, dx) - phase)
             a = direction * (phi - phase) * radius
             s[ns + j] = a
             lat = abs(direction * (radius - math.hypot(dx, dy)))
-            costs[ns + j] = lat + abs(_wrap(h[c] - (direction * a / radius + phase + np.pi / 2 * direction)))
+            costs[ns + j] = lat + abs(_wrap(h - (direction * a / radius + phase + np.pi / 2 * direction)))
         best = 0
         for i in range(ns + nc):
             costs[i] += max(s[i] - length[i], 0.0) + max(-s[i], 0.0)
@@ -163,24 +184,37 @@ def _nearest(px: float, py: float, grid_lo: np.ndarray, grid_top: np.ndarray, co
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def map_points(x: np.ndarray, y: np.ndarray, speed: np.ndarray, lane: np.ndarray, along: np.ndarray,
-               fast: np.ndarray, taus: np.ndarray, accel: float, fast_speed: float, first: np.ndarray,
+def map_points(others: np.ndarray, cols: np.ndarray, rows: np.ndarray, speed: np.ndarray, lane: np.ndarray,
+               along: np.ndarray, standing_ego: bool, ego_x: float, ego_y: float, waiting_gap: float,
+               taus: np.ndarray, accel: float, accel_below: float, fast_speed: float, first: np.ndarray,
                count: np.ndarray, start: np.ndarray, size: np.ndarray, ts: np.ndarray, values: np.ndarray,
                slope: np.ndarray, reach_lo: np.ndarray, reach_hi: np.ndarray, merges: np.ndarray,
                offsets: np.ndarray, grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray,
                gx: np.ndarray, gy: np.ndarray, grid_s: np.ndarray, grid_dir: np.ndarray, corridor2: float,
                pet: float, merge_pet: float, cos_along: float) -> np.ndarray:
-    """``predict=map``'s conflict points (time, route position, gap asked) of the cars ``x, y`` (at ``speed``, on
-    ``lane`` at ``along``; ``fast``: also predicted speeding up at ``accel`` to ``fast_speed``): car by car, path by
-    path, speed by speed, time by time, centre and both ends, as ``Predictor._conflict_points`` orders them.
-    ``merge_pet`` > 0: a path that ends on the ego's exit lane asks that gap, every other ``pet``; 0: every point
-    asks ``pet`` and a point where the car drives along the route (direction within ``cos_along``) is none."""
+    """``predict=map``'s conflict points (time, route position, gap asked) of the rows of ``others`` where ``rows``
+    is set (at ``speed``, on ``lane`` at ``along``): car by car, path by path, speed by speed, time by time, centre
+    and both ends, as ``Predictor._conflict_points`` orders them. A car slower than ``accel_below`` (``accel`` > 0)
+    is also predicted speeding up at ``accel`` to ``fast_speed``, unless it stands within ``waiting_gap`` of the
+    standing ego (``Predictor._waits_for_ego``). ``merge_pet`` > 0: a path that ends on the ego's exit lane asks that
+    gap, every other ``pet``; 0: every point asks ``pet`` and a point where the car drives along the route
+    (direction within ``cos_along``) is none."""
+    n_rows = others.shape[0]
+    fast = np.zeros(n_rows, np.bool_)
+    for c in range(n_rows):
+        if rows[c] and accel > 0 and speed[c] < accel_below:
+            waits = (standing_ego and speed[c] < 0.5
+                     and math.hypot(others[c, cols[1]] - ego_x, others[c, cols[2]] - ego_y) < waiting_gap)
+            fast[c] = not waits
     total = 0
-    for c in range(x.shape[0]):
-        total += count[lane[c]] * (2 if fast[c] else 1)
+    for c in range(n_rows):
+        if rows[c]:
+            total += count[lane[c]] * (2 if fast[c] else 1)
     out = np.empty((total * taus.shape[0] * offsets.shape[0], 3))
     n = 0
-    for c in range(x.shape[0]):
+    for c in range(n_rows):
+        if not rows[c]:
+            continue
         v = speed[c]
         top = max(v, fast_speed)
         t_top = (top - v) / accel
@@ -243,14 +277,17 @@ def profiles(s0: float, v0: float, firsts: np.ndarray, then: float, t: np.ndarra
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def margins(t: np.ndarray, rows: np.ndarray, points: np.ndarray, reach: float, pet: float,
-            horizon: float) -> np.ndarray:
-    """For each profile, the smallest ``|t - t_point| - gap + pet`` where it comes within ``reach`` of a point's
-    route position (``horizon`` where it never does, at most ``horizon``): ``Predictor._margins``."""
+def margins(t: np.ndarray, rows: np.ndarray, points: np.ndarray, reach: float, pet: float, horizon: float,
+            until: float = np.inf) -> np.ndarray:
+    """For each profile, the smallest ``|t - t_point| - gap + pet`` where it comes within ``reach`` of the route
+    position of a point up to time ``until`` (``horizon`` where it never does, at most ``horizon``):
+    ``Predictor._margins``."""
     out = np.full(rows.shape[0], horizon)
     for r in range(rows.shape[0]):
         least = np.inf
         for k in range(points.shape[0]):
+            if not points[k, 0] <= until:
+                continue
             for i in range(t.shape[0]):
                 if abs(rows[r, i] - points[k, 1]) < reach:
                     slack = abs(t[i] - points[k, 0]) - points[k, 2] + pet
@@ -262,23 +299,84 @@ def margins(t: np.ndarray, rows: np.ndarray, points: np.ndarray, reach: float, p
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def line_points(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h: np.ndarray, taus: np.ndarray,
-                offsets: np.ndarray, grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray,
-                gx: np.ndarray, gy: np.ndarray, grid_s: np.ndarray, corridor2: float, pet: float) -> np.ndarray:
-    """``predict=line``'s conflict points (time, route position, ``pet``) of the cars ``x, y``: each in a straight line
-    at its velocity, pointing along its step to the next time (its heading where it stands), centre and both ends,
-    car by car, time by time (``Predictor._predict``'s line, then ``RouteGrid.nearest``)."""
+def _speed_after(v0: float, acc: float, period: float, vmax: float) -> float:
+    return min(max(v0 + acc * period, 0.0), vmax)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _braking(v: float, dt: float, acc: float) -> float:
+    return v * v / (2.0 * acc) + v * dt / 2.0
+
+
+QUANTITIES = ("room", "can_stop", "stops_after_speed_up", "stops_after_cruise", "reaches_line_soon",
+              "margin_speed_up", "margin_cruise_then_speed_up", "margin_slow_then_speed_up", "cap")
+"""what ``quantities`` returns, in order (the booleans as 0 / 1, the cap an action)"""
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def quantities(s0: float, v0: float, far: np.ndarray, has_lead: bool, lead_s: float, lead_v: float, t: np.ndarray,
+               n1: int, firsts: np.ndarray, acc: float, dt: float, vmax: float, period: float, frame: float,
+               stop_line: float, stop_margin: float, commit_time: float, horizon: float, pet: float, reach: float,
+               jam_gap: float, ego_length: float, slow_down: int, cruise: int, speed_up: int) -> np.ndarray:
+    """What the rule's decision and its assessment are made of (``QUANTITIES``), from the ego's route position and
+    speed, the predicted points ``far`` and the lead car: the room to the line, whether the ego can stop there now
+    and after speeding up / cruising one period, whether speeding up reaches it within ``commit_time``, each of
+    the profiles' margins to the points up to ``horizon``, and the following cap: the fastest action that keeps a
+    stopping gap to the lead car (the ego brakes at only ``acc`` while a human driver brakes at up to 6 m/s^2, so
+    the gap covers the ego's braking distance less the lead's, plus ``jam_gap`` and a short reaction time; the
+    lead is predicted at constant speed for one period). ``EgoModel``'s ``_room`` and ``_stops_after`` and
+    ``Predictor._margins``, term for term."""
+    out = np.empty(9)
+    room = stop_line - stop_margin - (s0 + ego_length / 2)
+    out[0] = room
+    out[1] = 1.0 if room >= _braking(v0, frame, acc) else 0.0
+    for k, a in ((2, acc), (3, 0.0)):
+        v1 = _speed_after(v0, a, period, vmax)
+        out[k] = 1.0 if room - (v0 + v1) / 2 * period >= _braking(v1, frame, acc) else 0.0
+    rows = profiles(s0, v0, firsts, acc, t, n1, dt, vmax)
+    soon = 0.0
+    for i in range(t.shape[0]):
+        if rows[0, i] + ego_length / 2 >= stop_line:
+            soon = 1.0 if t[i] <= commit_time else 0.0
+            break
+    out[4] = soon
+    out[5:8] = margins(t, rows, far, reach, pet, horizon, horizon + 1e-9)
+    cap = speed_up
+    if has_lead:
+        cap = slow_down
+        for action, a in ((speed_up, acc), (cruise, 0.0)):
+            v1 = _speed_after(v0, a, period, vmax)
+            gap = (lead_s + lead_v * period) - (s0 + (v0 + v1) / 2 * period) - ego_length
+            if gap >= jam_gap + 0.5 * v1 + max(0.0, v1 * v1 / 2 - lead_v * lead_v / 12):
+                cap = action
+                break
+    out[8] = cap
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def line_points(others: np.ndarray, cols: np.ndarray, rows: np.ndarray, taus: np.ndarray, offsets: np.ndarray,
+                grid_lo: np.ndarray, grid_top: np.ndarray, columns: int, cells: np.ndarray, gx: np.ndarray,
+                gy: np.ndarray, grid_s: np.ndarray, corridor2: float, pet: float) -> np.ndarray:
+    """``predict=line``'s conflict points (time, route position, ``pet``) of the rows of ``others`` where ``rows`` is
+    set: each in a straight line at its velocity, pointing along its step to the next time (its heading where it
+    stands), centre and both ends, car by car, time by time (``Predictor._predict``'s line, then
+    ``RouteGrid.nearest``)."""
     n_t = taus.shape[0]
-    out = np.empty((x.shape[0] * n_t * offsets.shape[0], 3))
+    out = np.empty((others.shape[0] * n_t * offsets.shape[0], 3))
     n = 0
-    for c in range(x.shape[0]):
+    for c in range(others.shape[0]):
+        if not rows[c]:
+            continue
+        x, y, vx, vy, h = (others[c, cols[1]], others[c, cols[2]], others[c, cols[3]], others[c, cols[4]],
+                           others[c, cols[5]])
         for i in range(n_t):
-            qx, qy = x[c] + taus[i] * vx[c], y[c] + taus[i] * vy[c]
+            qx, qy = x + taus[i] * vx, y + taus[i] * vy
             if i + 1 < n_t:
-                sx = (x[c] + taus[i + 1] * vx[c]) - qx
-                sy = (y[c] + taus[i + 1] * vy[c]) - qy
+                sx = (x + taus[i + 1] * vx) - qx
+                sy = (y + taus[i + 1] * vy) - qy
             elif n_t > 1:  # the last step repeats the one before it, as np.diff's appended point makes it
-                px, py = x[c] + taus[i - 1] * vx[c], y[c] + taus[i - 1] * vy[c]
+                px, py = x + taus[i - 1] * vx, y + taus[i - 1] * vy
                 sx = (qx + (qx - px)) - qx
                 sy = (qy + (qy - py)) - qy
             else:
@@ -287,7 +385,7 @@ def line_points(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, h:
             if norm > 1e-6:
                 dx, dy = sx / max(norm, 1e-9), sy / max(norm, 1e-9)
             else:
-                dx, dy = math.cos(h[c]), math.sin(h[c])
+                dx, dy = math.cos(h), math.sin(h)
             for o in range(offsets.shape[0]):
                 d2, k = _nearest(qx + offsets[o] * dx, qy + offsets[o] * dy, grid_lo, grid_top, columns, cells, gx,
                                  gy)

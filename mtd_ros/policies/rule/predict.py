@@ -13,6 +13,7 @@ samples, not the whole route.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -22,6 +23,8 @@ from mtd_ros.policies.rule.ego import _H, _P, _VX, _VY, _X, _Y, EGO_LENGTH
 
 OFFSETS = np.array([0.0, EGO_LENGTH / 2, -EGO_LENGTH / 2])
 """a predicted car's centre and both ends, along its direction"""
+_COLUMNS = np.array([_P, _X, _Y, _VX, _VY, _H])
+"""the observation's columns the kernels read (``kernels.route_view``)"""
 _COS_ALONG = float(np.cos(np.radians(30)))
 """a predicted point whose direction is within 30 degrees of the route's drives along it (without merges)"""
 
@@ -139,55 +142,57 @@ class Predictor:
         the lead; behind: it follows the ego), or predicted (``_predict``), its centre and both ends at every tau
         measured against the route; a car standing across the route ahead is an obstacle to stop behind."""
         route = self.route
-        rows = others[others[:, _P] >= 0.5]
-        if len(rows) == 0:
-            return np.zeros((0, 3)), None
-        columns = np.ascontiguousarray(rows.T)
-        x, y, vx, vy, h = columns[_X], columns[_Y], columns[_VX], columns[_VY], columns[_H]
+        others = np.ascontiguousarray(others, dtype=float)
         lead_s, lead_v, predicted, speed = kernels.route_view(
-            x, y, vx, vy, h, s0, route.xy, route.heading, route.s, self.corridor ** 2,
-            float(np.cos(np.radians(self.lead_angle))), OFFSETS)
+            others, _COLUMNS, s0, route.xy, route.heading, route.s, self.corridor ** 2, self._cos_lead, OFFSETS)
         lead = None if lead_s == np.inf else (float(lead_s), float(lead_v))
         if not predicted.any():
             return np.zeros((0, 3)), lead
         if self.predict == "map":
-            return self._map_points(x[predicted], y[predicted], h[predicted], speed[predicted]), lead
-        return self._line_points(x[predicted], y[predicted], vx[predicted], vy[predicted], h[predicted]), lead
+            return self._map_points(others, predicted, speed), lead
+        return self._line_points(others, predicted), lead
 
-    def _map_points(self, x: np.ndarray, y: np.ndarray, h: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """``predict=map``'s conflict points of the cars at ``x, y`` (heading ``h``, at ``speed``): every path the map
-        leaves each car, at its speed profiles, where it comes near the route (``PathTable.reach``)."""
+    @property
+    def _cos_lead(self) -> float:
+        """Under this cosine of the heading difference a car on the route ahead is not the lead car."""
+        return math.cos(math.radians(self.lead_angle))
+
+    def _map_points(self, others: np.ndarray, predicted: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """``predict=map``'s conflict points of the ``predicted`` rows of ``others`` (at ``speed``): every path the
+        map leaves each car, at its speed profiles, where it comes near the route (``PathTable.reach``)."""
         task = self.route.task
-        lane, along = self._locate(x, y, h)
-        fast = speed < self.accel_below if self.accel > 0 else np.zeros(len(x), bool)
-        fast &= ~self._waits_for_ego(np.stack([x, y], axis=1), speed)
+        lane, along = self._locate(others, predicted)
+        ego = self._standing_ego
         table, grid = self.lanes.table(), _route_grid(task, self.corridor)
         lo, hi = _path_reach(task, self.corridor)
         return kernels.map_points(
-            x, y, speed, lane, along, fast, _taus(self._lookahead()), self.accel, self.fast_speed, table.first,
-            table.count, table.start, table.size, table.s, table.values, table.slope, lo, hi, self._merges(table),
-            OFFSETS, grid.lo, grid.top, grid.shape[1], grid.table, grid.x, grid.y, _route_s(task),
-            _route_directions(task), self.corridor ** 2, self.pet, self.merge_pet, _COS_ALONG)
+            others, _COLUMNS, predicted, speed, lane, along, ego is not None,
+            *((0.0, 0.0) if ego is None else (float(ego[0]), float(ego[1]))), self.waiting_gap,
+            _taus(self._lookahead()), self.accel, self.accel_below, self.fast_speed, table.first, table.count,
+            table.start, table.size, table.s, table.values, table.slope, lo, hi, self._merges(table), OFFSETS,
+            grid.lo, grid.top, grid.shape[1], grid.table, grid.x, grid.y, _route_s(task), _route_directions(task),
+            self.corridor ** 2, self.pet, self.merge_pet, _COS_ALONG)
 
-    def _locate(self, x: np.ndarray, y: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Each car's lane and distance along it (``LaneMap.locate_many``: near ties are left to its own code)."""
+    def _locate(self, others: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lane and the distance along it of each of the ``rows`` of ``others`` (``LaneMap.locate_many``: near
+        ties are left to its own code); zeros elsewhere."""
         from mtd_ros.sim.fast_road import SLACK
 
         g = self.lanes._geometry()
-        lane, along, close = kernels.locate(x, y, h, g["start"], g["axes"], g["heading"], g["centre"], g["arc"],
-                                            g["length"], g["order"], SLACK)
+        lane, along, close = kernels.locate(others, _COLUMNS, rows, g["start"], g["axes"], g["heading"],
+                                            g["centre"], g["arc"], g["length"], g["order"], SLACK)
         if close.any():
-            lane[close], along[close] = self.lanes.locate_many(np.stack([x[close], y[close]], axis=1), h[close])
+            lane[close], along[close] = self.lanes.locate_many(others[close][:, [_X, _Y]], others[close, _H])
         return lane, along
 
-    def _line_points(self, x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray,
-                     h: np.ndarray) -> np.ndarray:
-        """``predict=line``'s conflict points of the cars at ``x, y``: each in a straight line at its velocity."""
+    def _line_points(self, others: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+        """``predict=line``'s conflict points of the ``predicted`` rows of ``others``: each car in a straight line
+        at its velocity."""
         task = self.route.task
         grid = _route_grid(task, self.corridor)
-        return kernels.line_points(x, y, vx, vy, h, _taus(self._lookahead()), OFFSETS, grid.lo, grid.top,
-                                   grid.shape[1], grid.table, grid.x, grid.y, _route_s(task), self.corridor ** 2,
-                                   self.pet)
+        return kernels.line_points(others, _COLUMNS, predicted, _taus(self._lookahead()), OFFSETS, grid.lo,
+                                   grid.top, grid.shape[1], grid.table, grid.x, grid.y, _route_s(task),
+                                   self.corridor ** 2, self.pet)
 
     def _predict(self, rows: np.ndarray, speed: np.ndarray,
                  taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
