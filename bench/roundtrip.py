@@ -111,10 +111,15 @@ def measure(trips: int, warmup: int) -> dict[str, list[float]]:
                 start = time.perf_counter()
                 pubs[side].publish(String(data=text))
                 limit = time.monotonic() + 10
+                resend = time.monotonic() + 2
                 while got[side] is None:
                     if time.monotonic() > limit:
                         raise RuntimeError(f"{side}: no answer to step {i} in 10 s")
-                    executor.spin_once(timeout_sec=1.0)
+                    if i < warmup and time.monotonic() > resend:
+                        # a peer can see our publisher after we saw it: an observation sent before that is lost
+                        pubs[side].publish(String(data=text))
+                        resend = time.monotonic() + 2
+                    executor.spin_once(timeout_sec=0.5)
                 if i >= warmup:
                     ms[side].append((got[side] - start) * 1e3)
     finally:

@@ -22,3 +22,21 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name.startswith("test_stack_"):
             item.add_marker(pytest.mark.stack)
+
+
+def pytest_configure(config):
+    """Compile the Numba kernels once, before any test (and before xdist's workers start, which then load them from
+    the cache): so that no test, and no node a test starts, pays the first compile (~15 s) against its timeouts."""
+    if hasattr(config, "workerinput"):
+        return
+    import numpy as np
+
+    from mtd_ros.core.features import normalise
+    from mtd_ros.policies import make_policy
+    from mtd_ros.twin.batch import TwinBatch
+
+    normalise(np.zeros((2, 6)))
+    make_policy("gpt")  # its decoding step and its rule_map's kernels
+    batch = TwinBatch(2, "left")
+    batch.reset([0, 1])
+    batch.step([1, 1])
