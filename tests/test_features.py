@@ -1,12 +1,14 @@
 """The observation normalisation, compiled (``mtd_ros.core.features.normalise``), gives the numbers of the array
 code it replaced (kept here as it was) bit for bit: one matrix or a batch, float64 or float32, absent rows,
-values past the clip, NaN."""
+values past the clip, NaN. So does the compiled angle wrap (``mtd_ros.core.compiled.wrap_to_pi``), against the
+remainder it stands for, on random angles and on every edge of its short cuts."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from mtd_ros.core.compiled import wrap_to_pi
 from mtd_ros.core.features import CLIP, NORM_FEATURES, POSITION_SCALE, VELOCITY_SCALE, normalise
 from mtd_ros.core.scenario import FEATURES
 
@@ -43,3 +45,20 @@ def test_normalise_equals_the_array_code_bit_for_bit(dtype):
 def test_normalise_refuses_a_matrix_of_other_features():
     with pytest.raises(ValueError, match="features per vehicle"):
         normalise(np.zeros((10, 5)))
+
+
+def test_the_compiled_wrap_is_the_remainder_it_stands_for():
+    rng = np.random.default_rng(12)
+    edges = []
+    for k in range(-4, 6):
+        for base in (k * 2 * np.pi - np.pi, k * 2 * np.pi):
+            up = down = base
+            for _ in range(4):
+                edges += [up, down]
+                up, down = np.nextafter(up, np.inf), np.nextafter(down, -np.inf)
+    x = np.concatenate([rng.uniform(-20, 20, 20_000), rng.uniform(-7, 7, 20_000), edges,
+                        -np.pi - rng.exponential(1e-15, 100), [0.0, -0.0, 1e-300, -1e-300, np.nan]])
+    want = ((x + np.pi) % (2 * np.pi)) - np.pi
+    got = np.array([wrap_to_pi(v) for v in x])
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -23,22 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-_TWO_PI = 2 * np.pi
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _wrap(x: float) -> float:
-    """``((x + pi) % (2 pi)) - pi``, the same number without the remainder's cost where ``x + pi`` lies in
-    [-2 pi, 4 pi): there Python's (and NumPy's) remainder is the sum itself, less 2 pi (exact, by Sterbenz's
-    lemma) or plus 2 pi (rounded, as they round it)."""
-    t = x + np.pi
-    if 0.0 <= t < _TWO_PI:
-        return t - np.pi
-    if _TWO_PI <= t < 2 * _TWO_PI:
-        return (t - _TWO_PI) - np.pi
-    if -_TWO_PI <= t < 0.0:
-        return (t + _TWO_PI) - np.pi
-    return (t % _TWO_PI) - np.pi
+from mtd_ros.core.compiled import wrap_to_pi as _wrap
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
