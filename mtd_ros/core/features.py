@@ -47,6 +47,12 @@ def normalise(matrix: np.ndarray) -> np.ndarray:
 _COLUMNS = np.array([_I[name] for name in ("presence", "x", "y", "vx", "vy", "heading")])
 
 
+def load_compiled() -> None:
+    """Normalise a made-up matrix, so that the compiled pass is loaded now (a policy calls this when it is built)
+    and the first decision costs what every other does."""
+    normalise(np.zeros((1, len(FEATURES))))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _normalise(m: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """``normalise`` of ``(matrices, vehicles, features)``: presence, x, y, dx, dy (to the ego, row 0), vx, vy, dvx,

@@ -45,9 +45,11 @@ class ExpertPolicy:
 
     def __init__(self, left: str | None = None, straight: str | None = None, right: str | None = None,
                  directory: str | None = None, tasks: str | None = None, vehicles_count: int | None = None) -> None:
+        from mtd_ros.core.features import load_compiled
         from mtd_ros.core.scenario import ScenarioConfig
         from mtd_ros.experts.model import ExpertLoadError, load
 
+        load_compiled()
         given = {"left": left, "straight": straight, "right": right}
         wanted = [t for t in (tasks.replace("+", ",").split(",") if tasks else TASKS) if t]
         unknown = [t for t in wanted if t not in TASKS]

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mtd_ros.core.features import NORM_FEATURES, normalise
+from mtd_ros.core.features import NORM_FEATURES, load_compiled, normalise
 from mtd_ros.core.tasks import TASKS
 
 INPUTS: tuple[str, ...] = ("observation", "observation+rule_map")
@@ -65,6 +65,7 @@ class StateEncoder:
 
     def __init__(self, inputs: str) -> None:
         params = rule_params(inputs)
+        load_compiled()
         self.inputs = inputs
         self.rule = None
         if params is not None:

@@ -105,7 +105,7 @@ class RulePolicy(EgoModel, Predictor):
 
     def _gap_acceptance(self, s0: float, v0: float, q: np.ndarray, far: np.ndarray) -> int:
         """Gap acceptance on the ``_quantities`` ``q`` (the package docstring, step 3)."""
-        room, can_stop, stops_up, stops_cruise, soon = q[:5]
+        _, can_stop, stops_up, stops_cruise, soon = q[:5]
         free = q[5:8] >= self.pet  # speed up; cruise, then speed up; slow down, then speed up
         go_free = bool(free[0])
         if can_stop:  # it can still stop before the line
@@ -133,8 +133,8 @@ _KERNELS_LOADED = False
 
 
 def _load_kernels() -> None:
-    """Assess one made-up scene (the ego on its left-turn approach, a car on the right turn's exit) with the map, once
-    per process, so that the compiled kernels (``kernels``) are loaded now and the first decision costs what every
+    """Assess one made-up scene (the ego on its left-turn approach, a car on the right turn's exit) with each predictor,
+    once per process, so that the compiled kernels (``kernels``) are loaded now and the first decision costs what every
     other does."""
     global _KERNELS_LOADED
     if _KERNELS_LOADED:
@@ -145,7 +145,8 @@ def _load_kernels() -> None:
     m[0, [_X, _Y]] = ego_route("left").xy[40]
     m[1, [_X, _Y]] = ego_route("right").xy[-40]
     m[:, FEATURES.index("vx")] = 5.0
-    RulePolicy(predict="map").assess(m, "left")
+    for predict in ("map", "line"):
+        RulePolicy(predict=predict).assess(m, "left")
 
 
 MAP_DEFAULTS: dict[str, Any] = {"predict": "map", "pet": 0.4, "horizon": 4.0, "accel": 2.0, "accel_below": 2.0}
