@@ -1,7 +1,11 @@
-"""The rule baseline beats the naive policies where it matters most: left turns."""
+"""The rule baseline beats the naive policies where it matters most: left turns.
+
+The predictor's design (along the lanes, merges, waiting cars) is checked on the one-car-at-a-time reference
+(``tests/rule_reference.py``), which ``tests/test_rule_arrays.py`` holds the compiled predictor equal to."""
 
 import numpy as np
 import pytest
+import rule_reference as ref
 
 from mtd_ros.eval.evaluation import evaluate
 from mtd_ros.policies import make_policy
@@ -116,8 +120,8 @@ def test_map_prediction_follows_a_turning_car_where_a_straight_line_leaves_the_l
     speed = 5.0
     row = np.array([1.0, *position[0], speed * np.cos(heading[0]), speed * np.sin(heading[0]), heading[0]])
     taus = np.arange(0.0, 3.01, 0.25)
-    (curve, _, merges), *_ = rule._predictions(row, taus)
-    ((straight, _, _),) = line._predictions(row, taus)
+    (curve, _, merges), *_ = ref.predictions_of(rule, row, taus, None)
+    ((straight, _, _),) = ref.predictions_of(line, row, taus, None)
     expected, _ = path.at(3.0 + speed * taus)
     assert np.allclose(curve, expected)
     assert np.linalg.norm(straight[-1] - expected[-1]) > 3.0
@@ -126,9 +130,9 @@ def test_map_prediction_follows_a_turning_car_where_a_straight_line_leaves_the_l
     position, heading = merge_path.at(np.array([3.0]))
     crossing = np.array([1.0, *position[0], speed * np.cos(heading[0]), speed * np.sin(heading[0]), heading[0]])
     rule.reset("right", 0)
-    assert rule._predictions(crossing, taus)[0][2]
+    assert ref.predictions_of(rule, crossing, taus, None)[0][2]
     rule.reset("straight", 0)
-    assert not rule._predictions(crossing, taus)[0][2]
+    assert not ref.predictions_of(rule, crossing, taus, None)[0][2]
 
 
 def test_the_rule_refuses_an_unknown_prediction():
@@ -222,7 +226,7 @@ def test_a_car_standing_near_the_standing_ego_is_not_predicted_moving_off():
         car = np.array([1.0, ego_xy[0] - distance, ego_xy[1], 0.0, 0.0, 0.0])
         ego = np.array([1.0, *ego_xy, 0.0, ego_speed, np.pi / 2])
         rule._view(np.stack([ego, car]), "left")
-        return len(rule._predictions(car, taus))
+        return len(ref.predictions_of(rule, car, taus, rule._standing_ego))
 
     moving_off = predictions(0.0, 15.0, 0.0)
     assert predictions(25.0, 15.0, 0.0) == moving_off // 2  # at its standstill only, along each path

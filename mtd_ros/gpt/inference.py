@@ -71,15 +71,15 @@ class FastDecoder:
 
         # per layer: (LN 1 + qkv with the attention scale), the attention output, (LN 2 + MLP in), MLP out (with
         # GELU's 1/2)
-        self.layers = [(_folded(b.attn.c_attn, b.ln_1, q_scale), _folded(b.attn.c_proj),
-                        _folded(b.mlp.c_fc, b.ln_2), _folded(b.mlp.c_proj, gain=0.5)) for b in model.h]
+        layers = [(_folded(b.attn.c_attn, b.ln_1, q_scale), _folded(b.attn.c_proj),
+                   _folded(b.mlp.c_fc, b.ln_2), _folded(b.mlp.c_proj, gain=0.5)) for b in model.h]
+        # stacked over the layers, (L, k + 1, m) each: the compiled step reads them whole, the recompute layer by layer
+        self._wa, self._wp, self._wf, self._wf2 = (np.ascontiguousarray(np.stack(maps)) for maps in zip(*layers))
         self.out = np.concatenate([_folded(head, model.ln_f) for head in model.output_heads()], axis=1)
         self.max_tokens = c.context * c.tokens_per_step
         # each token's q, k, v (the query kept too, so that the product writes the row in one go)
-        self.cache = np.zeros((len(self.layers), self.max_tokens, 3 * d), np.float32)
+        self.cache = np.zeros((len(layers), self.max_tokens, 3 * d), np.float32)
         self.n = 0  # tokens in the cache
-
-        self._wa, self._wp, self._wf, self._wf2 = (np.ascontiguousarray(np.stack(maps)) for maps in zip(*self.layers))
 
     def reset(self) -> None:
         self.n = 0
@@ -110,8 +110,8 @@ class FastDecoder:
         end = p + n
         # query i (at position p + i) sees keys 0 .. p + i
         hidden = None if n == 1 else np.arange(end)[None, :] > (p + np.arange(n))[:, None]
-        last = len(self.layers) - 1
-        for i, (wa, wp, wf, wf2) in enumerate(self.layers):
+        last = len(self._wa) - 1
+        for i, (wa, wp, wf, wf2) in enumerate(zip(self._wa, self._wp, self._wf, self._wf2)):
             rows = self.cache[i]
             rows[p:end] = _with_ones(self._normalised_rows(x)) @ wa
             q = rows[p:end, :d].reshape(n, H, hd).transpose(1, 0, 2)

@@ -145,8 +145,8 @@ def _wrap(x: np.ndarray) -> np.ndarray:
 
 
 class PathTable:
-    """The paths of every lane of a ``LaneMap`` packed into flat arrays, so that many cars are placed along
-    many paths with a few array operations (``at``, what ``Path.at`` computes, bit for bit)."""
+    """The paths of every lane of a ``LaneMap`` packed into flat arrays, so that the rule's compiled loops place many
+    cars along many paths as ``Path.at`` places them (``np.interp``: ``mtd_ros.policies.rule.kernels._place``)."""
 
     def __init__(self, by_lane: list[list[Path]]) -> None:
         paths = [path for lane in by_lane for path in lane]
@@ -168,30 +168,6 @@ class PathTable:
         inner = np.setdiff1d(np.arange(len(self.s)), ends)
         self.slope[inner] = ((self.values[inner + 1] - self.values[inner])
                              / (self.s[inner + 1] - self.s[inner])[:, None])
-        # one sorted key over all paths, to find each query's segment with one searchsorted
-        self._span = float(max(path.s[-1] for path in paths)) + 10.0
-        self._key = self.s + np.repeat(np.arange(len(paths)) * self._span, sizes)
-
-    def at(self, path: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, y and heading of path ``path[i]`` at ``s[i]`` (shapes that broadcast), as ``Path.at`` gives them."""
-        out = self.place(path, s)
-        return out[..., 0], out[..., 1], out[..., 2]
-
-    def place(self, path: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """x, y and heading (the last axis) of path ``path[i]`` at ``s[i]``, as ``np.interp`` gives them (held at
-        the path's ends): ``slope * (s - xp[j]) + fp[j]`` on the segment ``j`` that holds ``s``."""
-        start = self.start[path]
-        last = start + self.size[path] - 1
-        x = np.minimum(np.maximum(s, self.s[start]), self.s[last])
-        j = np.searchsorted(self._key, x + path * self._span, side="right") - 1
-        j = np.minimum(np.maximum(j, start), last)
-        # the shifted key may round a query next to a sample onto its other side: correct by one
-        j = np.where((self.s[j] > x) & (j > start), j - 1, j)
-        j = np.where((j < last) & (self.s[np.minimum(j + 1, last)] <= x), j + 1, j)
-        at_end = j >= last
-        j = np.where(at_end, last - 1, j)
-        out = self.slope[j] * (x - self.s[j])[..., None] + self.values[j]
-        return np.where(at_end[..., None], self.values[last], out)
 
     def reach(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """For each path, a range ``[lo, hi]`` of its ``s`` outside which ``at`` is farther than ``radius`` from

@@ -3,11 +3,10 @@ route position, gap asked) where it will be on the ego's route, and the lead car
 velocity (``predict=line``) or along every path the map leaves it (``predict=map``, ``mtd_ros.policies.paths``).
 
 The loops over the cars, their paths and speed profiles are compiled (``kernels``: ``route_view``, ``locate``,
-``map_points``, ``line_points``, ``margins``); one car's predictions (``_predictions``, for tests and views) stay
-array code (``_predict``). What does not change between steps is made once: the lanes'
-paths packed into flat arrays (``paths.PathTable``) and, for each route, a grid of the route samples that can lie
-within ``corridor`` of a point (``RouteGrid``), so that each predicted point is measured against a handful of
-samples, not the whole route.
+``map_points``, ``line_points``, ``margins``). What does not change between steps is made once: the lanes' paths
+packed into flat arrays (``paths.PathTable``) and, for each route, a grid of the route samples that can lie within
+``corridor`` of a point (``RouteGrid``, read by ``kernels._nearest``), so that each predicted point is measured
+against a handful of samples, not the whole route.
 """
 
 from __future__ import annotations
@@ -36,8 +35,9 @@ def sq_dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class RouteGrid:
-    """The route samples ``xy`` near each cell of a square grid: for any point, its nearest sample and the squared
-    distance to it, exact wherever that distance is under ``corridor`` (elsewhere only known to be at least that).
+    """The route samples ``xy`` near each cell of a square grid (``table``, read by ``kernels._nearest``): for any
+    point, its nearest sample and the squared distance to it, exact wherever that distance is under ``corridor``
+    (elsewhere only known to be at least that).
 
     A sample within ``corridor`` of a point lies within ``corridor`` plus half the cell's diagonal of the cell's
     centre, so each cell keeps those samples (in order, so that ties go to the first, as ``np.argmin``); cells at
@@ -63,16 +63,6 @@ class RouteGrid:
         self.top = np.array(self.shape) - 1
         self.x = np.append(xy[:, 0], 1e9)
         self.y = np.append(xy[:, 1], 1e9)
-
-    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The squared distance from each point ``(N, 2)`` to its nearest sample, and that sample's index."""
-        cells = ((points - self.lo) / self.CELL).astype(np.intp)
-        cells = np.minimum(np.maximum(cells, 0), self.top)
-        candidates = self.table[cells[:, 0] * self.shape[1] + cells[:, 1]]
-        d2 = (points[:, 0, None] - self.x[candidates]) ** 2 + (points[:, 1, None] - self.y[candidates]) ** 2
-        best = np.argmin(d2, axis=1)
-        rows = np.arange(len(points))
-        return d2[rows, best], np.minimum(candidates[rows, best], self.dummy - 1)
 
 
 @functools.lru_cache(maxsize=32)
@@ -139,8 +129,9 @@ class Predictor:
         and the lead car (route position, speed along the route) if one drives ahead on it.
 
         Each car is either on the route, driving along it (ahead of the ego: a car to follow, the nearest one
-        the lead; behind: it follows the ego), or predicted (``_predict``), its centre and both ends at every tau
-        measured against the route; a car standing across the route ahead is an obstacle to stop behind."""
+        the lead; behind: it follows the ego), or predicted (``_map_points``, ``_line_points``), its centre and
+        both ends at every tau measured against the route; a car standing across the route ahead is an obstacle to
+        stop behind."""
         route = self.route
         others = np.ascontiguousarray(others, dtype=float)
         lead_s, lead_v, predicted, speed = kernels.route_view(
@@ -194,53 +185,6 @@ class Predictor:
                                    grid.top, grid.shape[1], grid.table, grid.x, grid.y, _route_s(task),
                                    self.corridor ** 2, self.pet)
 
-    def _predict(self, rows: np.ndarray, speed: np.ndarray,
-                 taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Predicted positions ``(k, len(taus), 2)`` of the cars ``rows`` (speeds ``speed``), their unit
-        directions there, and whether each prediction's path ends on the ego's exit lane (a merge), ``(k,)``.
-
-        ``line``: one prediction a car, constant velocity in a straight line. ``map``: along every path the map
-        leaves the car (``mtd_ros.policies.paths``), at its speed and, if slower than ``accel_below``, also speeding
-        up at ``accel`` to ``fast_speed``; a car's predictions are path by path, each path at its speeds.
-        """
-        p0, vel, h = rows[:, [_X, _Y]], rows[:, [_VX, _VY]], rows[:, _H]
-        if self.predict == "line":
-            pred = p0[:, None, :] + taus[None, :, None] * vel[:, None, :]
-            last = pred[:, -1:] + (pred[:, -1:] - pred[:, -2:-1] if len(taus) > 1 else 0)
-            step = np.diff(pred, axis=1, append=last)
-            norm = np.linalg.norm(step, axis=2, keepdims=True)
-            fallback = np.stack([np.cos(h), np.sin(h)], axis=-1)[:, None, :]
-            direction = np.where(norm > 1e-6, step / np.maximum(norm, 1e-9), fallback)
-            return pred, direction, np.zeros(len(rows), bool)
-        path, profiles = self._along_paths(rows, speed, taus)
-        x, y, heading = self.lanes.table().at(path[:, None], profiles)
-        return (np.stack([x, y], axis=-1), np.stack([np.cos(heading), np.sin(heading)], axis=-1),
-                self._merges(self.lanes.table())[path])
-
-    def _along_paths(self, rows: np.ndarray, speed: np.ndarray, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``map``'s predictions of the cars ``rows``: the path (its number in ``lanes.table()``) and the distances
-        along it at ``taus``, ``(k,)`` and ``(k, len(taus))``, car by car, path by path, each path at its speeds."""
-        p0, h = rows[:, [_X, _Y]], rows[:, _H]
-        lane, s0 = self.lanes.locate_many(p0, h)
-        table = self.lanes.table()
-        profiles = np.empty((len(rows), 2, len(taus)))
-        profiles[:, 0] = s0[:, None] + speed[:, None] * taus
-        fast = speed < self.accel_below if self.accel > 0 else np.zeros(len(rows), bool)
-        fast &= ~self._waits_for_ego(p0, speed)
-        if fast.any():
-            accel = self.accel
-            v = speed[:, None]
-            top = np.maximum(v, self.fast_speed)
-            t_top = (top - v) / accel
-            profiles[:, 1] = s0[:, None] + np.where(
-                taus < t_top, v * taus + 0.5 * accel * taus ** 2,
-                v * t_top + 0.5 * accel * t_top ** 2 + top * (taus - t_top))
-        count = table.count[lane] * (1 + fast)
-        car = np.repeat(np.arange(len(rows)), count)
-        k = np.arange(len(car)) - np.repeat(np.cumsum(count) - count, count)
-        speeds = 1 + fast[car]
-        return table.first[lane[car]] + k // speeds, profiles[car, k % speeds]
-
     def _merges(self, table: PathTable) -> np.ndarray:
         """For each path of ``table``, whether it ends on the ego's exit lane (none without a route)."""
         if self.route is None:
@@ -251,29 +195,10 @@ class Predictor:
             self._merges_of = np.array([last == self.route.lanes[-1] for last in table.last_lane])
         return self._merges_of
 
-    def _predictions(self, row: np.ndarray, taus: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]]:
-        """One car's predictions as (positions, directions, merge) triples (``_predict`` for one row)."""
-        row = np.asarray(row, dtype=float)
-        pos, direction, merge = self._predict(row[None, :], np.hypot(row[[_VX]], row[[_VY]]), taus)
-        return [(p, d, bool(m)) for p, d, m in zip(pos, direction, merge)]
-
-    def _waits_for_ego(self, p0: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """Which cars standing at ``p0`` ``(n, 2)`` wait for the standing ego: both stand, within ``waiting_gap``
-        (``_view`` keeps the ego's position while it stands). highway-env's drivers hold back for a car they
-        predict a conflict with or see ahead on a connected lane, so such a car moves off only after the ego does;
-        predicting it speeding up would have them wait for each other until the episode times out."""
-        ego = self._standing_ego
-        if ego is None:
-            return np.zeros(len(p0), bool)
-        return (speed < 0.5) & (np.hypot(p0[:, 0] - ego[0], p0[:, 1] - ego[1]) < self.waiting_gap)
-
     def _lookahead(self) -> float:
         """How far ahead [s] the other cars are predicted: the horizon (a subclass may look further at the
         commitment than it decides on elsewhere)."""
         return self.horizon
-
-    def _conflicts(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> bool:
-        return self._margin(t, s, points) < self.pet
 
     def _margin(self, t: np.ndarray, s: np.ndarray, points: np.ndarray) -> float:
         """``_margins`` of one profile."""
